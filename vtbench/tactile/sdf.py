@@ -9,7 +9,7 @@ the surface point closest to each query point. All points in the object frame, m
   tiny sphere, ``DistanceRequest(enable_signed_distance=True)``; one Python call per point.
 - ``open3d``: ``RaycastingScene.compute_signed_distance`` / ``compute_closest_points``, exact
   on the watertight mesh.
-- ``grid``: the open3d SDF sampled once on a regular grid, trilinear lookup in numpy
+- ``grid``: the open3d SDF sampled once on a regular grid, trilinear lookup compiled with numba
   (normals: the gradient of the interpolant); built once per object and resolution and cached on disk in
   ``vtbench.config.cache_dir("sdf")``.
 
@@ -73,8 +73,6 @@ class SignedDistance(ABC):
     """Signed distance field of one object (object frame)."""
 
     name: str = ""
-    #: the float type the backend computes in (query points may be passed in it to save copies)
-    dtype: type = np.float64
 
     @abstractmethod
     def signed_distance(self, points: Array) -> Array:
@@ -230,19 +228,18 @@ class GridSDF(SignedDistance):
 
     ``values`` (nx, ny, nz) float32 are the exact signed distances at the grid nodes
     ``origin + resolution * (i, j, k)``. For speed the 8 corner values of every cell are kept
-    side by side (one 32-byte gather per query). Grid coordinates and in-cell fractions are
-    computed in float64, the lerps in float32 (the node values' type): the result is the
-    trilinear interpolant of the stored values to about 1e-9 m. ``surface_normal`` is the normalised gradient
-    of the trilinear interpolant. Outside the grid the distance is extended by the distance to
-    the grid's box (never an underestimate of how far outside a point is).
+    side by side (one 32-byte gather per query) and the lookup is a compiled loop
+    (:mod:`vtbench.tactile.gridkernel`, numba) in float64: the result is the trilinear
+    interpolant of the stored values. ``surface_normal`` is the normalised gradient of the
+    interpolant. Outside the grid the distance is extended by the distance to the grid's box
+    (never an underestimate of how far outside a point is) and the normal points away from it.
 
-    :meth:`particle_query` is the fused path of the particle filter: all query points of all
-    particles transformed with one matrix product straight into grid-index coordinates, one
-    gather, distances for all and normals only for the requested points.
+    :meth:`particle_query` is the fused path of the particle filter: every query point of every
+    particle transformed straight into grid-index coordinates and looked up in one pass,
+    distances for all and normals only for the requested points.
     """
 
     name = "grid"
-    dtype = np.float32
 
     def __init__(self, origin: Array, resolution: float, values: NDArray[np.float32]) -> None:
         self.origin = np.asarray(origin, dtype=np.float64)
@@ -254,18 +251,11 @@ class GridSDF(SignedDistance):
         self.shape = np.array(self.values.shape, dtype=np.int64)
         v = self.values
         corners = [v[a:nx - 1 + a, b:ny - 1 + b, c:nz - 1 + c] for a in (0, 1) for b in (0, 1) for c in (0, 1)]
-        #: (cells, 8) corner values, corner order (x, y, z) bits = 000, 001, 010, ..., 111
+        #: (cells, 8) corner values, corner order (x, y, z) bits = 000, 001, 010, ..., 111: the
+        #: lookup reads one 32-byte record per query
         self._v8 = np.ascontiguousarray(np.stack(corners, axis=-1).reshape(-1, 8))
-        #: the same table as one 32-byte record per cell: ``np.take`` on it is a single gather
-        self._v8rec = self._v8.view(np.dtype((np.void, 32))).reshape(-1)
         self._cell_strides = np.array([(ny - 1) * (nz - 1), nz - 1, 1], dtype=np.int64)
-        self._imax = self.shape - 2
-        if int(np.prod(self.shape - 1)) >= 2**31:
-            raise VtbenchError(f"SDF grid of {self.values.shape} nodes is too large for int32 cell indices")
-        self._imax32 = self._imax.astype(np.int32)[:, None]
-        self._cell_strides32 = self._cell_strides.astype(np.int32)
-        self._hi = (self.shape - 1) * self.resolution + self.origin
-        self._top = (self.shape - 1).astype(np.float64)[:, None]  # (3, 1) last node index per axis
+        self._top = (self.shape - 1).astype(np.float64)  # (3,) last node index per axis
 
     @staticmethod
     def build(mesh: Any, resolution: float, padding: float) -> GridSDF:
@@ -287,122 +277,40 @@ class GridSDF(SignedDistance):
         return GridSDF(lo, resolution, values)
 
     # -- lookups -----------------------------------------------------------------------
-    def _index_coords(self, points: Array) -> Array:
-        """points (M, 3) [m] -> (3, M) float64 grid-index coordinates."""
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        return np.ascontiguousarray(((p - self.origin) * (1.0 / self.resolution)).T)
+    def _lookup(self, R: Array, t: Array, points: Array, cols: NDArray[np.int64]) -> tuple[Array, Array]:
+        """The compiled lookup (:func:`vtbench.tactile.gridkernel.lookup`) of ``points`` (P, 3)
+        at poses ``R`` (N, 3, 3), ``t`` (N, 3): distances (N, P), normals (N, len(cols), 3)."""
+        from vtbench.tactile.gridkernel import lookup
 
-    def _interp(self, u: Array, grad_index: NDArray[np.intp] | None = None,
-                d_out: Array | None = None) -> tuple[Array, Array | None]:
-        """Trilinear lookup at grid-index coordinates ``u`` (3, M) float64 (clamped in place).
+        n, P = len(t), len(points)
+        inv = 1.0 / self.resolution
+        R = np.asarray(R, dtype=np.float64)
+        Rt = R.transpose(0, 2, 1)
+        A = np.ascontiguousarray(Rt * inv)
+        off = np.ascontiguousarray((np.einsum("nkj,nj->nk", Rt, np.asarray(t, dtype=np.float64)) + self.origin) * inv)
+        slot = np.full(P, -1, dtype=np.int64)
+        slot[cols] = np.arange(len(cols))
+        d = np.empty((P, n))
+        nrm = np.empty((len(cols), n, 3))
+        if n and P:
+            lookup(A, off, np.ascontiguousarray(points, dtype=np.float64), self._v8, self._cell_strides, self._top,
+                   self.resolution, slot, d, nrm)
+        return d.T, nrm.transpose(1, 0, 2)
 
-        Returns the signed distances (M,) (written into ``d_out`` (M,) float64 when given) and,
-        when ``grad_index`` (G,) is given, the outward
-        unit normals (G, 3) at those points (the normalised gradient of the interpolant; outside
-        the grid the direction away from the grid's box)."""
-        M = u.shape[1]
-        if M == 0:
-            return np.zeros(0), (np.zeros((0, 3)) if grad_index is not None else None)
-        top = self._top
-        out = delta = bad = None
-        if u.min() < 0.0 or (u.max(axis=1) > top[:, 0]).any():  # reductions only: fast
-            bad = np.flatnonzero(((u < 0.0) | (u > top)).any(axis=0))
-            ub = u[:, bad]
-            cb = np.clip(ub, 0.0, top)
-            delta = (ub - cb) * self.resolution  # (3, B) metres from the grid's box
-            out = np.zeros(M)
-            out[bad] = np.sqrt(np.einsum("kb,kb->b", delta, delta))
-            u[:, bad] = cb
-        i0 = u.astype(np.int32)  # truncation == floor for u >= 0 (cells < 2^31: checked in __init__)
-        np.minimum(i0, self._imax32, out=i0)
-        f = np.empty(u.shape, dtype=np.float32)  # in-cell fractions, exact in float64, then
-        np.subtract(u, i0, out=f, casting="same_kind")  # rounded to float32 (1e-10 m at 2 mm cells)
-        s = self._cell_strides32
-        flat = i0[0] * s[0]
-        flat += i0[1] * s[1]
-        flat += i0[2]
-        c = np.take(self._v8rec, flat).view(np.float32).reshape(M, 8)  # one 32-byte gather per point
-        if grad_index is not None:
-            gi = np.asarray(grad_index, dtype=np.intp)
-            v = c[gi].T.astype(np.float64)  # (8, G) corners of the points that need a normal
-            gx_, gy_, gz_ = f[:, gi].astype(np.float64)
-        cT = np.ascontiguousarray(c.T)  # (8, M): planar for the lerps (row k: corner bits x y z = k)
-        fx, fy, fz = f
-        lo, hi = cT[:4], cT[4:]
-        hi -= lo  # lerp along x -> (4, M) over (y, z), in place
-        hi *= fx
-        hi += lo
-        a, b = hi[:2], hi[2:]  # along y -> (2, M) over z
-        b -= a
-        b *= fy
-        b += a
-        dz = b[1] - b[0]  # along z
-        dz *= fz
-        d = np.empty(M) if d_out is None else d_out
-        np.add(dz, b[0], out=d)  # float32 sum, stored as float64
-        if out is not None:
-            d += out
-        if grad_index is None:
-            return d, None
-
-        def bilerp(e: Array, s_: Array, t_: Array) -> Array:  # e (4, G) over (s, t) bits -> (G,)
-            lo_ = e[0] + (e[1] - e[0]) * t_
-            hi_ = e[2] + (e[3] - e[2]) * t_
-            return lo_ + (hi_ - lo_) * s_
-
-        g = np.empty((len(gi), 3))  # gradient of the trilinear interpolant (times resolution)
-        g[:, 0] = bilerp(v[4:] - v[:4], gy_, gz_)
-        g[:, 1] = bilerp(v[[2, 3, 6, 7]] - v[[0, 1, 4, 5]], gx_, gz_)
-        g[:, 2] = bilerp(v[1::2] - v[0::2], gx_, gy_)
-        if out is not None:  # outside the grid: the direction from the grid's box
-            far_full = np.zeros((M, 3))
-            far_full[bad] = delta.T
-            og = out[gi]
-            far = og > 0
-            g[far] = far_full[gi[far]] / og[far, None]
-        n = np.sqrt(np.einsum("gk,gk->g", g, g))
-        return d, g / np.maximum(n, 1e-12)[:, None]
+    _IDENTITY = (np.eye(3)[None], np.zeros((1, 3)))
 
     def signed_distance(self, points: Array) -> Array:
-        return self._interp(self._index_coords(points))[0]
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return self._lookup(*self._IDENTITY, p, np.zeros(0, np.int64))[0][0]
 
     def surface_normal(self, points: Array) -> Array:
-        u = self._index_coords(points)
-        return self._interp(u, np.arange(u.shape[1]))[1]  # type: ignore[return-value]
-
-    #: points per block of :meth:`particle_query`: the block's temporaries (about 100 bytes a
-    #: point) stay in a 2 MB L2 cache; one block for all 57k points of N = 1000 ran 2x slower
-    BLOCK_POINTS = 16384
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return self._lookup(*self._IDENTITY, p, np.arange(len(p)))[1][0]
 
     def particle_query(self, R: Array, t: Array, points: Array, normal_cols: slice = slice(0, 0)) -> tuple[Array, Array]:
-        """Fused lookup; see :meth:`SignedDistance.particle_query`. Per block of particles one
-        (3n, 3) x (3, P) matrix product gives every point of every particle in grid-index
-        coordinates, then one gather and the lerps."""
-        n, P = len(t), len(points)
-        cols = np.arange(P)[normal_cols]
-        G = len(cols)
-        d = np.empty((n, P))
-        nrm = np.empty((n, G, 3))
-        if P == 0 or n == 0:
-            return d, nrm
-        inv = 1.0 / self.resolution
-        Rt = np.asarray(R, dtype=np.float64).transpose(2, 0, 1)  # (3, N, 3): [k, n, j] = R_n[j, k]
-        A = Rt * inv
-        off = (np.einsum("knj,nj->kn", Rt, np.asarray(t, dtype=np.float64)) + self.origin[:, None]) * inv  # (3, N)
-        pT = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)  # (3, P)
-        step = max(1, self.BLOCK_POINTS // P)
-        gi_block = (np.arange(step)[:, None] * P + cols[None, :]).ravel() if G else None
-        for a in range(0, n, step):
-            b = min(n, a + step)
-            k = b - a
-            u = np.ascontiguousarray(A[:, a:b]).reshape(3 * k, 3) @ pT  # (3k, P): R_n^T p / res
-            u = u.reshape(3, k, P)
-            u -= off[:, a:b, None]  # R_n^T (p - t_n) - origin, in cells
-            gi = gi_block[:k * G] if gi_block is not None else None
-            _, gb = self._interp(u.reshape(3, k * P), gi, d[a:b].reshape(k * P))  # d[a:b] is contiguous
-            if gb is not None:
-                nrm[a:b] = gb.reshape(k, G, 3)
-        return d, nrm
+        """Fused lookup; see :meth:`SignedDistance.particle_query`: one compiled pass over every
+        point of every particle, normals only for ``points[normal_cols]``."""
+        return self._lookup(R, t, points, np.arange(len(points))[normal_cols])
 
     # -- cache -------------------------------------------------------------------------
     def save(self, path: Path) -> None:

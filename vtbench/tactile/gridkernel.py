@@ -1,0 +1,100 @@
+"""Compiled trilinear lookup of the grid SDF (numba), the particle filter's inner loop.
+
+One pass per (particle, point): transform the wrist-frame point into the particle's grid-index
+coordinates, clamp to the grid, gather the cell's 8 corner values (one 32-byte record), lerp,
+and for the requested points the normalised gradient of the interpolant. No temporaries: the
+numpy version of the same lookup made 8 passes over (N, P) arrays and ran at 60 ns a point;
+this one runs at about 10 ns (``vtbench bench tactile``).
+
+Imported only by :class:`vtbench.tactile.sdf.GridSDF` when it is first queried (numba compiles
+on first use and caches the machine code next to this file, or in ``NUMBA_CACHE_DIR``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+
+@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.float64],
+           v8: NDArray[np.float32], strides: NDArray[np.int64], top: NDArray[np.float64],
+           resolution: float, slot: NDArray[np.int64], d: NDArray[np.float64],
+           nrm: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Signed distances and normals of every point at every pose, written into ``d``, ``nrm``.
+
+    A (N, 3, 3) rows of R_n^T / resolution; off (N, 3) (R_n^T t_n + origin) / resolution, so
+    that the grid-index coordinates of point p at pose n are u = A_n p - off_n; pts (P, 3);
+    v8 (cells, 8) float32 corner values (corner k = 4 bx + 2 by + bz); strides (3,) cell
+    strides; top (3,) last node index per axis; slot (P,) the point's row in ``nrm`` or -1.
+    Out: d (N, P) [m]; nrm (N, G, 3) outward unit normals. Outside the grid the distance to the
+    grid's box is added and the normal points away from the box."""
+    N = A.shape[0]
+    P = pts.shape[0]
+    tx, ty, tz = top[0], top[1], top[2]
+    sx, sy = strides[0], strides[1]
+    for p in range(P):  # point-major: one point's particles fall in neighbouring cells (cache)
+        px, py, pz = pts[p, 0], pts[p, 1], pts[p, 2]
+        g = slot[p]
+        for n in range(N):
+            x = A[n, 0, 0] * px + A[n, 0, 1] * py + A[n, 0, 2] * pz - off[n, 0]
+            y = A[n, 1, 0] * px + A[n, 1, 1] * py + A[n, 1, 2] * pz - off[n, 1]
+            z = A[n, 2, 0] * px + A[n, 2, 1] * py + A[n, 2, 2] * pz - off[n, 2]
+            ox = oy = oz = 0.0  # how far outside the grid's box, in cells
+            if x < 0.0:
+                ox = x
+                x = 0.0
+            elif x > tx:
+                ox = x - tx
+                x = tx
+            if y < 0.0:
+                oy = y
+                y = 0.0
+            elif y > ty:
+                oy = y - ty
+                y = ty
+            if z < 0.0:
+                oz = z
+                z = 0.0
+            elif z > tz:
+                oz = z - tz
+                z = tz
+            ix = min(int(x), int(tx) - 1)
+            iy = min(int(y), int(ty) - 1)
+            iz = min(int(z), int(tz) - 1)
+            fx, fy, fz = x - ix, y - iy, z - iz
+            c = ix * sx + iy * sy + iz
+            v0, v1, v2, v3 = np.float64(v8[c, 0]), np.float64(v8[c, 1]), np.float64(v8[c, 2]), np.float64(v8[c, 3])
+            v4, v5, v6, v7 = np.float64(v8[c, 4]), np.float64(v8[c, 5]), np.float64(v8[c, 6]), np.float64(v8[c, 7])
+            e00 = v0 + (v4 - v0) * fx  # along x: (y, z) = 00, 01, 10, 11
+            e01 = v1 + (v5 - v1) * fx
+            e10 = v2 + (v6 - v2) * fx
+            e11 = v3 + (v7 - v3) * fx
+            b0 = e00 + (e10 - e00) * fy  # along y: z = 0, 1
+            b1 = e01 + (e11 - e01) * fy
+            out = math.sqrt(ox * ox + oy * oy + oz * oz)
+            d[p, n] = b0 + (b1 - b0) * fz + out * resolution
+            if g < 0:
+                continue
+            if out > 0.0:
+                gx, gy, gz = ox, oy, oz
+            else:  # gradient of the trilinear interpolant (times the resolution)
+                gx = _bilerp(v4 - v0, v5 - v1, v6 - v2, v7 - v3, fy, fz)
+                gy = _bilerp(v2 - v0, v3 - v1, v6 - v4, v7 - v5, fx, fz)
+                gz = _bilerp(v1 - v0, v3 - v2, v5 - v4, v7 - v6, fx, fy)
+            s = math.sqrt(gx * gx + gy * gy + gz * gz)
+            s = 1.0 / max(s, 1e-12)
+            nrm[g, n, 0] = gx * s
+            nrm[g, n, 1] = gy * s
+            nrm[g, n, 2] = gz * s
+
+
+@njit(cache=True, inline="always")
+def _bilerp(e00: float, e01: float, e10: float, e11: float, s: float, t: float) -> float:  # pragma: no cover
+    """Bilinear interpolation of e over (s, t) bits 00, 01, 10, 11."""
+    lo = e00 + (e01 - e00) * t
+    hi = e10 + (e11 - e10) * t
+    return lo + (hi - lo) * s
