@@ -252,3 +252,69 @@ def test_ecc_refinement_is_unbiased_and_sharper() -> None:
             acc.append(np.degrees(Rotation.from_matrix(d.T[:3, :3] @ T[:3, :3].T).magnitude()))
     assert abs(np.mean(radial)) < 0.05
     assert np.median(err_ecc) < 0.2 and np.median(err_ecc) < np.median(err_raw)
+
+
+def test_ecc_refinement_is_unbiased_on_blurred_tags() -> None:
+    """A blurred tag (Gaussian sigma 1 px: optics, defocus, a renderer's texture filtering)
+    pulls corners fitted with a sharp template inward (a depth bias); the template blur search
+    removes it. Radial corner offset against the true projections, mean over tilted tags."""
+    import cv2
+
+    from vtbench.groundtruth.annotate import refine_corners_ecc
+    from vtbench.groundtruth.synth import add_noise, pixel_rays, render_planes, tag_plane
+
+    cam = CameraInfo(640, 480, K, np.zeros(5))
+    rays = pixel_rays(cam, 3)
+    rng = np.random.default_rng(4)
+    radial: dict[float, list[float]] = {0.0: [], 2.0: []}
+    for k in range(8):
+        T = pose.make(Rotation.from_rotvec(rng.normal(0, 0.5, 3)), [rng.uniform(-0.08, 0.08), rng.uniform(-0.05, 0.05), 0.85])
+        img = render_planes(cam, [tag_plane(k, 0.036, T)], rays=rays)
+        grey = cv2.cvtColor(add_noise(cv2.GaussianBlur(img, (0, 0), 1.0), 2.0, k), cv2.COLOR_BGR2GRAY)
+        uv, _ = cv2.projectPoints(tag_corners(0.036), cv2.Rodrigues(T[:3, :3])[0], T[:3, 3], K, None)
+        uv = uv.reshape(4, 2)
+        out = (uv - uv.mean(0)) / np.linalg.norm(uv - uv.mean(0), axis=1, keepdims=True)
+        if np.linalg.norm(uv[0] - uv[1]) < 16:  # too small and steep to measure a bias on
+            continue
+        start = uv + rng.normal(0, 0.3, uv.shape)  # a detector's corners
+        for max_blur, acc in radial.items():
+            c = refine_corners_ecc(grey, start, k, "tag36h11", min_cc=0.5, max_blur_px=max_blur)
+            assert c is not None
+            acc.append(float(np.sum((c - uv) * out, axis=1).mean()))
+    assert len(radial[0.0]) >= 6
+    assert np.mean(radial[0.0]) < -0.06  # the sharp template's shrink (about -0.1 px on these 24 px tags)
+    assert abs(np.mean(radial[2.0])) < 0.03, radial
+
+
+def test_steep_blurred_tags_have_no_depth_bias() -> None:
+    """Tags tilted 60 deg to the optical axis, Gaussian blur 1 px, on a grey surface: the depth
+    of the tag (along the viewing ray) against the known pose. A sharp template puts the tag
+    about 6 mm too far at 0.55-0.75 m; the blur-matched one within 1 mm."""
+    import cv2
+
+    from vtbench.groundtruth.annotate import TagDetector
+    from vtbench.groundtruth.synth import Plane, add_noise, pixel_rays, render_planes, tag_plane
+    from vtbench.io.trial import TagSpec
+
+    cam = CameraInfo(640, 480, np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]]), np.zeros(5))
+    rays = pixel_rays(cam, 3)
+    tags = [TagSpec(k, 0.036, "object", np.eye(4)) for k in range(8)]
+    dets = {b: TagDetector(cam, tags, AnnotateOptions(ecc_max_blur_px=b)) for b in (0.0, 2.0)}
+    rng = np.random.default_rng(0)
+    depth: dict[float, list[float]] = {0.0: [], 2.0: []}
+    for k in range(12):
+        az = rng.uniform(0, 2 * np.pi)
+        T = pose.make(Rotation.from_rotvec(np.radians(60) * np.array([np.cos(az), np.sin(az), 0])),
+                      [rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04), rng.uniform(0.55, 0.75)])
+        surface = Plane(np.full((8, 8, 3), 110, np.uint8), (-0.1, -0.1, 0.1, 0.1),
+                        pose.make(T[:3, :3], T[:3, 3] + 0.001 * T[:3, 2]))
+        img = add_noise(cv2.GaussianBlur(render_planes(cam, [tag_plane(k % 8, 0.036, T), surface], rays=rays),
+                                         (0, 0), 1.0), 2.0, k)
+        ray = T[:3, 3] / np.linalg.norm(T[:3, 3])
+        for b, det in dets.items():
+            d = det.detect(0, img)
+            if d and d[0].sols:
+                depth[b].append(1e3 * float((d[0].T[:3, 3] - T[:3, 3]) @ ray))
+    assert len(depth[2.0]) >= 9
+    assert np.mean(depth[0.0]) > 3.0
+    assert abs(np.mean(depth[2.0])) < 1.0, depth

@@ -86,6 +86,7 @@ class AnnotateOptions:
     interpolate_gaps: int = 0  # fill gaps of <= this many frames between measured frames
     refine: str = "ecc"  # "ecc": photometric corner refinement on the known tag image; "none"
     min_ecc: float = 0.8  # ECC correlation below this -> keep AprilTag's corners
+    ecc_max_blur_px: float = 2.0  # template blur searched up to this sigma (px); 0: sharp template
 
     def fingerprint_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -190,14 +191,36 @@ def _distort_pixels(uv: NDArray[np.float64], camera: CameraInfo) -> NDArray[np.f
     return out.reshape(-1, 2)
 
 
+def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4) -> NDArray[np.float32]:
+    """Normalised 2-D Gaussian kernel of covariance ``cov`` (2, 2) [px^2] (x = column), each tap
+    the Gaussian's mean over its pixel (``sub`` x ``sub`` samples: exact also below 1 px)."""
+    half = int(np.clip(np.ceil(3.0 * np.sqrt(np.max(np.linalg.eigvalsh(cov))) + 0.5), 1, max_half))
+    g = (np.arange((2 * half + 1) * sub) + 0.5) / sub - half - 0.5
+    xy = np.stack(np.meshgrid(g, g), axis=-1)  # [..., 0] = x
+    w = np.exp(-0.5 * np.einsum("...i,ij,...j->...", xy, np.linalg.inv(cov), xy))
+    w = w.reshape(2 * half + 1, sub, 2 * half + 1, sub).sum(axis=(1, 3))
+    return (w / w.sum()).astype(np.float32)
+
+
 def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], tag_id: int, family: str,
-                      min_cc: float = 0.8) -> NDArray[np.float64] | None:
+                      min_cc: float = 0.8, max_blur_px: float = 2.0,
+                      blur_step_px: float = 0.4) -> NDArray[np.float64] | None:
     """Refine a tag's 4 corners (OpenCV px, pupil order) by aligning the official tag image to
     the grey image with a homography (``cv2.findTransformECC``, zero-mean normalised correlation,
-    so robust to gain and offset). The template leaves out the outer half of the white border,
-    whose image is mixed with the unknown background, and no extra Gaussian blur is applied:
-    with both, ECC shrank tags by 0.12 px per corner. Returns None when ECC fails, correlates
-    below ``min_cc`` or moves a corner by more than max(1 px, 10 % of the tag side)."""
+    so robust to gain and offset).
+
+    The template is the tag image blurred as the tag is in the frame. The image's blur (optics,
+    defocus, motion, pixel area) is unknown: a Gaussian of sigma (image pixels, isotropic in the
+    image, so anisotropic on a tilted tag: mapped into the template through the homography's
+    Jacobian at the tag centre) is searched on a grid of ``blur_step_px`` from 0 up to
+    ``max_blur_px`` (stopping once the correlation falls), refined by a parabola through the best
+    three, and the alignment with the best correlation is kept. The white border is cut to what
+    the blur leaves unmixed with the unknown background around the tag (at least its outer half).
+    A sharp template against a blurred tag pulls the fitted corners inward: by 0.13 px at sigma
+    1 px on a 25 px tag, a 0.5 % depth bias (3 mm at 0.6 m), more on steep views
+    (``tests/test_annotate.py``). Returns None when ECC fails, correlates below ``min_cc`` or
+    moves a corner by more than max(1 px, 10 % of the tag side). ``max_blur_px`` 0: a sharp
+    template only."""
     import cv2
 
     from vtbench.render.tags import bits_per_side, tag_image
@@ -206,9 +229,8 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
     ppb = int(np.clip(round(side / (nb - 2)), 3, 16))
     full = tag_image(tag_id, family=family, pixels_per_bit=ppb).astype(np.float32)
-    m0 = ppb // 2
-    tpl = np.ascontiguousarray(full[m0 : full.shape[0] - m0, m0 : full.shape[1] - m0])
-    a, b = ppb - 0.5 - m0, (nb - 1) * ppb - 0.5 - m0  # black-square corners in template pixels
+    n_full = full.shape[0]
+    a, b = ppb - 0.5, (nb - 1) * ppb - 0.5  # black-square corners in full-template pixels
     tc = np.array([[a, b], [b, b], [b, a], [a, a]], np.float32)  # BL, BR, TR, TL
     m = int(3 + 0.3 * side)
     x0, y0 = np.maximum(np.floor(corners.min(0)).astype(int) - m, 0)
@@ -216,15 +238,56 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
     roi = np.ascontiguousarray(grey[y0:y1, x0:x1], dtype=np.float32)
     if roi.shape[0] < 8 or roi.shape[1] < 8:
         return None
-    H0 = cv2.getPerspectiveTransform(tc, (corners - [x0, y0]).astype(np.float32))
+    H_full0 = cv2.getPerspectiveTransform(tc, (corners - [x0, y0]).astype(np.float32)).astype(np.float64)
+    # Jacobian (roi px per template px) of the homography at the template centre
+    c = 0.5 * (n_full - 1)
+    h = H_full0 @ np.array([c, c, 1.0])
+    J = (H_full0[:2, :2] * h[2] - np.outer(h[:2], H_full0[2, :2])) / h[2] ** 2
+    scale = np.linalg.norm(J, axis=0)  # image px per template px along template x, y
+    # blur shapes per unit sigma (template px^2): isotropic in the image (optics, pixel area)
+    # or isotropic on the tag (a renderer's texture filtering, which the simulator has)
+    shapes = {"image": np.linalg.inv(J.T @ J), "tag": np.eye(2) / float(np.prod(scale))}
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-6)
-    try:
-        cc, H = cv2.findTransformECC(tpl, roi, H0.astype(np.float32), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
-    except cv2.error:
+    fits: dict[tuple[str, float], tuple[float, NDArray[np.float64]]] = {}
+
+    def fit(shape: str, sigma: float) -> float:
+        key = (shape if sigma > 0 else "", round(float(sigma), 3))
+        if key in fits:
+            return fits[key][0]
+        sigma = key[1]
+        t = cv2.filter2D(full, -1, _gaussian_kernel(sigma**2 * shapes[shape]), borderType=cv2.BORDER_REPLICATE) \
+            if sigma > 0 else full
+        # cut the white border where it is within 2 sigma of the background (at least its outer half)
+        cut = np.clip(np.ceil(np.maximum(0.5 * ppb, ppb - (ppb * scale - 2.0 * sigma) / scale)), 0, ppb).astype(int)
+        t = np.ascontiguousarray(t[cut[1]: n_full - cut[1], cut[0]: n_full - cut[0]])
+        shift = np.array([[1.0, 0.0, cut[0]], [0.0, 1.0, cut[1]], [0.0, 0.0, 1.0]])
+        start = max(fits.values(), key=lambda f: f[0])[1] if fits else H_full0  # warm start
+        try:
+            cc, H = cv2.findTransformECC(t, roi, (start @ shift).astype(np.float32), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
+            H_full = H.astype(np.float64) @ np.linalg.inv(shift)
+        except cv2.error:
+            cc, H_full = -1.0, start
+        fits[key] = (float(cc) if np.isfinite(cc) else -1.0, H_full)
+        return fits[key][0]
+
+    step = float(blur_step_px)
+    for shape in shapes if max_blur_px > 0 and step > 0 else ():
+        sig = [0.0]
+        while sig[-1] + step <= max_blur_px + 1e-9:
+            sig.append(sig[-1] + step)
+            if fit(shape, sig[-1]) < fit(shape, sig[-2]):  # past the peak (the correlation is unimodal in sigma)
+                break
+        k = int(np.argmax([fit(shape, x) for x in sig]))
+        if 0 < k < len(sig) - 1:  # parabola through the best three
+            y0_, y1_, y2_ = (fit(shape, sig[k + j]) for j in (-1, 0, 1))
+            den = y0_ - 2 * y1_ + y2_
+            if den < 0:
+                fit(shape, sig[k] + 0.5 * step * (y0_ - y2_) / den)
+    fit("", 0.0)
+    cc, H = max(fits.values(), key=lambda f: f[0])
+    if cc < min_cc:
         return None
-    if not np.isfinite(cc) or cc < min_cc:
-        return None
-    out = cv2.perspectiveTransform(tc.reshape(-1, 1, 2), H).reshape(-1, 2).astype(np.float64) + [x0, y0]
+    out = cv2.perspectiveTransform(tc.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2) + [x0, y0]
     if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - corners, axis=1)) > max(1.0, 0.1 * side):
         return None
     return out
@@ -286,7 +349,7 @@ class TagDetector:
             mount = spec.mount if spec and spec.family == fam else ""
             refined = False
             if mount and self.options.refine == "ecc":
-                r = refine_corners_ecc(grey, c, int(d.tag_id), fam, self.options.min_ecc)
+                r = refine_corners_ecc(grey, c, int(d.tag_id), fam, self.options.min_ecc, self.options.ecc_max_blur_px)
                 if r is not None:
                     c, refined = r, True
             raw = _distort_pixels(c, self.camera) if self.distorted else c.copy()
