@@ -15,6 +15,7 @@ from vtbench.errors import VtbenchError
 from vtbench.groundtruth.annotate import (
     AnnotateOptions,
     _Det,
+    _reject_reprojection_outliers,
     _resolve_ambiguity,
     annotate_and_save,
     annotate_trial,
@@ -152,6 +153,17 @@ def test_ambiguity_resolved_by_temporal_consistency() -> None:
     lone[0].reason = ""
     _resolve_ambiguity(lone, o)
     assert lone[0].reason == "ambiguous"
+
+
+def test_reprojection_outlier_is_rejected() -> None:
+    """A detection whose best pose fits its corners 100x worse than the tag's usual (a partly
+    hidden tag) is rejected although it passes the absolute 2 px limit; the others are kept."""
+    eye = np.eye(4)
+    errs = [0.02, 0.015, 0.012, 1.5, 0.018, 0.02, 0.25]
+    dets = [_Det(f, 0, "tag36h11", "hand", np.zeros((4, 2)), np.zeros((4, 2)), 80.0, 0, 28.0,
+                 sols=[eye, eye], errs=[e, 1.0]) for f, e in enumerate(errs)]
+    _reject_reprojection_outliers(dets, AnnotateOptions())
+    assert [d.reason for d in dets] == ["", "", "", "reprojection_outlier", "", "", ""]  # 0.25 px: under the 0.3 px floor
 
 
 def test_unreadable_frame_is_flagged(scene_trial, tmp_path) -> None:

@@ -59,8 +59,10 @@ def test_checkerboard_recovers_intrinsics(checker_dir, tmp_path, capsys) -> None
 def test_charuco_recovers_intrinsics() -> None:
     pat = Pattern("charuco", 6, 8, 0.03, 0.022)
     res = calibrate(board_views(CAM, pat, 10, seed=5, px_per_square=24), pat)
-    assert res.n_views == 10 and res.rms_px < 0.3
+    # sub-pixel corners clear of the markers: RMS 0.05 px (0.21-0.26 px without the refinement)
+    assert res.n_views == 10 and res.rms_px < 0.1
     _check(res.camera)
+    assert abs(res.camera.K[0, 0] / K[0, 0] - 1) < 0.002 and np.abs(res.camera.K[:2, 2] - K[:2, 2]).max() < 1.0
 
 
 def test_video_source(tmp_path) -> None:

@@ -79,6 +79,8 @@ class AnnotateOptions:
     min_decision_margin: float = 15.0  # pupil's decision margin below this -> rejected
     min_side_px: float = 10.0  # tags smaller than this (mean edge, px) -> rejected
     max_reproj_err_px: float = 2.0  # RMS corner reprojection error above this -> rejected
+    outlier_ratio: float = 10.0  # best-solution RMS error above this x the tag's median in the trial
+    outlier_min_px: float = 0.3  # ... and above this -> rejected ("reprojection_outlier"); ratio 0: off
     ambiguity_ratio: float = 3.0  # alt err < ratio * max(err, noise floor) -> ambiguous
     reproj_floor_px: float = 0.05  # least noise floor; the floor is the tag's median RMS error
     max_ambiguity_deg: float = 5.0  # unresolved ambiguous detection kept only below this
@@ -360,6 +362,20 @@ class TagDetector:
         return out
 
 
+def _reject_reprojection_outliers(dets: list[_Det], o: AnnotateOptions) -> None:
+    """Reject detections of ONE tag id whose best pose fits their corners far worse than the
+    tag usually does in this trial: RMS error above ``outlier_ratio`` times the tag's median
+    and above ``outlier_min_px`` (a partly hidden, smeared or misdecoded tag; its pose is
+    wrong by centimetres although the error passes the absolute ``max_reproj_err_px``)."""
+    best = [d.errs[0] for d in dets if d.errs]
+    if len(best) < 5 or o.outlier_ratio <= 0:
+        return
+    limit = max(o.outlier_min_px, o.outlier_ratio * float(np.median(best)))
+    for d in dets:
+        if d.errs and d.errs[0] > limit:
+            d.reason = "reprojection_outlier"
+
+
 def _resolve_ambiguity(dets: list[_Det], o: AnnotateOptions) -> None:
     """Pick one pose per detection of ONE tag id (``dets`` in frame order)."""
     decided: dict[int, NDArray[np.float64]] = {}
@@ -535,6 +551,7 @@ def annotate_trial(
         if d.mount and counts[(d.frame, d.tag_id)] > 1:
             d.reason = "duplicate_id"
     for tid in specs:
+        _reject_reprojection_outliers([d for d in dets if d.tag_id == tid and d.mount and not d.reason], o)
         _resolve_ambiguity([d for d in dets if d.tag_id == tid and d.mount and not d.reason], o)
     for d in dets:
         _judge(d, o)
