@@ -100,3 +100,25 @@ def test_no_readings_for_long_makes_fusion_invalid():
     gap = (fused.t_ns > 1.2e9) & (fused.t_ns < 5e9)
     assert gap.any() and not fused.valid[gap].any()
     assert fused.valid[-1]
+
+
+def test_coasting_is_short_in_free_motion_and_long_while_held():
+    """Vision stops at 1 s. Before the grasp (free motion) the fused pose is lost after
+    max_coast_free_s; while the object is held (grasp phase, fresh touch) it coasts on."""
+    from vtbench.fusion.ekf import FingerMotion
+
+    T = np.eye(4)
+    tv = np.arange(0, int(1e9) + 1, int(33e6), dtype=np.int64)
+    vis = EstimateTrack("vision", tv, np.repeat(T[None], len(tv), 0), np.ones(len(tv), bool))
+    tm = np.arange(0, int(3e9), int(25e6), dtype=np.int64)
+    motion = FingerMotion(tm, np.repeat(np.eye(4)[None], len(tm), 0))
+    p = FusionParams(max_coast_s=2.0, max_coast_free_s=0.1)
+    free = fuse(vis, EstimateTrack.empty("tactile"), motion, first_contact_ns=None, open_command_ns=None, params=p)
+    after = free.t_ns - tv[-1]
+    assert free.valid[(after > 0) & (after <= int(0.1e9))].all()
+    assert not free.valid[after > int(0.1e9)].any()
+    # held: touch keeps reading from 0.5 s on (grasp phase), vision ends at 1 s as before
+    tt = np.arange(int(0.5e9), int(3e9), int(25e6), dtype=np.int64)
+    tac = EstimateTrack("tactile", tt, np.repeat(T[None], len(tt), 0), np.ones(len(tt), bool))
+    held = fuse(vis, tac, motion, first_contact_ns=int(0.5e9), open_command_ns=None, params=p)
+    assert held.valid[held.t_ns > tv[-1]].all()

@@ -4,7 +4,9 @@ A synthetic two-tag trial (``vtbench.groundtruth.synth.make_tag_trial``: exact a
 renders, 640x480, noise sigma 2) is built in a temporary folder; the figures are the
 annotation time per frame (whole pipeline: read PNG, undistort, detect, both IPPE solutions +
 LM refinement, ambiguity resolution, mount mapping) at quad_decimate 1 and 2, the detector
-alone, and the truth error of ``T_wrist_object``.
+alone, and the truth error of ``T_wrist_object``; and the corner refinement against its
+baselines in the same run: none (AprilTag's corners), ECC with a sharp template, ECC with the
+blur-matched template (the default).
 """
 
 from __future__ import annotations
@@ -42,6 +44,15 @@ def bench_annotate(n_frames: int = 30, seed: int = 0, quick: bool = False, disto
                 "truth_median_deg": res.summary["truth_error"]["median_deg"],
                 "truth_max_mm": res.summary["truth_error"]["max_mm"],
             }
+        # the corner refinement against its baselines in the same run (decimate 1)
+        for name, o in (("refine_none", AnnotateOptions(refine="none")),
+                        ("refine_ecc_sharp", AnnotateOptions(ecc_max_blur_px=0.0)),
+                        ("refine_ecc_blur_matched", AnnotateOptions())):
+            t0 = time.perf_counter()
+            res = annotate_trial(trial, o)
+            out[name] = {"ms_per_frame": 1000.0 * (time.perf_counter() - t0) / n,
+                         "truth_median_mm": res.summary["truth_error"]["median_mm"],
+                         "truth_median_deg": res.summary["truth_error"]["median_deg"]}
         frames = [trial.frame(i) for i in range(n)]
         det = TagDetector(cam, trial.meta.tags, AnnotateOptions())
         t0 = time.perf_counter()

@@ -56,6 +56,9 @@ class FusionParams:
     q_free_sigma_per_sqrt_s: list[float] = field(default_factory=lambda: [0.5, 0.5, 0.5, 2.0, 2.0, 2.0])
     stale_timeout_s: float = 0.5  # a reading older than this is no longer used
     max_coast_s: float = 2.0  # with no reading for this long the fused pose becomes invalid
+    # ... and after this long while the object is not held (pre-grasp, release: the operator
+    # moves the hand as they like, so an old relative pose says nothing; three camera frames)
+    max_coast_free_s: float = 0.1
     # adaptive variant: bounds on the estimators' own covariances
     adaptive_min_sigma: list[float] = field(default_factory=lambda: [0.002, 0.002, 0.002, 0.005, 0.005, 0.005])
     adaptive_max_sigma: list[float] = field(default_factory=lambda: [0.2, 0.2, 0.2, 1.0, 1.0, 1.0])
@@ -68,6 +71,8 @@ class FusionParams:
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (6,) or np.any(v <= 0):
                 raise ValueError(f"{name} needs 6 positive values, got {v.tolist()}")
+        if not 0 <= self.max_coast_free_s <= self.max_coast_s:
+            raise ValueError(f"max_coast_free_s must be in [0, max_coast_s = {self.max_coast_s}] s, got {self.max_coast_free_s}")
 
 
 class PoseEKF:
@@ -162,6 +167,7 @@ def fuse(
     hi = np.asarray(params.adaptive_max_sigma, float)
     stale_ns = int(params.stale_timeout_s * 1e9)
     coast_ns = int(params.max_coast_s * 1e9)
+    coast_free_ns = int(params.max_coast_free_s * 1e9)
     in_grasp_lo = first_contact_ns if first_contact_ns is not None else np.iinfo(np.int64).max
     in_grasp_hi = open_command_ns if open_command_ns is not None else np.iinfo(np.int64).max
 
@@ -242,7 +248,7 @@ def fuse(
             last_meas_t = t
         if not ekf.initialized:
             continue
-        fresh = last_meas_t is not None and t - last_meas_t <= coast_ns
+        fresh = last_meas_t is not None and t - last_meas_t <= (coast_ns if held else coast_free_ns)
         out_t.append(t)
         out_T.append(ekf.T.copy() if fresh else np.full((4, 4), np.nan))
         out_P.append(ekf.P.copy() if fresh else np.full((6, 6), np.nan))
