@@ -111,3 +111,15 @@ def test_bad_inputs() -> None:
         make_sdf("open3d", open_mesh)
     with pytest.raises(VtbenchError, match="unknown signed-distance backend"):
         make_sdf("bvh", trimesh.creation.box([0.05, 0.05, 0.05]))
+
+
+def test_grid_nan_points_give_nan_not_a_stray_read(shapes: dict) -> None:
+    """The compiled lookup has no bounds checks: a NaN or infinite coordinate must stay inside
+    the table and come back non-finite (distance and normal), far points as finite upper bounds."""
+    mesh, _ = shapes["box"]
+    g = make_sdf("grid", mesh, cache=False)
+    P = np.array([[np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [0.0, 0.0, -np.inf], [1e6, -1e6, 1e6], [0.0, 0.0, 0.0]])
+    d = g.signed_distance(P)
+    assert not np.isfinite(d[:3]).any() and d[3] > 1e6 and d[4] < 0
+    n = g.surface_normal(P)
+    assert not np.isfinite(n[:3]).any() and np.all(np.isfinite(n[3:]))

@@ -4,7 +4,7 @@ One pass per (particle, point): transform the wrist-frame point into the particl
 coordinates, clamp to the grid, gather the cell's 8 corner values (one 32-byte record), lerp,
 and for the requested points the normalised gradient of the interpolant. No temporaries: the
 numpy version of the same lookup made 8 passes over (N, P) arrays and ran at 60 ns a point;
-this one runs at about 10 ns (``vtbench bench tactile``).
+this one at 24 ns (``vtbench bench --only pf``, ``docs/tactile.md``).
 
 Imported only by :class:`vtbench.tactile.sdf.GridSDF` when it is first queried (numba compiles
 on first use and caches the machine code next to this file, or in ``NUMBA_CACHE_DIR``).
@@ -19,7 +19,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 
-@njit(cache=True, nogil=True, fastmath=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.float64],
            v8: NDArray[np.float32], strides: NDArray[np.int64], top: NDArray[np.float64],
            resolution: float, slot: NDArray[np.int64], d: NDArray[np.float64],
@@ -30,8 +30,9 @@ def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.flo
     that the grid-index coordinates of point p at pose n are u = A_n p - off_n; pts (P, 3);
     v8 (cells, 8) float32 corner values (corner k = 4 bx + 2 by + bz); strides (3,) cell
     strides; top (3,) last node index per axis; slot (P,) the point's row in ``nrm`` or -1.
-    Out: d (N, P) [m]; nrm (N, G, 3) outward unit normals. Outside the grid the distance to the
-    grid's box is added and the normal points away from the box."""
+    Out (point-major, the caller transposes): d (P, N) [m]; nrm (G, N, 3) outward unit normals.
+    Outside the grid the distance to the grid's box is added and the normal points away from
+    the box. A NaN coordinate gives a NaN distance."""
     N = A.shape[0]
     P = pts.shape[0]
     tx, ty, tz = top[0], top[1], top[2]
@@ -44,24 +45,27 @@ def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.flo
             y = A[n, 1, 0] * px + A[n, 1, 1] * py + A[n, 1, 2] * pz - off[n, 1]
             z = A[n, 2, 0] * px + A[n, 2, 1] * py + A[n, 2, 2] * pz - off[n, 2]
             ox = oy = oz = 0.0  # how far outside the grid's box, in cells
-            if x < 0.0:
+            if x >= 0.0:  # written so that NaN goes to the else branch: a NaN distance, never
+                if x > tx:  # an index outside the table
+                    ox = x - tx
+                    x = tx
+            else:
                 ox = x
                 x = 0.0
-            elif x > tx:
-                ox = x - tx
-                x = tx
-            if y < 0.0:
+            if y >= 0.0:
+                if y > ty:
+                    oy = y - ty
+                    y = ty
+            else:
                 oy = y
                 y = 0.0
-            elif y > ty:
-                oy = y - ty
-                y = ty
-            if z < 0.0:
+            if z >= 0.0:
+                if z > tz:
+                    oz = z - tz
+                    z = tz
+            else:
                 oz = z
                 z = 0.0
-            elif z > tz:
-                oz = z - tz
-                z = tz
             ix = min(int(x), int(tx) - 1)
             iy = min(int(y), int(ty) - 1)
             iz = min(int(z), int(tz) - 1)
@@ -79,7 +83,7 @@ def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.flo
             d[p, n] = b0 + (b1 - b0) * fz + out * resolution
             if g < 0:
                 continue
-            if out > 0.0:
+            if not out == 0.0:  # outside (or NaN)
                 gx, gy, gz = ox, oy, oz
             else:  # gradient of the trilinear interpolant (times the resolution)
                 gx = _bilerp(v4 - v0, v5 - v1, v6 - v2, v7 - v3, fy, fz)
