@@ -136,3 +136,47 @@ def test_grid_lookup_matches_reference_pointwise(scene) -> None:
     ref = [ref_distance_normal(g, q) for q in P]
     np.testing.assert_allclose(g.signed_distance(P), [r[0] for r in ref], atol=1e-8)
     np.testing.assert_allclose(g.surface_normal(P), [r[1] for r in ref], atol=1e-5)
+
+
+def test_compiled_log_ndtr_matches_scipy() -> None:
+    """The kernel's log of the normal CDF (eq. 2) against scipy's, both tails."""
+    from vtbench.tactile.kernels import log_ndtr as compiled
+
+    z = np.concatenate([np.linspace(-60, 40, 2001), [-20.0, -19.999, 0.0, 1e-9, -1e-9, 8.0, 38.0]])
+    got = np.array([compiled(float(v)) for v in z])
+    np.testing.assert_allclose(got, log_ndtr(z), rtol=1e-12, atol=1e-300)
+
+
+@pytest.mark.parametrize("backend", ["open3d", "fcl"])
+def test_compiled_assembly_matches_numpy_formulas_on_other_backends(scene, backend) -> None:
+    """The compiled likelihood assembly against the numpy weight functions (eqs. 2-4, the
+    floating and per-box collision penalties) on the distances of the open3d / fcl backends
+    (their (N, P) arrays reach the kernel as transposed, non-contiguous views)."""
+    from vtbench.tactile.measurement import (
+        log_p_angle,
+        log_p_contact,
+        log_p_noncontact,
+        normal_angle,
+    )
+
+    sc, _ = scene
+    box = trimesh.creation.box([0.06, 0.158, 0.21])
+    sdf = Open3dSDF(box) if backend == "open3d" else FclSDF(box)
+    m = sc["measurement"]
+    p = TactileParams(collision="sdf")
+    R, t = _particles(sc["T_true"], 7, seed=9, sigma_t=0.004, sigma_r=0.03)
+    got = MeasurementModel(sdf, p).log_likelihood(R, t, m, np.ones(len(t)))
+    # the same without culling, in numpy
+    c = m.contacts
+    cen, rad, owner = m.boxes.sample_spheres(p.collision_spacing, min_radius=p.sigma_collision)
+    M, K = len(m.free_points), len(c)
+    d, n_obj = sdf.particle_query(R, t, np.concatenate([m.free_points, c.points, cen]), slice(M, M + K))
+    n_sen = np.einsum("nji,kj->nki", R, c.normals)  # R_i^T n
+    want = (log_p_noncontact(d[:, :M], p.sigma_nc).sum(1) + log_p_contact(d[:, M:M + K], p.sigma_c).sum(1)
+            + log_p_angle(normal_angle(n_obj, n_sen), p.sigma_a).sum(1)
+            - p.float_log_penalty * (d[:, :M + K].min(1) > p.float_tolerance))
+    depth = np.zeros((len(t), len(m.boxes)))
+    for s in range(len(cen)):
+        depth[:, owner[s]] = np.maximum(depth[:, owner[s]], rad[s] - d[:, M + K + s])
+    want -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)

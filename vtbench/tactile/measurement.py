@@ -189,22 +189,19 @@ class MeasurementModel:
         ll = np.zeros(n)
         pts = np.concatenate([free, c.points, cen], axis=0)  # (M + K + S, 3)
         if len(pts):
+            from vtbench.tactile.kernels import assemble_log_likelihood
+
             d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
-            if M:
-                ll += log_p_noncontact(d[:, :M], p.sigma_nc).sum(axis=1)  # eq. 2, product of eq. 5
-            if K:
-                ll += log_p_contact(d[:, M:M + K], p.sigma_c).sum(axis=1)  # eq. 3
-                # sensor normals in each particle's object frame: n_o = R_i^T n_w -> (N, K, 3)
-                n_sen = (c.normals @ R.transpose(1, 0, 2).reshape(3, 3 * n)).reshape(K, n, 3)  # one gemm
-                n_sen = n_sen.transpose(1, 0, 2)
-                ll += log_p_angle(normal_angle(n_obj, n_sen), p.sigma_a).sum(axis=1)  # eq. 4
-                # idea 2: no sensor touches the object although one reads contact (a culled free
-                # sensor is farther than 8 sigma_nc for every particle, so it cannot be the nearest
-                # one within float_tolerance unless float_tolerance > 8 sigma_nc)
-                floating = d[:, :M + K].min(axis=1) > p.float_tolerance
-                ll -= p.float_log_penalty * floating
-            if S:
-                ll -= self._sphere_penalty(d[:, M + K:], rad, owner)  # idea 2: no collision
+            # eqs. 2-4 summed over the sensors (eq. 5), and the paper's idea 2: the floating
+            # penalty (a culled free sensor is farther than 8 sigma_nc for every particle, so it
+            # cannot be the nearest one within float_tolerance unless float_tolerance > 8
+            # sigma_nc) and the collision penalty per box from its deepest sphere; one compiled
+            # pass (the numpy formulas above are the reference: tests/test_tactile_fast.py)
+            assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), np.ascontiguousarray(R, dtype=np.float64),
+                                    np.ascontiguousarray(c.normals, dtype=np.float64).reshape(K, 3),
+                                    np.asarray(rad, dtype=np.float64), np.asarray(owner, dtype=np.int64),
+                                    len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
+                                    p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
         if m.boxes is not None and len(m.boxes) and p.collision == "fcl":
             depth = self.penetration(R, t, m.boxes, ref)  # (N, B)
             ll -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)  # idea 2: no collision

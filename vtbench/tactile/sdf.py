@@ -229,7 +229,7 @@ class GridSDF(SignedDistance):
     ``values`` (nx, ny, nz) float32 are the exact signed distances at the grid nodes
     ``origin + resolution * (i, j, k)``. For speed the 8 corner values of every cell are kept
     side by side (one 32-byte gather per query) and the lookup is a compiled loop
-    (:mod:`vtbench.tactile.gridkernel`, numba) in float64: the result is the trilinear
+    (:mod:`vtbench.tactile.kernels`, numba) in float64: the result is the trilinear
     interpolant of the stored values. ``surface_normal`` is the normalised gradient of the
     interpolant. Outside the grid the distance is extended by the distance to the grid's box
     (never an underestimate of how far outside a point is) and the normal points away from it.
@@ -278,9 +278,9 @@ class GridSDF(SignedDistance):
 
     # -- lookups -----------------------------------------------------------------------
     def _lookup(self, R: Array, t: Array, points: Array, cols: NDArray[np.int64]) -> tuple[Array, Array]:
-        """The compiled lookup (:func:`vtbench.tactile.gridkernel.lookup`) of ``points`` (P, 3)
+        """The compiled lookup (:func:`vtbench.tactile.kernels.lookup`) of ``points`` (P, 3)
         at poses ``R`` (N, 3, 3), ``t`` (N, 3): distances (N, P), normals (N, len(cols), 3)."""
-        from vtbench.tactile.gridkernel import lookup
+        from vtbench.tactile.kernels import lookup
 
         n, P = len(t), len(points)
         inv = 1.0 / self.resolution
