@@ -17,6 +17,10 @@ object penetrates (FCL solid collision of the object's ``fcl.Convex`` with the l
 the same test through the signed distance of points sampled inside the boxes) and
 ``-float_log_penalty`` when no sensor is within ``float_tolerance`` of the object while some
 sensor reads contact.
+
+The weight functions below are the reference numpy forms (tested against hand-computed values);
+:meth:`MeasurementModel.log_likelihood` evaluates the same formulas in one compiled pass over
+the signed distances (:func:`vtbench.tactile.kernels.assemble_log_likelihood`).
 """
 
 from __future__ import annotations
@@ -185,7 +189,7 @@ class MeasurementModel:
             keep_sph = low[F:] < rad
             free = free[keep_free]
             cen, rad, owner = cen[keep_sph], rad[keep_sph], owner[keep_sph]
-        M, S = len(free), len(cen)
+        M = len(free)
         ll = np.zeros(n)
         pts = np.concatenate([free, c.points, cen], axis=0)  # (M + K + S, 3)
         if len(pts):
@@ -206,11 +210,6 @@ class MeasurementModel:
             depth = self.penetration(R, t, m.boxes, ref)  # (N, B)
             ll -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)  # idea 2: no collision
         return ll
-
-    def _sphere_penalty(self, d: Array, rad: Array, owner: NDArray[np.int64]) -> Array:
-        """Collision log-penalty (N,) from the spheres' signed distances ``d`` (N, S): per box
-        the deepest sphere, ``0.5 (depth / sigma_collision)^2`` summed over boxes."""
-        return 0.5 * np.sum((self._box_depth(d, rad, owner)[1] / self.p.sigma_collision) ** 2, axis=1)
 
     @staticmethod
     def _box_depth(d: Array, rad: Array, owner: NDArray[np.int64]) -> tuple[NDArray[np.int64], Array]:
