@@ -49,28 +49,9 @@ def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.flo
             x = A[n, 0, 0] * px + A[n, 0, 1] * py + A[n, 0, 2] * pz - off[n, 0]
             y = A[n, 1, 0] * px + A[n, 1, 1] * py + A[n, 1, 2] * pz - off[n, 1]
             z = A[n, 2, 0] * px + A[n, 2, 1] * py + A[n, 2, 2] * pz - off[n, 2]
-            ox = oy = oz = 0.0  # how far outside the grid's box, in cells
-            if x >= 0.0:  # written so that NaN goes to the else branch: a NaN distance, never
-                if x > tx:  # an index outside the table
-                    ox = x - tx
-                    x = tx
-            else:
-                ox = x
-                x = 0.0
-            if y >= 0.0:
-                if y > ty:
-                    oy = y - ty
-                    y = ty
-            else:
-                oy = y
-                y = 0.0
-            if z >= 0.0:
-                if z > tz:
-                    oz = z - tz
-                    z = tz
-            else:
-                oz = z
-                z = 0.0
+            x, ox = _clamp(x, tx)  # (ox, oy, oz): how far outside the grid's box, in cells
+            y, oy = _clamp(y, ty)
+            z, oz = _clamp(z, tz)
             ix = min(int(x), int(tx) - 1)
             iy = min(int(y), int(ty) - 1)
             iz = min(int(z), int(tz) - 1)
@@ -99,6 +80,17 @@ def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.flo
             nrm[g, n, 0] = gx * s
             nrm[g, n, 1] = gy * s
             nrm[g, n, 2] = gz * s
+
+
+@njit(cache=True, inline="always")
+def _clamp(v: float, top: float) -> tuple[float, float]:  # pragma: no cover (compiled)
+    """``v`` clamped to [0, top] and how far it was outside. Written so that NaN takes the
+    lower branch: a NaN offset (so a NaN distance), never an index outside the table."""
+    if v >= 0.0:
+        if v > top:
+            return top, v - top
+        return v, 0.0
+    return 0.0, v
 
 
 @njit(cache=True, inline="always")
