@@ -6,7 +6,6 @@ import os
 import sys
 import traceback
 
-import click
 import typer
 
 from vtbench import __version__
@@ -80,6 +79,25 @@ def _err(msg: str) -> None:
     sys.stderr.flush()
 
 
+def _usage_error(e: typer.TyperException) -> int:
+    """A command-line usage error -> one line naming the command, exit status 2.
+
+    typer (0.29) carries its own copy of click, so its exceptions are ``typer.TyperException``,
+    not ``click.ClickException``; ``typer>=0.29,<0.30`` is pinned in pyproject.toml and
+    ``tests/test_cli_exit.py`` checks the exit codes.
+    """
+    ctx = getattr(e, "ctx", None)
+    command = ctx.command_path if ctx is not None else "vtbench"
+    if type(e).__name__ == "NoArgsIsHelpError" and ctx is not None:
+        sys.stdout.write(ctx.get_help() + "\n")  # bare `vtbench`/group: help, like click 8.2
+        return 2
+    fmt = getattr(e, "format_message", None)
+    message = fmt() if callable(fmt) else str(e)
+    first = " ".join(message.split()) or type(e).__name__
+    _err(f"{command}: {first} (see '{command} --help')")
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; VtbenchError -> one line on stderr and exit status 2."""
     args = sys.argv[1:] if argv is None else list(argv)
@@ -92,14 +110,16 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         _err(str(e).splitlines()[0] if str(e) else type(e).__name__)
         return 2
-    except click.exceptions.Exit as e:
+    except typer.Exit as e:
         return e.exit_code
-    except click.ClickException as e:
-        e.show()
-        return 2
-    except (click.exceptions.Abort, KeyboardInterrupt):
+    except typer.Abort:
         _err("interrupted")
         return 130
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+    except typer.TyperException as e:  # typer's own click: usage errors, bad parameters
+        return _usage_error(e)
     except Exception as e:  # a bug, not bad input: still one line unless --debug
         if debug:
             traceback.print_exc()

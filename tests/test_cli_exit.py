@@ -1,0 +1,51 @@
+"""The CLI's exit codes and one-line messages for usage errors (typer 0.29 carries its own click)."""
+
+from __future__ import annotations
+
+import pytest
+
+from vtbench.cli.main import main
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["eval", "--no-such-option"], "No such option: --no-such-option"),
+        (["frobnicate"], "No such command 'frobnicate'"),
+        (["eval"], "Missing argument"),
+        (["sim", "--seed", "abc"], "Invalid value for '--seed'"),
+        (["eval", "x", "--runs", "abc"], "Invalid value for '--runs'"),
+    ],
+)
+def test_usage_error_is_exit_2_one_line(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(argv)
+    out = capsys.readouterr()
+    lines = [ln for ln in (out.out + out.err).splitlines() if ln.strip()]
+    assert code == 2
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("vtbench: error: vtbench")
+    assert needle in lines[0]
+    assert "internal error" not in lines[0] and "Traceback" not in lines[0]
+
+
+def test_bare_command_prints_help_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([]) == 2
+    out = capsys.readouterr()
+    assert "Usage: vtbench" in out.out
+    assert "internal error" not in out.err
+
+
+def test_version_and_help_exit_0(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--version"]) == 0
+    assert main(["eval", "--help"]) == 0
+    out = capsys.readouterr()
+    assert "vtbench" in out.out and "Usage: vtbench eval" in out.out
+
+
+def test_typer_is_the_pinned_series() -> None:
+    """main.py catches ``typer.TyperException``: a typer outside 0.29.x must be re-checked."""
+    import typer
+
+    assert typer.__version__.startswith("0.29.")
