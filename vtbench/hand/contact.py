@@ -1,0 +1,170 @@
+"""Contact detection that survives real TakkTile sensors: drift, spikes, saturation, dead cells.
+
+The driver's own flag is ``pressure > threshold`` on the offset-subtracted reading. A real
+TakkTile cell (an MPL115A2 barometer under rubber, see ``docs/hand.md``) breaks that rule in
+four ways, and each has its own remedy here (``docs/tactile.md`` states the rule):
+
+- **spikes** (a bad I2C read: one absurd sample, sometimes a short burst) -> a Hampel filter
+  over ``2 * spike_half_window + 1`` samples: a sample further than ``spike_k`` robust standard
+  deviations (1.4826 MAD) *and* more than half the threshold from the window's median is
+  replaced by that median. Bursts of up to ``spike_half_window`` samples are removed; a real
+  press, which lasts longer, keeps its step edges.
+- **drift** (temperature moves the zero offset during a trial) -> a per-sensor baseline taken
+  before the grasp and then following the reading at most ``drift_rate_per_s`` while the sensor
+  is not in contact (frozen while it is). A press rises by tens of counts within a few samples,
+  far faster than any thermal drift, so it is never absorbed.
+- **chatter** -> a sensor is in contact while its filtered reading is more than ``threshold``
+  above its baseline, and contacts shorter than ``min_duration_s`` are dropped; the baseline
+  stays frozen until the reading falls below ``baseline + release_fraction * threshold``
+  (hysteresis), so the tail of a press never leaks into the baseline.
+- **saturation and dead cells** -> a saturated cell reads a constant high value while pressed,
+  which the rule above keeps as contact; a cell that reads the same value for the whole stream
+  (stuck, or never touched) can never rise above its own baseline and is reported in
+  :attr:`ContactDetection.constant`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vtbench.errors import VtbenchError
+
+MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this = its standard deviation
+
+
+@dataclass(frozen=True)
+class ContactRule:
+    """Parameters of :func:`detect_contacts` (pressure in the driver's counts, time in s)."""
+
+    threshold: float = 20.0
+    """Counts above the baseline that enter contact (the ReFlex driver's default threshold)."""
+    release_fraction: float = 0.5
+    """The baseline resumes following below ``baseline + release_fraction * threshold``."""
+    spike_half_window: int = 3
+    """Hampel filter half window in samples: bursts up to this long are removed (75 ms at 40 Hz)."""
+    spike_k: float = 4.0
+    """Hampel filter: robust standard deviations beyond which a sample is an outlier."""
+    drift_rate_per_s: float = 5.0
+    """Fastest baseline change followed while not in contact [counts/s]."""
+    baseline_s: float = 0.5
+    """Length of the quiet stretch (before the grasp) whose median is the initial baseline [s]."""
+    min_duration_s: float = 0.1
+    """Contacts shorter than this are dropped [s] (4 samples at 40 Hz)."""
+    min_sensors: int = 1
+    """The hand touches something while at least this many sensors are pressed."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
+                raise VtbenchError(f"contact.{f.name} must be a non-negative number, got {v!r}")
+        if not 0.0 < self.release_fraction <= 1.0:
+            raise VtbenchError(f"contact.release_fraction must be in (0, 1], got {self.release_fraction}")
+        if self.threshold <= 0:
+            raise VtbenchError(f"contact.threshold must be > 0, got {self.threshold}")
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> ContactRule:
+        known = {f.name for f in fields(ContactRule)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise VtbenchError(f"unknown contact setting(s) {bad}; known: {sorted(known)}")
+        return ContactRule(**d)
+
+
+@dataclass(frozen=True)
+class ContactDetection:
+    """Result of :func:`detect_contacts` for N samples of S sensors."""
+
+    contact: NDArray[np.bool_]  # (N, S) robust per-sensor contact
+    touching: NDArray[np.bool_]  # (N,) the hand touches something: at least min_sensors pressed
+    filtered: NDArray[np.float64]  # (N, S) pressures after the spike filter
+    baseline: NDArray[np.float64]  # (N, S) baseline in force at each sample
+    spikes: NDArray[np.int64]  # (S,) samples replaced by the spike filter
+    constant: NDArray[np.bool_]  # (S,) the reading never changes over the stream
+
+
+def hampel(x: NDArray[np.float64], half_window: int, k: float, floor: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Hampel filter along axis 0 of ``x`` (N, S): outliers replaced by the window median.
+
+    A sample is an outlier when ``|x - median| > max(k * 1.4826 * MAD, floor)`` over the
+    centred window of ``2 * half_window + 1`` samples (clipped at the ends). Returns the
+    filtered array and the (N, S) outlier mask.
+    """
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    if half_window == 0 or n == 0:
+        return x.copy(), np.zeros(x.shape, dtype=bool)
+    w = 2 * half_window + 1
+    pad = np.pad(x, ((half_window, half_window), (0, 0)), mode="edge")
+    win = np.lib.stride_tricks.sliding_window_view(pad, w, axis=0)  # (N, S, w)
+    med = np.median(win, axis=2)
+    mad = np.median(np.abs(win - med[..., None]), axis=2)
+    out = np.abs(x - med) > np.maximum(k * MAD_TO_SIGMA * mad, floor)
+    return np.where(out, med, x), out
+
+
+def drop_short_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
+    """``mask`` (N, S) with every run of True shorter than ``min_len`` samples set False."""
+    m = np.asarray(mask, dtype=bool)
+    if min_len <= 1 or m.size == 0:
+        return m.copy()
+    out = m.copy()
+    edges = np.diff(np.vstack([np.zeros((1, m.shape[1]), bool), m, np.zeros((1, m.shape[1]), bool)]).astype(np.int8), axis=0)
+    for s in range(m.shape[1]):
+        starts = np.flatnonzero(edges[:, s] == 1)
+        ends = np.flatnonzero(edges[:, s] == -1)
+        for a, b in zip(starts, ends):
+            if b - a < min_len:
+                out[a:b, s] = False
+    return out
+
+
+def detect_contacts(
+    t_ns: NDArray[np.int64], pressure: NDArray[np.float64], rule: ContactRule,
+    quiet_until_ns: int | None = None,
+) -> ContactDetection:
+    """Robust per-sensor contact from a pressure stream.
+
+    ``t_ns`` (N,) strictly increasing; ``pressure`` (N, S) offset-subtracted counts. The initial
+    baseline is the median of the filtered readings in the ``rule.baseline_s`` before
+    ``quiet_until_ns`` (the close command when known: nothing should touch the hand before it),
+    else in the first ``rule.baseline_s`` of the stream.
+    """
+    t = np.asarray(t_ns, dtype=np.int64)
+    p = np.asarray(pressure, dtype=float)
+    if p.ndim != 2 or len(p) != len(t):
+        raise VtbenchError(f"pressure must be (N, S) with N = {len(t)} samples, got shape {p.shape}")
+    n, s = p.shape
+    if n == 0:
+        z = np.zeros((0, s))
+        return ContactDetection(z.astype(bool), np.zeros(0, bool), z, z, np.zeros(s, np.int64), np.zeros(s, bool))
+    filt, spikes = hampel(p, rule.spike_half_window, rule.spike_k, 0.5 * rule.threshold)
+    quiet_end = int(t[0] + rule.baseline_s * 1e9) if quiet_until_ns is None else int(quiet_until_ns)
+    quiet = (t >= quiet_end - int(rule.baseline_s * 1e9)) & (t < quiet_end)
+    if not quiet.any():
+        quiet = t <= t[0] + int(rule.baseline_s * 1e9)
+    b = np.median(filt[quiet], axis=0)
+    dt = np.diff(t, prepend=t[0]) / 1e9
+    on, off = rule.threshold, rule.release_fraction * rule.threshold
+    baseline = np.empty((n, s))
+    pressed = np.zeros((n, s), dtype=bool)  # hysteresis state: the baseline is frozen while pressed
+    state = np.zeros(s, dtype=bool)
+    for k in range(n):
+        rise = filt[k] - b
+        state = np.where(state, rise > off, rise > on)
+        pressed[k] = state
+        baseline[k] = b
+        step = rule.drift_rate_per_s * dt[k]
+        b = np.where(state, b, b + np.clip(rise, -step, step))
+    rate = 1e9 / float(np.median(np.diff(t))) if n > 1 else 40.0
+    min_len = int(math.ceil(rule.min_duration_s * rate - 1e-9))
+    contact = drop_short_runs(filt - baseline > on, min_len)
+    touching = drop_short_runs((pressed.sum(axis=1) >= max(1, rule.min_sensors))[:, None], min_len)[:, 0]
+    constant = np.all(p == p[:1], axis=0)
+    return ContactDetection(contact, touching, filt, baseline, spikes.sum(axis=0).astype(np.int64), constant)
