@@ -161,9 +161,8 @@ def test_rosbag_import_frame_by_frame(tmp_path: Path, ros: int) -> None:
     assert m.camera.K[0, 0] == 90.0 and m.camera.K[1, 1] == 91.0 and m.camera.dist[0] == pytest.approx(0.1)
     assert m.extra["import"]["topics"]["palm"] == "/reflex_takktile/palm"
     assert [t.mount for t in m.tags] == ["hand", "object"]
-    # first_contact derived from the hand's contact flags
-    first = next(i for i, s in enumerate(hands) if s["cont"].any() or (trial.hand.contact[i, 27:].any()))
-    assert trial.event_t_ns("first_contact") == times["hand_t"][first]
+    # no grasp event is made up from the raw flags: without --events they are inferred at eval
+    assert [e.name for e in trial.events] == ["start", "stop"]
     # the loaded trial is a normal trial: never overwritten
     with pytest.raises(VtbenchError, match="overwrite"):
         import_rosbag(bag, out, object_name=OBJECT)
@@ -278,3 +277,20 @@ def test_import_frames_video_and_bad_inputs(tmp_path: Path) -> None:
         import_frames(video, tmp_path / "u", intrinsics=cal, object_name=OBJECT, hand_csv=tmp_path / "short.csv")
     with pytest.raises(VtbenchError, match="calibration is for"):
         import_frames(video, tmp_path / "u", intrinsics=_calib(tmp_path / "c2.json", 640, 480), object_name=OBJECT)
+
+
+def test_rosbag_import_with_events_file(tmp_path: Path) -> None:
+    imgs, hands = _images(6, seed=11), _hand_values(8, seed=12)
+    bag = tmp_path / "e.bag"
+    times = _write_bag(bag, 1, imgs, hands, [np.zeros(11)])
+    t0, t1 = times["hand_t"][1], times["hand_t"][5]
+    ev = tmp_path / "events.csv"
+    ev.write_text(f"t_ns,event\n{t0},close_command\n{t1},open_command\n")
+    trial = import_rosbag(bag, tmp_path / "t", object_name=OBJECT, events=ev)
+    assert [(e.name, e.t_ns) for e in trial.events][1:3] == [("close_command", t0), ("open_command", t1)]
+    assert [e.name for e in trial.events][0] == "start" and trial.events[-1].name == "stop"
+    # events in seconds instead of ns: refused with both ranges and the units hint
+    ev.write_text("t_ns,event\n2,close_command\n3,open_command\n")
+    with pytest.raises(VtbenchError, match=r"outside the imported streams' time range.*nanoseconds"):
+        import_rosbag(bag, tmp_path / "u", object_name=OBJECT, events=ev)
+    assert not (tmp_path / "u").exists()

@@ -31,6 +31,7 @@ def register(app: typer.Typer) -> None:
         stamp: str = typer.Option("bag", "--stamp", help="'bag' (receive times, one clock) or 'header' (image header stamps)."),
         msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Folder with PKG/msg/*.msg definitions (repeatable)."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Palm contact = pressure > this."),
+        events: Path | None = typer.Option(None, "--events", help="Grasp events CSV (t_ns,event as a trial's events.csv; default: inferred from the hand stream at eval)."),
     ) -> None:
         from rich.console import Console
 
@@ -40,7 +41,7 @@ def register(app: typer.Typer) -> None:
             task = prog.add_task("bag", total=None)
             trial = run(bag, out, object_name=object_name, tags=tags, calibration=calibration, image_topic=image_topic,
                         hand_topic=hand_topic, palm_topic=palm_topic, info_topic=info_topic, stamp=stamp,
-                        msg_dirs=msg_dir, contact_threshold=contact_threshold,
+                        msg_dirs=msg_dir, contact_threshold=contact_threshold, events=events,
                         progress=lambda i, n: prog.update(task, completed=i, total=n))
         topics = trial.meta.extra["import"]["topics"]
         Console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {bag}"
@@ -58,6 +59,7 @@ def register(app: typer.Typer) -> None:
         fps: float | None = typer.Option(None, "--fps", help="Frame rate when there are no timestamps (default: video rate, 30 for folders)."),
         t0_ns: int = typer.Option(0, "--t0-ns", help="Time of the first frame when computed from --fps."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Contact = pressure > this when the CSV has no c_* columns."),
+        events: Path | None = typer.Option(None, "--events", help="Grasp events CSV (t_ns,event as a trial's events.csv; default: inferred from the hand stream at eval)."),
     ) -> None:
         from rich.console import Console
 
@@ -66,7 +68,7 @@ def register(app: typer.Typer) -> None:
         with _progress("importing frames") as prog:
             task = prog.add_task("frames", total=None)
             trial = run(src, out, intrinsics=intrinsics, object_name=object_name, tags=tags, hand_csv=hand,
-                        timestamps=timestamps, fps=fps, t0_ns=t0_ns, contact_threshold=contact_threshold,
+                        timestamps=timestamps, fps=fps, t0_ns=t0_ns, contact_threshold=contact_threshold, events=events,
                         progress=lambda i, n: prog.update(task, completed=i, total=n))
         Console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {src}", highlight=False)
 

@@ -7,7 +7,9 @@ seconds column), or ``t0 + i / fps`` with ``--fps`` (default: the video's own ra
 folders). The optional hand CSV has a ``t_ns`` (or ``t_s``) column on the same clock, the joint
 columns ``preshape, f1_proximal, f1_distal_approx, ...`` and the 38 pressure columns
 ``p_f1_0 ... p_palm_10``; contact columns ``c_*`` (0/1) are optional (else pressure >
-contact threshold). This is the layout of a trial's own ``hand/hand.csv``.
+contact threshold). This is the layout of a trial's own ``hand/hand.csv``. The optional
+``--events`` CSV gives the grasp events (``t_ns,event``, as a trial's ``events.csv``); without it
+the events are inferred from the hand stream at evaluation time (``vtbench.hand.events``).
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ from vtbench.record.inputs import (
     check_calibration_matches,
     check_object,
     load_calibration,
+    load_events_file,
     load_tag_layout,
+    write_events,
 )
 
 
@@ -127,8 +131,10 @@ def import_frames(
     contact_threshold: float = 20.0,
     trial_id: str | None = None,
     progress: Callable[[int, int | None], None] | None = None,
+    events: str | Path | None = None,
 ) -> Trial:
-    """Import frames (folder or video) and an optional hand CSV into the new trial ``out``."""
+    """Import frames (folder or video), an optional hand CSV and an optional events CSV
+    (``--events``: grasp events in the trial format) into the new trial ``out``."""
     src, out = Path(src), Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VtbenchError("refusing to overwrite an existing trial folder; choose a new --out", out)
@@ -142,6 +148,7 @@ def import_frames(
     cam, cjson = load_calibration(intrinsics)
     times = read_timestamps(timestamps) if timestamps is not None else None
     hand = read_hand_csv(hand_csv, contact_threshold) if hand_csv is not None else None
+    user_events = load_events_file(events)
     source = open_camera(src, fps=fps or 30.0, realtime=False)
     try:
         m = source.mode
@@ -156,6 +163,7 @@ def import_frames(
             extra={"import": {"tool": f"vtbench {__version__} import frames", "frames": str(src), "kind": kind,
                               "intrinsics": str(intrinsics), "hand_csv": str(hand_csv) if hand_csv else None,
                               "timestamps": str(timestamps) if timestamps else f"t0 + i/{rate:g} s",
+                              "events": str(events) if events else None,
                               "calibration_extra": {k: v for k, v in cjson.items() if k not in ("K", "dist", "width", "height", "fps")}}},
         )
         writer = TrialWriter(out, meta, flush_s=5.0)
@@ -180,23 +188,16 @@ def import_frames(
                 raise VtbenchError("no frames could be read", src)
             if times is not None and i != len(times):
                 raise VtbenchError(f"{len(times)} timestamps for {i} frames", timestamps)
-            first_contact = None
             if hand is not None:
                 j = hand["joints"]
                 for k in range(len(hand["t_ns"])):
                     writer.add_hand(int(hand["t_ns"][k]), j[k, 0], j[k, 1::2], j[k, 2::2], hand["pressure"][k], hand["contact"][k])
-                    if first_contact is None and hand["contact"][k].any():
-                        first_contact = int(hand["t_ns"][k])
             t_end = [t] + ([int(hand["t_ns"][-1])] if hand is not None and len(hand["t_ns"]) else [])
             t_start = [int(times[0]) if times is not None else int(t0_ns)] + (
                 [int(hand["t_ns"][0])] if hand is not None and len(hand["t_ns"]) else [])
-            writer.add_event(min(t_start), "start")
-            if first_contact is not None:
-                writer.add_event(first_contact, "first_contact")
-            writer.add_event(max(t_end), "stop")
+            write_events(writer, user_events, min(t_start), max(t_end), events)
             writer.meta.extra["import"].update({"n_frames": i, "n_hand": writer.n_hand,
-                                                "ended_early": bool(getattr(source, "ended_early", False)),
-                                                "events_derived": ["first_contact"] if first_contact else []})
+                                                "ended_early": bool(getattr(source, "ended_early", False))})
             writer.close()
         except BaseException:
             writer.close()

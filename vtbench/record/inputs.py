@@ -1,4 +1,4 @@
-"""Inputs shared by the recorder and the importers: calibration, tag layout, object name."""
+"""Inputs shared by the recorder and the importers: calibration, tag layout, object name, events."""
 
 from __future__ import annotations
 
@@ -7,7 +7,15 @@ from pathlib import Path
 from typing import Any
 
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import CameraInfo, ObjectRef, TagSpec, read_json
+from vtbench.io.trial import (
+    CameraInfo,
+    Event,
+    ObjectRef,
+    TagSpec,
+    TrialWriter,
+    load_events,
+    read_json,
+)
 
 
 def load_calibration(path: str | Path) -> tuple[CameraInfo, dict[str, Any]]:
@@ -63,3 +71,38 @@ def check_calibration_matches(cam: CameraInfo, width: int, height: int, where: s
 
 def dumps(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True)
+
+
+GRASP_EVENTS = ("close_command", "first_contact", "open_command")
+
+
+def load_events_file(path: str | Path | None) -> list[Event]:
+    """A user's grasp events (``--events CSV``, the trial format's ``t_ns,event`` columns).
+
+    Only the grasp events (``close_command``, ``first_contact``, ``open_command``) are kept:
+    ``start`` and ``stop`` are the imported streams' own. None -> no events.
+    """
+    if path is None:
+        return []
+    events = [e for e in load_events(Path(path)) if e.name in GRASP_EVENTS]
+    if not events:
+        raise VtbenchError(f"no grasp event ({', '.join(GRASP_EVENTS)}) in the events file", path)
+    return events
+
+
+def write_events(writer: TrialWriter, user: list[Event], t_start_ns: int, t_end_ns: int, where: str | Path | None) -> None:
+    """``start``, the user's grasp events, ``stop`` into ``writer``, in time order.
+
+    A user event outside ``[t_start_ns, t_end_ns]`` is refused with both time ranges (a file
+    in seconds or milliseconds instead of nanoseconds is the usual cause).
+    """
+    for e in user:
+        if not t_start_ns <= e.t_ns <= t_end_ns:
+            raise VtbenchError(
+                f"event {e.name} at t_ns={e.t_ns} is outside the imported streams' time range"
+                f" [{t_start_ns}, {t_end_ns}] ns (events span {user[0].t_ns}..{user[-1].t_ns});"
+                " times must be integer nanoseconds on the streams' clock", where)
+    writer.add_event(t_start_ns, "start")
+    for e in user:
+        writer.add_event(e.t_ns, e.name)
+    writer.add_event(t_end_ns, "stop")

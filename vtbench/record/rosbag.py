@@ -15,7 +15,7 @@ exactly one candidate, else chosen with the options):
 
 Timestamps are the bag's receive times (``stamp="bag"``, one clock for all topics), or the
 image header stamps (``stamp="header"``; ``reflex_msgs/Hand`` has no header so hand samples
-keep the bag time). A ``first_contact`` event is derived from the hand's contact flags.
+keep the bag time). Grasp events come from ``--events CSV`` or are inferred at evaluation time.
 """
 
 from __future__ import annotations
@@ -46,7 +46,9 @@ from vtbench.record.inputs import (
     check_calibration_matches,
     check_object,
     load_calibration,
+    load_events_file,
     load_tag_layout,
+    write_events,
 )
 
 #: reflex_msgs definitions of the ReFlex TakkTile driver (reflex-ros-pkg), as .msg text.
@@ -248,8 +250,10 @@ def import_rosbag(
     contact_threshold: float = 20.0,
     trial_id: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    events: str | Path | None = None,
 ) -> Trial:
-    """Import a ROS 1/ROS 2 bag into the new trial folder ``out`` (see module docstring)."""
+    """Import a ROS 1/ROS 2 bag into the new trial folder ``out`` (see module docstring);
+    ``events``: an optional CSV of grasp events in the trial format."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
@@ -261,6 +265,7 @@ def import_rosbag(
         raise VtbenchError("refusing to overwrite an existing trial folder; choose a new --out", out)
     obj = check_object(object_name)
     tag_list = load_tag_layout(tags)
+    user_events = load_events_file(events)
     calib = load_calibration(calibration) if calibration is not None else None
     paths = _bag_paths(bag)
     rtypes = reflex_types(msg_dirs)
@@ -309,6 +314,7 @@ def import_rosbag(
             extra={"import": {"tool": f"vtbench {__version__} import rosbag", "bag": str(bag), "stamp": stamp,
                               "topics": {"image": img_t, "hand": hand_t, "palm": palm_t, "camera_info": info_t},
                               "calibration": str(calibration) if calibration else "CameraInfo",
+                              "events": str(events) if events else None,
                               "calibration_extra": {k: v for k, v in cjson.items() if k not in ("K", "dist", "width", "height", "fps")}}},
         )
         writer = TrialWriter(out, meta, flush_s=5.0)
@@ -318,7 +324,6 @@ def import_rosbag(
         total = sum(c.msgcount for cs in conns.values() for c in cs)
         last_hand_t: int | None = None
         last_frame_t: int | None = None
-        first_contact = None
         sel = [c for t in (img_t, hand_t, palm_t) if t for c in conns[t]]
         try:
             for c, t_bag, raw in reader.messages(connections=sel):
@@ -348,20 +353,14 @@ def import_rosbag(
                     t = int(t_bag) if last_hand_t is None or t_bag > last_hand_t else last_hand_t + 1
                     writer.add_hand(t, preshape, prox, dist, pressure, contact)
                     last_hand_t = t
-                    if first_contact is None and contact.any():
-                        first_contact = t
             if writer.n_frames == 0:
                 raise VtbenchError(f"no frames imported from {img_t}", bag)
             t_all = [x for x in (last_frame_t, last_hand_t) if x is not None]
             t0 = min(int(reader.start_time), *t_all)
-            writer.add_event(t0, "start")
-            if first_contact is not None:
-                writer.add_event(first_contact, "first_contact")
-            writer.add_event(max(t_all), "stop")
+            write_events(writer, user_events, t0, max(t_all), events)
             writer.meta.extra["import"].update({
                 "frames": writer.n_frames, "hand_samples": writer.n_hand,
                 "frames_skipped_nonincreasing": n_skipped, "hand_samples_before_first_palm": n_hand_before_palm,
-                "events_derived": ["first_contact"] if first_contact is not None else [],
                 "n_sensors": N_SENSORS,
             })
             writer.close()
