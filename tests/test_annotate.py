@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -330,3 +331,116 @@ def test_steep_blurred_tags_have_no_depth_bias() -> None:
     assert len(depth[2.0]) >= 9
     assert np.mean(depth[0.0]) > 3.0
     assert abs(np.mean(depth[2.0])) < 1.0, depth
+
+
+# --- any tag layout: object tags with an external wrist pose, hand tags only, unseen tags -----
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "docs" / "examples"
+
+
+def _drop_mount(src, root, mount: str) -> None:
+    shutil.copytree(src, root)
+    meta = json.loads((root / "meta.json").read_text())
+    meta["tags"] = [t for t in meta["tags"] if t["mount"] != mount]
+    (root / "meta.json").write_text(json.dumps(meta))
+
+
+def _write_wrist_csv(path, t_ns: np.ndarray, T: np.ndarray, seconds: bool = False) -> None:
+    cols = ",".join(f"T_cam_wrist_{c}" for c in ("qx", "qy", "qz", "qw", "tx", "ty", "tz"))
+    rows = [f"{'t_s' if seconds else 't_ns'},{cols}"]
+    for t, v in zip(t_ns, pose.to_vec7(T)):
+        rows.append(f"{t / 1e9:.9f}" if seconds else str(int(t)))
+        rows[-1] += "," + ",".join(f"{x:.12g}" for x in v)
+    path.write_text("\n".join(rows) + "\n")
+
+
+def test_object_tags_with_external_wrist_track(scene_trial, tmp_path) -> None:
+    src, scene = scene_trial
+    root = tmp_path / "obj_only"
+    _drop_mount(src, root, "hand")
+    trial = load_trial(root)
+    with pytest.raises(VtbenchError, match=r"no tag on the hand.*--wrist"):
+        annotate_trial(trial)
+    # the wrist from "motion capture": its own clock rate (twice the frames, slerped midpoints)
+    t = trial.frame_t_ns
+    t_mid = (t[:-1] + t[1:]) // 2
+    T_mid = np.array([pose.interpolate([0, 1], scene.T_cam_wrist[i:i + 2], [0.5])[0] for i in range(len(t) - 1)])
+    order = np.argsort(np.concatenate([t, t_mid]))
+    wrist = tmp_path / "wrist.csv"
+    _write_wrist_csv(wrist, np.concatenate([t, t_mid])[order], np.concatenate([scene.T_cam_wrist, T_mid])[order],
+                     seconds=True)
+    res = annotate_trial(trial, AnnotateOptions(wrist_file=str(wrist)))
+    gt = res.groundtruth
+    ok = gt.ok
+    assert list(np.flatnonzero(~ok)) == [4, 5]  # the frames without the object tag
+    T_wo_true = pose.invert(scene.T_cam_wrist) @ scene.T_cam_object
+    mm, deg = _errors(gt.T_wrist_object[ok], T_wo_true[ok])
+    assert np.median(mm) < 2.0 and np.median(deg) < 0.5
+    assert res.summary["wrist_source"]["kind"] == "track"
+    # the files' round trip and the up-to-date check include the wrist file
+    summary, computed = annotate_and_save(trial, AnnotateOptions(wrist_file=str(wrist)))
+    assert computed
+    assert annotate_and_save(trial, AnnotateOptions(wrist_file=str(wrist)))[1] is False
+
+
+def test_wrist_track_not_covering_the_frames_names_both_ranges(scene_trial, tmp_path, capsys) -> None:
+    src, scene = scene_trial
+    root = tmp_path / "obj_only"
+    _drop_mount(src, root, "hand")
+    t = load_trial(root).frame_t_ns
+    wrist = tmp_path / "wrist_ms.csv"
+    _write_wrist_csv(wrist, t // 1_000_000, scene.T_cam_wrist)  # milliseconds written as t_ns
+    assert main(["annotate", str(root), "--wrist", str(wrist)]) == 2
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(err) == 1
+    assert f"{t[0] // 1_000_000}..{t[-1] // 1_000_000}" in err[0] and f"{t[0]}..{t[-1]}" in err[0]
+    assert "nanoseconds" in err[0] and "wrist_ms.csv" in err[0]
+
+
+def test_wrist_interpolation_hand_computed(tmp_path) -> None:
+    from vtbench.groundtruth.wrist import load_wrist
+
+    T0 = pose.make(Rotation.identity(), [0.0, 0.0, 0.5])
+    T1 = pose.make(Rotation.from_euler("z", 90, degrees=True), [0.1, 0.0, 0.5])
+    p = tmp_path / "w.csv"
+    _write_wrist_csv(p, np.array([0, 1_000_000_000]), np.stack([T0, T1]))
+    T = load_wrist(p).at(np.array([250_000_000]))[0]
+    np.testing.assert_allclose(T[:3, 3], [0.025, 0.0, 0.5], atol=1e-12)
+    assert np.isclose(Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)[2], 22.5)
+
+
+def test_examples_load(tmp_path) -> None:
+    from vtbench.groundtruth.wrist import load_wrist
+    from vtbench.record.inputs import load_tag_layout
+
+    tags = load_tag_layout(EXAMPLES / "tags.toml")
+    assert [(t.id, t.mount) for t in tags] == [(0, "hand"), (1, "object")]
+    assert load_wrist(EXAMPLES / "wrist_poses.csv").T_cam_wrist.shape == (3, 4, 4)
+    fixed = load_wrist(EXAMPLES / "hand_eye.toml")
+    assert fixed.t_ns is None and fixed.at(np.arange(4)).shape == (4, 4, 4)
+
+
+def test_hand_tags_only_give_the_wrist_track(scene_trial, tmp_path) -> None:
+    src, scene = scene_trial
+    root = tmp_path / "hand_only"
+    _drop_mount(src, root, "object")
+    res = annotate_trial(load_trial(root))
+    gt = res.groundtruth
+    assert not res.summary["object_groundtruth"] and res.summary["truth_error"] is None
+    assert any("no object tag" in w for w in res.summary["warnings"])
+    assert np.all(np.isnan(gt.T_wrist_object)) and np.all(np.isfinite(gt.T_cam_wrist))
+    mm, _ = _errors(gt.T_cam_wrist, scene.T_cam_wrist)
+    assert np.median(mm) < 2.0
+
+
+def test_declared_tag_never_seen_is_a_warning(scene_trial, tmp_path) -> None:
+    src, _ = scene_trial
+    root = tmp_path / "extra_tag"
+    shutil.copytree(src, root)
+    meta = json.loads((root / "meta.json").read_text())
+    extra = dict(meta["tags"][1], id=20)  # a second object tag, out of view all trial
+    meta["tags"].append(extra)
+    (root / "meta.json").write_text(json.dumps(meta))
+    res = annotate_trial(load_trial(root))
+    assert res.groundtruth.ok.sum() == 10
+    assert any(w.startswith("tag id 20 ") for w in res.summary["warnings"])

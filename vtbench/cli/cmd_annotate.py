@@ -49,6 +49,8 @@ def register(app: typer.Typer) -> None:
                                              help="Fill gaps of at most N frames by slerp, flagged 'interpolated'."),
         force: bool = typer.Option(False, "--force", help="Recompute even if the stored result is up to date."),
         decimate: float = typer.Option(1.0, "--decimate", min=1.0, help="pupil-apriltags quad_decimate (speed vs range)."),
+        wrist: Path | None = typer.Option(None, "--wrist", help="T_cam_wrist from a file instead of the hand tags: a timed"
+                                          " .csv track (robot kinematics, motion capture) or a fixed .toml/.json transform."),
     ) -> None:
         """Annotate ground truth from the hand and object AprilTags."""
         from rich.console import Console
@@ -65,7 +67,8 @@ def register(app: typer.Typer) -> None:
         from vtbench.groundtruth.overlay import write_overlay
         from vtbench.io.trial import find_trials, is_trial_dir, load_trial
 
-        options = AnnotateOptions(interpolate_gaps=interpolate_gaps, quad_decimate=decimate)
+        options = AnnotateOptions(interpolate_gaps=interpolate_gaps, quad_decimate=decimate,
+                                  wrist_file=str(wrist.resolve()) if wrist is not None else "")
         trials = find_trials(path)
         err = Console(stderr=True)
         summaries: list[dict[str, Any]] = []
@@ -99,6 +102,8 @@ def register(app: typer.Typer) -> None:
                     state = "annotated" if computed else "up to date"
                     typer.echo(f"{summary['trial_id']}: {state}, {summary['ok_frames']}/{summary['n_frames']} frames ok"
                                f" ({', '.join(f'{k} {v}' for k, v in q.items())})" + _fmt_truth(summary.get("truth_error")))
+                    for w in summary.get("warnings", []):
+                        err.print(f"{summary['trial_id']}: warning: {w}", highlight=False, soft_wrap=True)
         if as_json:
             if is_trial_dir(path) and len(summaries) == 1:
                 typer.echo(json.dumps(summaries[0], indent=2))

@@ -68,10 +68,12 @@ def needed_estimators(requested: list[str]) -> list[str]:
 
 
 def ensure_groundtruth(trial: Trial, cfg: EvalConfig):  # -> GroundTruth
-    from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
+    from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save, stored_wrist_file
     from vtbench.groundtruth.io import load_groundtruth
 
-    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps))  # skips if up to date
+    # skips if up to date; an external wrist pose given to `annotate --wrist` is used again
+    wrist = stored_wrist_file(trial)
+    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps, wrist_file=wrist))
     return load_groundtruth(trial)
 
 

@@ -52,6 +52,7 @@ from vtbench.groundtruth.io import (
     gt_dir,
     write_groundtruth,
 )
+from vtbench.groundtruth.wrist import ExternalWrist, load_wrist
 from vtbench.io.trial import (
     FRAME_TIMES_FILE,
     META_FILE,
@@ -89,6 +90,7 @@ class AnnotateOptions:
     refine: str = "ecc"  # "ecc": photometric corner refinement on the known tag image; "none"
     min_ecc: float = 0.8  # ECC correlation below this -> keep AprilTag's corners
     ecc_max_blur_px: float = 2.0  # template blur searched up to this sigma (px); 0: sharp template
+    wrist_file: str = ""  # T_cam_wrist from this file (groundtruth.wrist) instead of the hand tags
 
     def fingerprint_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -465,17 +467,22 @@ def _fingerprint(trial: Trial, options: AnnotateOptions) -> str:
     h.update((trial.path / META_FILE).read_bytes())
     h.update((trial.path / FRAME_TIMES_FILE).read_bytes())
     h.update(json.dumps(options.fingerprint_dict(), sort_keys=True).encode())
+    if options.wrist_file:
+        p = Path(options.wrist_file)
+        h.update(p.read_bytes() if p.is_file() else b"missing")
     return h.hexdigest()
 
 
-def _check_layout(trial: Trial) -> None:
+def _check_layout(trial: Trial, wrist: ExternalWrist | None) -> None:
+    """Any layout with at least one tag; without a hand tag the wrist pose must come from a file."""
     tags = trial.meta.tags
     where = trial.path / META_FILE
     if not tags:
-        raise VtbenchError("the trial has no tag layout ('tags' is empty): add the hand and object tags", where)
-    for mount in ("hand", "object"):
-        if not any(t.mount == mount for t in tags):
-            raise VtbenchError(f"the tag layout has no tag mounted on the {mount}; ground truth needs both", where)
+        raise VtbenchError("the trial has no tag layout ('tags' is empty): add the hand and/or object tags", where)
+    if wrist is None and not any(t.mount == "hand" for t in tags):
+        raise VtbenchError("the tag layout has no tag on the hand: give the wrist pose with"
+                           " `vtbench annotate --wrist FILE` (a T_cam_wrist track or a fixed transform;"
+                           " see docs/groundtruth.md)", where)
 
 
 def truth_errors(T_est: NDArray[np.float64], T_true: NDArray[np.float64]) -> dict[str, Any]:
@@ -507,7 +514,9 @@ def annotate_trial(
         raise VtbenchError(f"refine must be 'ecc' or 'none', got {o.refine!r}")
     if o.interpolate_gaps < 0:
         raise VtbenchError(f"--interpolate-gaps must be >= 0 frames, got {o.interpolate_gaps}")
-    _check_layout(trial)
+    wrist = load_wrist(o.wrist_file) if o.wrist_file else None
+    _check_layout(trial, wrist)
+    T_file = wrist.at(trial.frame_t_ns) if wrist is not None else None  # fails before any detection
     meta = trial.meta
     cam = meta.camera
     specs = {t.id: t for t in meta.tags}
@@ -537,11 +546,22 @@ def annotate_trial(
         raise VtbenchError(
             f"no AprilTags ({fams}) found in any of {F} frames of trial {meta.trial_id!r}: check that the tags are"
             " in view, in focus and of the layout's family", trial.path)
+    warnings: list[str] = []
     for t in meta.tags:
         if not any(d.tag_id == t.id and d.family == t.family for d in dets):
+            warnings.append(f"tag id {t.id} ({t.family}, on the {t.mount}) was not detected in any of {F} frames"
+                            f" (ids seen: {seen})")
+    for mount in ("hand", "object"):
+        declared = [t.id for t in meta.tags if t.mount == mount]
+        needed = mount == "object" or wrist is None
+        if declared and needed and not any(d.tag_id in declared and d.mount == mount for d in dets):
             raise VtbenchError(
-                f"tag id {t.id} ({t.family}, on the {t.mount}) of the tag layout was not detected in any of {F}"
-                f" frames, but ids {seen} were: fix the id in the 'tags' of meta.json", trial.path / META_FILE)
+                f"no tag on the {mount} was detected in any of {F} frames (tag id {', '.join(map(str, declared))} of the"
+                f" layout), but ids {seen} were: fix the id in the 'tags' of meta.json, or check that the tag faces"
+                " the camera", trial.path / META_FILE)
+    has_object = any(t.mount == "object" for t in meta.tags)
+    if not has_object:
+        warnings.append("the tag layout has no object tag: no object ground truth, only the wrist track")
 
     # duplicates of one id in one frame cannot be told apart: reject them
     counts: dict[tuple[int, int], int] = {}
@@ -577,6 +597,14 @@ def annotate_trial(
             status[m][i] = "ok"
             n_rel[m][i] = len(good)
             T_cam[m][i] = _mount_pose(good, specs, cam.K)
+
+    wrist_check: dict[str, Any] | None = None
+    if T_file is not None:  # the wrist from the file at every frame; hand tags only cross-check it
+        tagged = status["hand"] == "ok"
+        if tagged.any():
+            wrist_check = truth_errors(T_cam["hand"][tagged], T_file[tagged])
+        T_cam["hand"] = T_file
+        status["hand"][:] = "ok"
 
     quality = np.full(F, "ok", dtype=object)
     for i in range(F):
@@ -651,6 +679,11 @@ def annotate_trial(
         "quality": qcounts,
         "tags": per_tag,
         "ids_seen": seen,
+        "warnings": warnings,
+        "wrist_source": ({"file": str(wrist.path), "sha256": wrist.sha256,
+                          "kind": "fixed" if wrist.t_ns is None else "track",
+                          "hand_tag_vs_file": wrist_check} if wrist is not None else "hand tags"),
+        "object_groundtruth": has_object,
         "undistortion": "image (cv2.remap, same K)" if detector.distorted else "none (zero distortion)",
         "options": o.fingerprint_dict(),
         "ms_per_frame": 1000.0 * elapsed / F,
@@ -662,6 +695,8 @@ def annotate_trial(
         summary["truth_error"] = truth_errors(T_wrist_object[m], truth.T_wrist_object[m])
         hm = status["hand"] == "ok"
         om = status["object"] == "ok"
+        if not has_object:
+            summary["truth_error"] = None
         summary["truth_error_cam_wrist"] = truth_errors(T_cam_wrist[hm], truth.T_cam_wrist[hm])
         summary["truth_error_cam_object"] = truth_errors(T_cam_object[om], truth.T_cam_object[om])
         if n_interp:
@@ -681,6 +716,17 @@ def is_up_to_date(trial: Trial, options: AnnotateOptions) -> dict[str, Any] | No
     except (json.JSONDecodeError, UnicodeDecodeError):
         return None
     return s if isinstance(s, dict) and s.get("fingerprint") == _fingerprint(trial, options) else None
+
+
+def stored_wrist_file(trial: Trial) -> str:
+    """The ``--wrist`` file the stored ground truth of ``trial`` was made with ("" if none)."""
+    p = gt_dir(trial) / SUMMARY_FILE
+    try:
+        s = json.loads(p.read_text(encoding="utf-8")) if p.is_file() else {}
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return ""
+    w = s.get("options", {}).get("wrist_file", "") if isinstance(s, dict) else ""
+    return w if isinstance(w, str) else ""
 
 
 def annotate_and_save(
