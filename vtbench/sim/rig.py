@@ -405,7 +405,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     p_true = sens.spring_pressures(pen_all, sample_xyz, sample_group, np.asarray(hand.sensor_positions_local),
                                    np.asarray(hand.sensor_link), sc.sensors.stiffness_per_m, sc.sensors.rubber_spread_m)
     noise = sens.SensorNoise.draw(sc.sensors, rng["sensors"])
-    pressure, contact = noise.measure(p_true, rng["sensors"])
+    pressure, contact = noise.measure(p_true, rng["sensors"], hand_t, np.asarray(hand.sensor_link))
     contact_true = noise.truth(p_true)
     prox_meas = sens.quantise(hj[:, 1:4], sc.sensors.encoder_bits)
     motor_meas = sens.quantise(hm, sc.sensors.encoder_bits)

@@ -155,6 +155,12 @@ class SensorCfg:
     threshold: float = 20.0
     encoder_bits: int = 14
     pad_samples_per_m: float = 1000.0  # pad surface sampling density along a link
+    # TakkTile imperfections (docs/sim.md, "Sensor imperfections"); 0 / false turns each off
+    drift_max: float = 0.0  # largest zero-offset drift over a trial per sensor [counts] (datasheet: 16 = 1 kPa)
+    spike_rate_hz: float = 0.0  # bad I2C reads per sensor per second (absurd values, one sample)
+    saturation: float = 0.0  # offset-subtracted reading at which the 10-bit ADC clips [counts]; 0: never
+    dead_sensors: int = 0  # sensors that read a constant (stuck) value for the whole trial
+    crosstalk: float = 0.0  # fraction of each neighbour's pressure (same link) added to a sensor
 
 
 @dataclass
