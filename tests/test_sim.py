@@ -311,3 +311,30 @@ def test_paper_sim_manifest(tmp_path):
     bad.write_text('[[trial]]\nid = "a"\nobject = "cracker_box"\nscenario = "side-grasp"\nseed = "x"\n')
     with pytest.raises(VtbenchError, match="seed must be an integer"):
         load_manifest(bad)
+
+
+def test_glossy_highlight_only_on_the_object_and_light_gain(plan):
+    from dataclasses import replace
+
+    from vtbench.sim.camera import FrameRenderer, light_gains
+    from vtbench.sim.rig import frame_poses, scene_assets
+
+    assets = scene_assets(plan)
+    poses = frame_poses(plan, 0)[0]
+    matte = FrameRenderer(assets).render_clean(poses).astype(int)
+    fr = FrameRenderer(replace(assets, specular=0.6, shininess=8.0))
+    glossy = fr.render_clean(poses).astype(int)
+    obj = fr.last.body == fr.ids["object"]
+    diff = (glossy - matte).max(axis=2)
+    assert np.all(diff >= 0) and np.all(diff[~obj] == 0) and diff[obj].max() > 0
+    # Blinn-Phong by hand at every object pixel (white light: every channel, unless saturated)
+    n = fr.last.normal[obj].astype(float)
+    v = -fr.last.rays[obj].astype(float)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    lgt = assets.light_cam / np.linalg.norm(assets.light_cam)
+    h = (v + lgt) / np.linalg.norm(v + lgt, axis=1, keepdims=True)
+    expect = 255 * 0.6 * np.maximum((n * h).sum(1), 0) ** 8.0
+    unsat = matte[obj].max(axis=1) + expect < 254
+    assert np.abs(diff[obj][unsat] - expect[unsat]).max() <= 1.0
+    g = light_gains(np.linspace(0.0, 10.0, 301), 0.15, np.random.default_rng(0))
+    assert np.isclose(g.max() - g.min(), 0.30, atol=0.01) and np.all(light_gains(np.arange(5.0), 0.0, None) == 1)

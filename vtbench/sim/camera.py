@@ -14,6 +14,7 @@ shot noise), optional motion blur (the average of renders across the exposure).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +22,9 @@ from numpy.typing import NDArray
 from vtbench.io.trial import CameraInfo
 from vtbench.render.mesh import TexturedMesh
 from vtbench.sim.scenario import AppearanceCfg, CameraCfg, SceneCfg
+
+if TYPE_CHECKING:  # the renderer imports cv2
+    from vtbench.render.raycast import RenderOutput
 
 Array = NDArray[np.float64]
 
@@ -131,6 +135,9 @@ class SceneAssets:
     shot_noise: float
     ssaa: int = 1
     noise_seed: int = 0
+    specular: float = 0.0  # Blinn-Phong highlight strength on the bodies in ``glossy``
+    shininess: float = 40.0
+    glossy: tuple[str, ...] = ()
 
 
 class FrameRenderer:
@@ -178,10 +185,16 @@ class FrameRenderer:
                 img[sl][behind] = self.static_color[sl][behind]
                 out.body[sl][behind] = -1
                 out.depth[sl][behind] = self.static_depth[sl][behind]
+        if a.specular > 0:
+            for name in a.glossy:
+                bid = self.ids.get(name)
+                if bid is not None and bid in out.rois:
+                    specular_highlight(img, out, bid, a.light_cam, a.specular, a.shininess)
         self.last = out
         return img
 
-    def render(self, poses_list: list[dict[str, Array]], noise_seed: int) -> NDArray[np.uint8]:
+    def render(self, poses_list: list[dict[str, Array]], noise_seed: int, gain: float = 1.0) -> NDArray[np.uint8]:
+        """The noisy frame; ``gain`` scales the light of the whole frame (a changing light)."""
         if len(poses_list) == 1:
             img = self.render_clean(poses_list[0])
         else:
@@ -190,11 +203,44 @@ class FrameRenderer:
                 img = self.render_clean(poses).astype(np.float32)
                 acc = img if acc is None else acc + img
             img = acc / len(poses_list)
+        if gain != 1.0:
+            img = np.clip(np.asarray(img, np.float32) * np.float32(gain), 0, 255)
         rng = np.random.default_rng(noise_seed)
         n = img.size
         off = int(rng.integers(0, len(self._bank) - n + 1))
         return add_noise(img, self.assets.noise_sigma, self.assets.shot_noise, rng,
                          normal=self._bank[off : off + n].reshape(img.shape))
+
+
+def specular_highlight(img: NDArray[np.uint8], out: RenderOutput, body: int, light_cam: Array,
+                       strength: float, shininess: float) -> None:
+    """Add a Blinn-Phong highlight ``255 * strength * max(0, n . h)^shininess`` (white light) to
+    the pixels of ``body`` in ``img`` (H, W, 3), in place; ``h`` halves the light direction
+    ``light_cam`` (3,) and the direction to the camera of each pixel."""
+    x0, y0, x1, y1 = out.rois[body]
+    sl = (slice(y0, y1), slice(x0, x1))
+    mask = out.body[sl] == body
+    if not mask.any():
+        return
+    n = out.normal[sl][mask].astype(np.float64)  # (M, 3), toward the camera
+    v = -out.rays[sl][mask].astype(np.float64)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    lgt = np.asarray(light_cam, float) / np.linalg.norm(light_cam)
+    h = v + lgt
+    h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-12)
+    spec = 255.0 * strength * np.maximum((n * h).sum(axis=1), 0.0) ** shininess
+    region = img[sl]
+    region[mask] = np.clip(region[mask].astype(np.float64) + spec[:, None], 0, 255).astype(np.uint8)
+
+
+def light_gains(frame_t: Array, change: float, rng: np.random.Generator) -> Array:
+    """(F,) light gain per frame: ``1 + change * sin(2 pi t / T + phase)`` over the trial's
+    length T (one slow swing, e.g. daylight through a window or an operator's shadow)."""
+    t = np.asarray(frame_t, float)
+    if change <= 0 or len(t) == 0:
+        return np.ones(len(t))
+    span = max(float(t[-1] - t[0]), 1e-9)
+    return 1.0 + change * np.sin(2.0 * np.pi * (t - t[0]) / span + rng.uniform(0, 2 * np.pi))
 
 
 def add_noise(img: NDArray, sigma: float, shot: float, rng: np.random.Generator,
@@ -225,13 +271,13 @@ def _worker_init(assets: SceneAssets) -> None:
     _WORKER = FrameRenderer(assets, nthreads=1)
 
 
-def _worker_render(job: tuple[int, list[dict[str, Array]], int]) -> tuple[int, bytes]:
+def _worker_render(job: tuple[int, list[dict[str, Array]], int, float]) -> tuple[int, bytes]:
     """Render frame ``i`` and encode it as PNG in the worker (encoding is a third of the cost)."""
     from vtbench.io.trial import encode_png
 
-    i, poses_list, seed = job
+    i, poses_list, seed, gain = job
     assert _WORKER is not None
-    return i, encode_png(_WORKER.render(poses_list, seed))
+    return i, encode_png(_WORKER.render(poses_list, seed, gain))
 
 
 def light_in_camera(scene: SceneCfg, T_world_cam: Array) -> Array:

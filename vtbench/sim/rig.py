@@ -44,6 +44,7 @@ from vtbench.sim.camera import (
     SceneAssets,
     clutter_texture,
     degrade_texture,
+    light_gains,
     light_in_camera,
     patterned,
     recorded_camera,
@@ -581,6 +582,7 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
         diffuse=sc.scene.diffuse, background=tuple(int(c) for c in sc.scene.background),
         noise_sigma=sc.camera.noise_sigma, shot_noise=sc.camera.shot_noise, ssaa=sc.camera.ssaa,
         noise_seed=int(np.random.SeedSequence(int(plan.seed)).spawn(len(_STREAMS) + 2)[-1].generate_state(1)[0]),
+        specular=sc.appearance.object_specular, shininess=sc.appearance.object_shininess, glossy=("object",),
     )
 
 
@@ -724,7 +726,9 @@ def generate_trial(
     assets = scene_assets(plan)
     n = len(plan.frame_t_ns)
     seeds = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS) + 1)[-1].generate_state(n)
-    jobs = ((i, frame_poses(plan, i), int(seeds[i])) for i in range(n))
+    gains = light_gains(plan.frame_t, scenario.camera.light_change,
+                        np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(len(_STREAMS) + 3)[-1]))
+    jobs = ((i, frame_poses(plan, i), int(seeds[i]), float(gains[i])) for i in range(n))
     # merged timeline: frames, hand samples, events in time order
     timeline = ([(int(t), 0, i) for i, t in enumerate(plan.frame_t_ns)]
                 + [(int(t), 1, i) for i, t in enumerate(plan.hand_t_ns)]
@@ -745,7 +749,7 @@ def generate_trial(
             from vtbench.sim.camera import FrameRenderer
 
             fr = FrameRenderer(assets, nthreads=1)
-            frames = ((i, encode_png(fr.render(p, s))) for i, p, s in jobs)
+            frames = ((i, encode_png(fr.render(p, s, g))) for i, p, s, g in jobs)
         done = 0
         with TrialWriter(out, meta) as w:
             for t_ns, kind, i in timeline:

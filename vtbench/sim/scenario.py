@@ -76,6 +76,7 @@ class CameraCfg:
     motion_blur_samples: int = 1
     exposure_ms: float = 12.0
     ssaa: int = 1
+    light_change: float = 0.0  # relative change of the light over the trial (0.15: +-15 %, slow); 0: steady
 
 
 @dataclass
@@ -173,6 +174,8 @@ class AppearanceCfg:
     texture_jpeg_quality: int = 75
     finger_pattern: bool = False  # print a high-contrast pattern on the finger links
     hand_gain: float = 1.0
+    object_specular: float = 0.0  # glossy wrapper: Blinn-Phong highlight strength on the object (0: matte)
+    object_shininess: float = 40.0  # Blinn-Phong exponent of the highlight (larger: smaller, sharper)
 
 
 @dataclass
