@@ -13,6 +13,7 @@ from trialfactory import make_trial
 from vtbench import pose
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation.config import EvalConfig
+from vtbench.evaluation.context import load_context
 from vtbench.evaluation.pipeline import evaluation_from_tracks, write_evaluation
 from vtbench.groundtruth.io import (
     DETECTION_COLUMNS,
@@ -61,6 +62,6 @@ def make_evaluated_trial(root: Path, trial_id: str, n_frames: int = 30, runs: in
             T[~valid] = np.nan
             tracks[name].append(EstimateTrack(name, t, T, valid))
     initial = [{"run": k, "frame": 0, "pos_cm": 2.0 + k, "rot_deg": 0.5} for k in range(runs)]
-    ev = evaluation_from_tracks(trial, tracks, gt, EvalConfig(), runs=runs, seed=0, initial=initial)
+    ev = evaluation_from_tracks(load_context(trial), tracks, EvalConfig(), runs=runs, seed=0, initial=initial)
     write_evaluation(ev)
     return root

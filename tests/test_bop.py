@@ -21,7 +21,7 @@ from vtbench.groundtruth.io import (
     groundtruth_frame,
     write_groundtruth,
 )
-from vtbench.io import atomic
+from vtbench.io import atomic, bop
 from vtbench.io.trial import (
     N_SENSORS,
     SENSOR_NAMES,
@@ -33,7 +33,6 @@ from vtbench.io.trial import (
     load_trial,
     pose_columns,
 )
-from vtbench.report import bop
 
 FPS = 30.0
 
@@ -241,6 +240,7 @@ def _results_from_gt(export: Path, d: np.ndarray, rotvec: np.ndarray, *, scenes=
 
 def test_round_trip_errors_equal_injected_offset(dataset, exported, tmp_path):
     from vtbench.estimates import EstimateTrack
+    from vtbench.evaluation.context import load_context
     from vtbench.groundtruth.io import load_groundtruth
     from vtbench.report.tables import EvaluatedTrial, table3
 
@@ -283,7 +283,7 @@ def test_round_trip_errors_equal_injected_offset(dataset, exported, tmp_path):
             np.testing.assert_allclose(vt["pos_err_m"], np.linalg.norm(d), atol=1e-7)
             v = errs[errs["estimator"] == "vision"].reset_index(drop=True)
             pd.testing.assert_frame_equal(v, vis_rows, check_dtype=False)
-            t3 = table3([EvaluatedTrial(trial, {}, errs)])
+            t3 = table3([EvaluatedTrial(load_context(trial), {}, errs)])
             row = t3[t3["estimator"] == "mymethod"].iloc[0]
             assert row["pos_mean_cm"] == pytest.approx(np.linalg.norm(d) * 100, abs=1e-5)
             assert row["pos_std_cm"] == pytest.approx(0.0, abs=1e-5)

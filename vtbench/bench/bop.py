@@ -68,8 +68,8 @@ def bench_bop(n_frames: int = 60, seed: int = 0) -> dict[str, Any]:
 
     import open3d  # noqa: F401  (its import, about 5 s, stays outside the timings)
 
+    from vtbench.io.bop import _write_image, export_bop, import_bop_results, write_ply_model
     from vtbench.objects import get_object
-    from vtbench.report.bop import _write_image, export_bop, import_bop_results, write_ply_model
 
     get_object("cracker_box")  # build the model outside the timings
     out: dict[str, Any] = {"n_frames": n_frames}

@@ -1,4 +1,5 @@
-"""`vtbench eval`: run vision, tactile and both fusions over a trial or a dataset."""
+"""`vtbench eval`: run the registered estimators (by default vision, tactile and both fusions)
+over a trial or a dataset."""
 
 from __future__ import annotations
 
@@ -6,12 +7,15 @@ from pathlib import Path
 
 import typer
 
+# the CLI stays light to import: the estimator registry is imported when a command runs
+ESTIMATORS_HELP = ("Comma list of registered estimators (vtbench/evaluation/registry.py; an unknown name lists "
+                   "them), 'default' (the paper's: vision, tactile and both fusions) or 'all'.")
+
 
 def parse_estimators(text: str) -> list[str]:
-    from vtbench.evaluation.config import ESTIMATORS
+    from vtbench.evaluation import registry
 
-    names = [s.strip() for s in text.split(",") if s.strip()]
-    return list(ESTIMATORS) if names in (["all"], []) else names
+    return registry.parse(text)
 
 
 def register(app: typer.Typer) -> None:
@@ -19,8 +23,7 @@ def register(app: typer.Typer) -> None:
                  "per-frame errors and metrics under each trial's derived/ (raw data is never touched).")
     def eval_cmd(
         path: Path = typer.Argument(..., help="A trial folder or a dataset folder of trials."),
-        estimators: str = typer.Option("all", "--estimators", "-e",
-                                       help="Comma list of vision, tactile, fusion, fusion-adaptive (or all)."),
+        estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
         runs: int = typer.Option(5, "--runs", help="Repetitions of the stochastic parts (the paper: 5)."),
         seed: int = typer.Option(0, "--seed", help="Base seed; run k of a trial derives its own."),
         config: Path | None = typer.Option(None, "--config", help="TOML config (e.g. written by vtbench tune)."),
@@ -39,11 +42,10 @@ def register(app: typer.Typer) -> None:
         from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
         from vtbench.evaluation.config import load_config
-        from vtbench.evaluation.pipeline import evaluate_many, needed_estimators
+        from vtbench.evaluation.pipeline import evaluate_many
         from vtbench.io.trial import find_trials
 
-        names = parse_estimators(estimators)
-        needed_estimators(names)  # validate early
+        names = parse_estimators(estimators)  # validated here
         if sdf_backend is not None:
             overrides = [*overrides, f'tactile.sdf_backend="{sdf_backend}"']
         cfg = load_config(config, overrides)

@@ -32,8 +32,8 @@ def register(app: typer.Typer) -> None:
             TimeElapsedColumn,
         )
 
+        from vtbench.io.bop import export_bop as run
         from vtbench.io.trial import find_trials
-        from vtbench.report.bop import export_bop as run
 
         trials = find_trials(dataset)
         with Progress(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

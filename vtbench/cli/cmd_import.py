@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         from rich.console import Console
 
-        from vtbench.report.bop import import_bop_results
+        from vtbench.io.bop import import_bop_results
 
         res = import_bop_results(results, dataset, name=name, run=run, trials_root=trials, max_age_s=max_age_s)
         c = Console(stderr=True)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.cmd_eval import ESTIMATORS_HELP, parse_estimators
+
 
 def register(app: typer.Typer) -> None:
     @app.command("sweep", help="Evaluate a grid of settings (e.g. --param tactile.n_particles=100,300,1000) and "
@@ -14,7 +16,7 @@ def register(app: typer.Typer) -> None:
         dataset: Path = typer.Argument(..., help="Trials to evaluate (dataset folder or trial)."),
         param: list[str] = typer.Option(..., "--param", "-p", help="section.key=v1,v2,... (repeatable: grid)."),
         out: Path = typer.Option(Path("reports/sweep"), "--out", "-o", help="Folder for sweep.csv, costs.csv, plot."),
-        estimators: str = typer.Option("all", "--estimators", "-e"),
+        estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
         runs: int = typer.Option(1, "--runs"),
         seed: int = typer.Option(0, "--seed"),
         config: Path | None = typer.Option(None, "--config"),
@@ -25,7 +27,6 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
-        from vtbench.cli.cmd_eval import parse_estimators
         from vtbench.evaluation.sweep import plot_error_vs_cost, sweep
         from vtbench.io import atomic
         from vtbench.io.trial import find_trials

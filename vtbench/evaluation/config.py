@@ -21,12 +21,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import tomli_w
+
 from vtbench.config import apply_overrides, read_toml
 from vtbench.errors import VtbenchError
+from vtbench.evaluation import registry
 from vtbench.fusion.ekf import FusionParams
+from vtbench.io import atomic
+from vtbench.tactile.params import TactileParams
+from vtbench.vision.params import VisionParams
 
-ESTIMATORS = ("vision", "tactile", "fusion", "fusion-adaptive")
-SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval")
+ESTIMATORS = tuple(registry.default_names())  # the default set (the demo, `vtbench eval`)
+SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval")  # the parameter sets
 
 
 @dataclass
@@ -45,9 +51,6 @@ def _fusion_defaults(variant: str) -> dict[str, Any]:
 
 def default_config() -> dict[str, dict[str, Any]]:
     """The full default configuration as a nested dict (every key present, for overrides)."""
-    from vtbench.tactile.params import TactileParams
-    from vtbench.vision.params import VisionParams
-
     return {
         "vision": dataclasses.asdict(VisionParams()),
         "tactile": dataclasses.asdict(TactileParams()),
@@ -65,14 +68,10 @@ class EvalConfig:
     fusion_adaptive: FusionParams = field(default_factory=lambda: FusionParams(variant="adaptive"))
     eval: EvalSettings = field(default_factory=EvalSettings)
 
-    def vision_params(self):  # -> VisionParams
-        from vtbench.vision.params import VisionParams
-
+    def vision_params(self) -> VisionParams:
         return VisionParams.from_dict(self.vision)
 
-    def tactile_params(self):  # -> TactileParams
-        from vtbench.tactile.params import TactileParams
-
+    def tactile_params(self) -> TactileParams:
         return TactileParams.from_dict(self.tactile)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
@@ -105,8 +104,9 @@ class EvalConfig:
             )
         except (TypeError, ValueError) as e:
             raise VtbenchError(f"bad config value: {e}", where) from None
-        cfg.vision_params()  # validate the sections owned by the estimators now, not mid-run
-        cfg.tactile_params()
+        for est in registry.REGISTRY:  # validate every estimator's parameters now, not mid-run
+            est.params(cfg)
+            est.max_age_s(cfg)
         return cfg
 
 
@@ -131,10 +131,6 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None) -> 
 
 
 def write_config(path: str | Path, cfg: EvalConfig, header: str = "") -> None:
-    import tomli_w
-
-    from vtbench.io import atomic
-
     def clean(v: Any) -> Any:
         if isinstance(v, dict):
             return {k: clean(x) for k, x in v.items() if x is not None}

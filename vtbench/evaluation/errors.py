@@ -9,6 +9,9 @@ no error.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
@@ -16,11 +19,15 @@ from numpy.typing import NDArray
 from vtbench import metrics
 from vtbench.estimates import EstimateTrack
 
+if TYPE_CHECKING:
+    from vtbench.evaluation.context import TrialContext
+
 PHASES = ("pre-grasp", "grasp", "release")
 ERROR_COLUMNS = [
     "frame", "t_ns", "phase", "has_ref", "has_est", "pos_err_m", "rot_err_deg",
     "ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad",
 ]
+ERRORS_CSV_COLUMNS = ["estimator", "run", "reference", *ERROR_COLUMNS]
 
 
 def phase_of(t_ns: NDArray[np.int64], first_contact_ns: int | None, open_command_ns: int | None) -> NDArray[np.str_]:
@@ -75,6 +82,28 @@ def frame_errors(
     )
 
 
+def error_frames(
+    ctx: TrialContext,
+    tracks: Mapping[str, Sequence[tuple[int, EstimateTrack]]],
+    max_age_s: Mapping[str, float],
+) -> pd.DataFrame:
+    """The rows of ``derived/errors.csv`` for ``tracks[estimator] = [(run, track), ...]``: per
+    estimator, run and reference (ground truth, then the synthetic truth when present), one row
+    per reference frame (:func:`frame_errors` with that estimator's ``max_age_s``)."""
+    parts = []
+    for name, runs in tracks.items():
+        age_ns = int(round(max_age_s[name] * 1e9))
+        for k, tr in runs:
+            for ref in ctx.references:
+                df = frame_errors(tr, ref.frame_t_ns, ref.T_wrist_object, ref.ok, max_age_ns=age_ns,
+                                  phases=ctx.phases)
+                df.insert(0, "reference", ref.name)
+                df.insert(0, "run", k)
+                df.insert(0, "estimator", name)
+                parts.append(df)
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=ERRORS_CSV_COLUMNS)
+
+
 def summarize(df: pd.DataFrame) -> dict[str, float | int]:
     """Table-3 cell from per-frame errors: mean/std of position error (cm) and orientation
     error (deg) over frames with both a reference and an estimate; frame counts; coverage =
@@ -99,10 +128,3 @@ def summarize(df: pd.DataFrame) -> dict[str, float | int]:
         out[f"mean_abs_{nm}"] = float(np.abs(axes[:, k]).mean() * s) if len(axes) else float("nan")
         out[f"bias_{nm}"] = float(axes[:, k].mean() * s) if len(axes) else float("nan")
     return out
-
-
-def window(df: pd.DataFrame, estimator: str) -> pd.DataFrame:
-    """The paper's error window for ``estimator``: contact frames for tactile, all otherwise."""
-    if estimator == "tactile":
-        return df[df["has_est"]]
-    return df

@@ -1,9 +1,12 @@
-"""The evaluation of a trial: ground truth, vision, tactile, both fusions, errors, metrics.
+"""The evaluation of a trial: the registered estimators in dependency order, errors, metrics.
 
-For each trial: annotate if the ground truth is missing; then, for each run ``k`` of
-``--runs`` (the paper ran every sequence 5 times), vision, tactile (started at the first
-contact from the last vision pose, as the paper does) and the two fusions, each with a seed
-derived from the base seed, the trial id and ``k``. Estimates go to
+For each trial: annotate if the ground truth is missing; load its
+:class:`~vtbench.evaluation.context.TrialContext` once; then, for each run ``k`` of ``--runs``
+(the paper ran every sequence 5 times), every needed estimator of
+:mod:`vtbench.evaluation.registry` in registry order (vision; tactile started at the first
+contact from that run's last vision pose, as the paper does; the two fusions of that run's
+vision and tactile), each with a seed derived from the base seed, the trial id and ``k``. The
+:class:`~vtbench.io.derived.DerivedStore` writes estimates to
 ``derived/estimates/<estimator>/run_<k>.csv``, per-frame errors to ``derived/errors.csv`` and
 the summary to ``derived/metrics.json`` (all atomic). Raw data is only read. A trial whose
 metrics were computed with the same configuration, seed, runs and estimators is skipped unless
@@ -16,32 +19,30 @@ import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from vtbench import metrics as m
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
-from vtbench.evaluation.config import ESTIMATORS, EvalConfig
-from vtbench.io import atomic
-from vtbench.io.trial import Trial, load_trial, load_truth
+from vtbench.evaluation import registry
+from vtbench.evaluation.config import EvalConfig
+from vtbench.evaluation.context import TrialContext, load_context
+from vtbench.evaluation.distributed import map_tasks
+from vtbench.evaluation.estimator import Estimator
+from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
+from vtbench.groundtruth.io import GroundTruth
+from vtbench.io.derived import DerivedStore
+from vtbench.io.trial import Trial, load_trial
 
-METRICS_FILE = "metrics.json"
-ERRORS_FILE = "errors.csv"
 METRICS_VERSION = 1
 
 Progress = Callable[[str, float], None]  # (stage description, fraction done of this trial)
-
-
-@dataclass
-class StageTimes:
-    seconds: dict[str, float]
-
-    def add(self, stage: str, dt: float) -> None:
-        self.seconds[stage] = self.seconds.get(stage, 0.0) + dt
 
 
 def run_seed(seed: int, trial_id: str, run: int) -> int:
@@ -50,55 +51,14 @@ def run_seed(seed: int, trial_id: str, run: int) -> int:
     return int(ss.generate_state(1, dtype=np.uint32)[0])
 
 
-def estimate_path(trial: Trial, estimator: str, run: int) -> Path:
-    return trial.derived_dir / "estimates" / estimator / f"run_{run}.csv"
-
-
 def needed_estimators(requested: list[str]) -> list[str]:
     """Requested estimators plus what they depend on, in pipeline order."""
-    bad = [e for e in requested if e not in ESTIMATORS]
-    if bad:
-        raise VtbenchError(f"unknown estimator(s) {bad}; choose from {', '.join(ESTIMATORS)}")
-    need = set(requested)
-    if need & {"fusion", "fusion-adaptive"}:
-        need |= {"vision", "tactile"}
-    if "tactile" in need:
-        need.add("vision")  # the tactile prior is the last vision pose before contact
-    return [e for e in ESTIMATORS if e in need]
+    return [e.name for e in registry.resolve(requested)]
 
 
-def ensure_groundtruth(trial: Trial, cfg: EvalConfig):  # -> GroundTruth
-    from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
-    from vtbench.groundtruth.io import load_groundtruth
-
-    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps))  # skips if up to date
-    return load_groundtruth(trial)
-
-
-def prior_before_contact(vision: EstimateTrack, t_contact_ns: int) -> np.ndarray | None:
-    """The last valid vision pose at or before the first contact (the paper's tactile prior);
-    if vision never had a pose before, the first one after; None if vision never had one."""
-    v = vision.valid
-    before = v & (vision.t_ns <= t_contact_ns)
-    if before.any():
-        return vision.T_wrist_object[np.flatnonzero(before)[-1]]
-    if v.any():
-        return vision.T_wrist_object[np.flatnonzero(v)[0]]
-    return None
-
-
-def first_contact_ns(trial: Trial) -> int | None:
-    """First hand sample with a contact flag (what the hand reports), else the event."""
-    c = trial.hand.contact.any(axis=1)
-    if c.any():
-        return int(trial.hand.t_ns[np.flatnonzero(c)[0]])
-    return trial.event_t_ns("first_contact")
-
-
-def _load_object(trial: Trial):
-    from vtbench.objects import get_object
-
-    return get_object(trial.meta.object.name, model_dir=trial.meta.object.model_dir)
+def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> None:
+    """Annotate ``trial`` unless its ground truth is up to date."""
+    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps))
 
 
 @dataclass
@@ -116,19 +76,22 @@ def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int) -> dict[str
             "version": METRICS_VERSION}
 
 
-def up_to_date(trial_dir: str | Path, cfg: EvalConfig, estimators: list[str], runs: int, seed: int) -> dict[str, Any] | None:
+def up_to_date(store: DerivedStore, cfg: EvalConfig, estimators: list[str], runs: int, seed: int) -> dict[str, Any] | None:
     """The stored metrics if they were computed with exactly this configuration, else None."""
-    from vtbench.io.trial import read_json
-
-    mpath = Path(trial_dir) / "derived" / METRICS_FILE
-    if not mpath.is_file():
+    if not store.has_metrics():
         return None
-    old = read_json(mpath)
+    old = store.read_metrics()
     return old if old.get("stamp") == _stamp(cfg, needed_estimators(estimators), runs, seed) else None
 
 
-def compute_trial(
-    trial_dir: str | Path,
+def compute_trial(trial_dir: str | Path, **kw: Any) -> TrialEvaluation:
+    """:func:`compute` on the trial at ``trial_dir`` (whose ground truth exists): the CLI and
+    worker boundary, where the context is loaded."""
+    return compute(load_context(trial_dir), **kw)
+
+
+def compute(
+    ctx: TrialContext,
     *,
     cfg: EvalConfig,
     estimators: list[str],
@@ -136,79 +99,39 @@ def compute_trial(
     seed: int = 0,
     progress: Progress | None = None,
 ) -> TrialEvaluation:
-    """Run the estimators on one trial (whose ground truth exists) and compute the errors.
-    Reads only; see :func:`write_evaluation`."""
-    from vtbench.groundtruth.io import load_groundtruth
-
-    trial = load_trial(trial_dir)
+    """Run the needed estimators on one trial and compute the errors. Reads only; see
+    :func:`write_evaluation`."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
-    wanted = needed_estimators(estimators)
+    wanted = registry.resolve(estimators)
     report = progress or (lambda stage, frac: None)
-    times = StageTimes({})
-    gt = load_groundtruth(trial)
-    obj = _load_object(trial)
-    t_contact = first_contact_ns(trial)
-    t_open = trial.event_t_ns("open_command")
-
-    tracks: dict[str, list[EstimateTrack]] = {e: [] for e in wanted}
-    vp = cfg.vision_params() if "vision" in wanted else None
-    tp = cfg.tactile_params() if "tactile" in wanted else None
-    motion = None
+    seconds: dict[str, float] = {}
+    params = {e.name: e.params(cfg) for e in wanted}
+    tracks: dict[str, list[EstimateTrack]] = {e.name: [] for e in wanted}
     n_steps = runs * len(wanted)
     step = 0
     initial: list[dict[str, Any]] = []
     for k in range(runs):
-        s = run_seed(seed, trial.trial_id, k)
-        if "vision" in wanted:
-            from vtbench.vision.estimator import run_vision
-
-            report(f"vision run {k + 1}/{runs}", step / n_steps)
+        s = run_seed(seed, ctx.trial_id, k)
+        done: dict[str, EstimateTrack] = {}
+        for est in wanted:
+            report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
-            vis = run_vision(trial, obj, params=vp, seed=s, T_cam_wrist=gt.T_cam_wrist)
-            times.add("vision", time.perf_counter() - t0)
-            tracks["vision"].append(vis)
-            initial.append(_initial_detection(vis, gt, k))
+            tr = est.run(ctx, {r: done[r] for r in est.requires}, params[est.name], s)
+            seconds[est.name] = seconds.get(est.name, 0.0) + time.perf_counter() - t0
+            done[est.name] = tr
+            tracks[est.name].append(tr)
             step += 1
-        if "tactile" in wanted:
-            from vtbench.tactile.estimator import run_tactile
-
-            report(f"tactile run {k + 1}/{runs}", step / n_steps)
-            t0 = time.perf_counter()
-            prior = prior_before_contact(tracks["vision"][k], t_contact) if t_contact is not None else None
-            if prior is None:
-                tac = EstimateTrack.empty("tactile")
-            else:
-                tac = run_tactile(trial, obj, prior=prior, params=tp, seed=s)
-            times.add("tactile", time.perf_counter() - t0)
-            tracks["tactile"].append(tac)
-            step += 1
-        for name, fp in (("fusion", cfg.fusion), ("fusion-adaptive", cfg.fusion_adaptive)):
-            if name not in wanted:
-                continue
-            from vtbench.fusion.ekf import fuse
-            from vtbench.fusion.inputs import finger_motion
-
-            report(f"{name} run {k + 1}/{runs}", step / n_steps)
-            t0 = time.perf_counter()
-            if motion is None:
-                motion = finger_motion(trial.hand)
-            fused = fuse(tracks["vision"][k], tracks["tactile"][k], motion, first_contact_ns=t_contact,
-                         open_command_ns=t_open, params=fp, estimator_name=name)
-            times.add(name, time.perf_counter() - t0)
-            tracks[name].append(fused)
-            step += 1
+        if "vision" in done:
+            initial.append(_initial_detection(done["vision"], ctx.groundtruth, k))
 
     report("errors", 1.0)
-    ev = evaluation_from_tracks(trial, tracks, gt, cfg, runs=runs, seed=seed, initial=initial,
-                                stage_seconds=times.seconds)
-    return ev
+    return evaluation_from_tracks(ctx, tracks, cfg, runs=runs, seed=seed, initial=initial, stage_seconds=seconds)
 
 
 def evaluation_from_tracks(
-    trial: Trial,
+    ctx: TrialContext,
     tracks: dict[str, list[EstimateTrack]],
-    gt: Any,
     cfg: EvalConfig,
     *,
     runs: int,
@@ -217,80 +140,52 @@ def evaluation_from_tracks(
     stage_seconds: dict[str, float] | None = None,
 ) -> TrialEvaluation:
     """Per-frame errors and the metrics summary of given estimate tracks (``tracks[name][k]``
-    is run ``k`` of estimator ``name``) against the ground truth ``gt`` (and the truth of a
-    synthetic trial)."""
-    truth = load_truth(trial)
-    t_contact = first_contact_ns(trial)
-    t_open = trial.event_t_ns("open_command")
+    is run ``k`` of estimator ``name``) against the trial's references."""
     wanted = list(tracks)
-    frames = _error_frames(tracks, gt, truth, cfg, t_contact, t_open)
-    duration_s = (trial.frame_t_ns[-1] - trial.frame_t_ns[0]) / 1e9
+    ests = {n: registry.get(n) for n in wanted}
+    frames = err.error_frames(ctx, {n: list(enumerate(v)) for n, v in tracks.items()},
+                              {n: e.max_age_s(cfg) for n, e in ests.items()})
+    duration_s = ctx.duration_s
     times = stage_seconds or {}
     metrics = {
-        "trial_id": trial.trial_id,
-        "object": trial.meta.object.name,
+        "trial_id": ctx.trial_id,
+        "object": ctx.trial.meta.object.name,
         "stamp": _stamp(cfg, wanted, runs, seed),
         "runs": runs,
-        "first_contact_ns": t_contact,
-        "open_command_ns": t_open,
+        "first_contact_ns": ctx.first_contact_ns,
+        "open_command_ns": ctx.open_command_ns,
         "duration_s": duration_s,
         "stage_seconds": times,
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
-        "estimators": _summaries(frames, wanted, runs),
+        "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }
-    return TrialEvaluation(trial.path, tracks, frames, _finite(metrics))
+    return TrialEvaluation(ctx.trial.path, tracks, frames, _finite(metrics))
 
 
 def write_evaluation(ev: TrialEvaluation) -> None:
     """Write estimates, per-frame errors and metrics under the trial's ``derived/``, atomically;
     metrics last, so a trial with metrics.json is complete."""
-    trial = load_trial(ev.trial_dir)
+    store = DerivedStore(ev.trial_dir)
     for name, runs in ev.tracks.items():
         for k, tr in enumerate(runs):
-            tr.save(estimate_path(trial, name, k))
-    frames = ev.frames
-    old_path = trial.derived_dir / ERRORS_FILE
-    if old_path.is_file():  # keep the rows of other estimators (e.g. imported BOP results)
-        old = pd.read_csv(old_path)
-        keep = old[~old["estimator"].isin(list(ev.tracks))]
-        if len(keep):
-            frames = pd.concat([frames, keep], ignore_index=True)
-    atomic.write_with(old_path, lambda p: frames.to_csv(p, index=False, float_format="%.9g"))
-    atomic.write_json(trial.derived_dir / METRICS_FILE, ev.metrics)
+            store.save_track(name, k, tr)
+    store.replace_errors(ev.frames, list(ev.tracks))  # other estimators' rows (imported) kept
+    store.write_metrics(ev.metrics)
 
 
-def evaluate_trial(
-    trial_dir: str | Path,
-    *,
-    cfg: EvalConfig,
-    estimators: list[str],
-    runs: int = 5,
-    seed: int = 0,
-    force: bool = False,
-    progress: Progress | None = None,
-) -> dict[str, Any]:
-    """Annotate if needed, compute and write one trial; returns its metrics. Skipped (stored
-    metrics returned) when already evaluated with the same settings, unless ``force``."""
-    if not force:
-        old = up_to_date(trial_dir, cfg, estimators, runs, seed)
-        if old is not None:
-            return old
-    trial = load_trial(trial_dir)
-    t0 = time.perf_counter()
-    (progress or (lambda s, f: None))("ground truth", 0.0)
-    ensure_groundtruth(trial, cfg)
-    t_gt = time.perf_counter() - t0
-    ev = compute_trial(trial_dir, cfg=cfg, estimators=estimators, runs=runs, seed=seed, progress=progress)
-    ev.metrics["stage_seconds"]["annotate"] = t_gt
-    write_evaluation(ev)
-    return ev.metrics
+def refresh_errors(ctx: TrialContext, est: Estimator, cfg: EvalConfig | None = None) -> pd.DataFrame:
+    """Recompute the per-frame errors of every stored run of ``est`` (e.g. an imported BOP
+    result) and replace its rows in ``derived/errors.csv``, keeping every other estimator's;
+    returns the new rows."""
+    runs = ctx.store.load_tracks(est.name)
+    new = err.error_frames(ctx, {est.name: runs}, {est.name: est.max_age_s(cfg or EvalConfig())})
+    ctx.store.replace_errors(new, [est.name])
+    return new
 
 
-def _initial_detection(vis: EstimateTrack, gt, run: int) -> dict[str, Any]:
+def _initial_detection(vis: EstimateTrack, gt: GroundTruth, run: int) -> dict[str, Any]:
     """Table 2: the error of the first vision pose against the ground truth of its frame."""
-    from vtbench import metrics as m
-
     idx = np.flatnonzero(vis.valid)
     out: dict[str, Any] = {"run": run, "frame": None, "pos_cm": None, "rot_deg": None}
     for i in idx:
@@ -305,43 +200,20 @@ def _initial_detection(vis: EstimateTrack, gt, run: int) -> dict[str, Any]:
     return out
 
 
-def _error_frames(tracks, gt, truth, cfg: EvalConfig, t_contact, t_open) -> pd.DataFrame:
-    phases = err.phase_of(gt.frame_t_ns, t_contact, t_open)
-    ages = {
-        "vision": cfg.eval.vision_max_age_s,
-        "tactile": cfg.eval.tactile_max_age_s,
-        "fusion": cfg.eval.fusion_max_age_s,
-        "fusion-adaptive": cfg.eval.fusion_max_age_s,
-    }
-    refs = [("gt", gt.frame_t_ns, gt.T_wrist_object, gt.ok)]
-    if truth is not None:
-        refs.append(("truth", truth.frame_t_ns, truth.T_wrist_object, np.ones(len(truth.frame_t_ns), bool)))
-    parts = []
-    for name, runs in tracks.items():
-        for k, tr in enumerate(runs):
-            for ref_name, rt, rT, rok in refs:
-                df = err.frame_errors(tr, rt, rT, rok, max_age_ns=int(ages[name] * 1e9), phases=phases)
-                df.insert(0, "reference", ref_name)
-                df.insert(0, "run", k)
-                df.insert(0, "estimator", name)
-                parts.append(df)
-    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=err.ERROR_COLUMNS)
-
-
-def _summaries(frames: pd.DataFrame, wanted: list[str], runs: int) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for name in wanted:
-        est = frames[frames["estimator"] == name]
-        entry: dict[str, Any] = {}
-        for ref in sorted(est["reference"].unique()):
-            sub = err.window(est[est["reference"] == ref], name)
-            cell = err.summarize(sub)
-            cell["n_runs"] = runs
-            cell["per_run"] = [err.summarize(err.window(g, name)) for _, g in sub.groupby("run")]
-            cell["phases"] = {ph: err.summarize(g) for ph, g in sub.groupby("phase")}
-            entry[f"vs_{ref}"] = cell
-        out[name] = entry
-    return out
+def estimator_summary(frames: pd.DataFrame, name: str, runs: int) -> dict[str, Any]:
+    """The metrics entry of one estimator: per reference, the Table-3 cell over its error
+    window, per run and per phase."""
+    est = registry.get(name)
+    rows = frames[frames["estimator"] == name]
+    entry: dict[str, Any] = {}
+    for ref in sorted(rows["reference"].unique()):
+        sub = est.in_window(rows[rows["reference"] == ref])
+        cell: dict[str, Any] = dict(err.summarize(sub))
+        cell["n_runs"] = runs
+        cell["per_run"] = [err.summarize(g) for _, g in sub.groupby("run")]
+        cell["phases"] = {ph: err.summarize(g) for ph, g in sub.groupby("phase")}
+        entry[f"vs_{ref}"] = cell
+    return entry
 
 
 def _finite(obj: Any) -> Any:
@@ -373,9 +245,10 @@ def evaluate_many(
     """Evaluate trials serially, in ``workers`` local processes, or as tasks on a Dask cluster.
 
     Ground truth is made first where missing (here, in this process); the estimators then run
-    wherever asked, reading trials by path, and their results come back to this process, which
-    writes them. Results are identical whichever way (seeds derive from the trial id and run
-    index). A trial that fails with a VtbenchError is reported through ``on_done`` and skipped.
+    wherever asked, each task loading its trial's context from the path, and their results come
+    back to this process, which writes them. Results are identical whichever way (seeds derive
+    from the trial id and run index). A trial that fails with a VtbenchError is reported
+    through ``on_done`` and skipped.
     """
     results: dict[Path, dict[str, Any]] = {}
 
@@ -388,7 +261,7 @@ def evaluate_many(
 
     todo: list[Path] = []
     for p in trial_dirs:
-        old = None if force else up_to_date(p, cfg, estimators, runs, seed)
+        old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
         if old is not None:
             results[p] = old
             if on_done:
@@ -403,10 +276,6 @@ def evaluate_many(
 
     kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed)
     if dask_address or (workers > 1 and len(todo) > 1):
-        from functools import partial
-
-        from vtbench.evaluation.distributed import map_tasks
-
         for p, (ev, error) in map_tasks(partial(compute_safe, kw=kw), todo, workers=workers,
                                         dask_address=dask_address):
             done(p, ev, error)

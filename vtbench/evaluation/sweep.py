@@ -21,9 +21,11 @@ import pandas as pd
 from vtbench.config import parse_override
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import errors as err
+from vtbench.evaluation import registry
 from vtbench.evaluation.config import EvalConfig, load_config
 from vtbench.evaluation.distributed import map_tasks
 from vtbench.evaluation.pipeline import compute_trial, ensure_groundtruth
+from vtbench.io import atomic
 from vtbench.io.trial import load_trial
 
 SWEEP_COLUMNS = ["setting", "estimator", "pos_mean_cm", "pos_std_cm", "rot_mean_deg", "rot_std_deg", "n_frames",
@@ -110,8 +112,8 @@ def sweep(
         mine = [t for t in tasks if dict(t.setting) == s]
         frames = pd.concat([results[t]["frames"].assign(trial=str(t.trial_dir)) for t in mine], ignore_index=True)
         gt = frames[frames["reference"] == "gt"]
-        for est in [e for e in ("vision", "tactile", "fusion", "fusion-adaptive") if e in set(gt["estimator"])]:
-            sm = err.summarize(err.window(gt[gt["estimator"] == est], est))
+        for est in registry.ordered(gt["estimator"].unique()):
+            sm = err.summarize(registry.get(est).in_window(gt[gt["estimator"] == est]))
             rows.append({"setting": name, **s, "estimator": est,
                          **{k: sm[k] for k in SWEEP_COLUMNS[2:]}})
         secs = sum(results[t]["seconds"] for t in mine)
@@ -131,8 +133,6 @@ def plot_error_vs_cost(table: pd.DataFrame, cost: pd.DataFrame, out: Path) -> No
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from vtbench.io import atomic
 
     m = table.merge(cost[["setting", "seconds_per_trial_run"]], on="setting")
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)

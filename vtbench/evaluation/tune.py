@@ -17,10 +17,10 @@ import numpy as np
 import pandas as pd
 
 from vtbench.errors import VtbenchError
-from vtbench.evaluation import errors as err
+from vtbench.evaluation import registry
 from vtbench.evaluation.config import EvalConfig
-from vtbench.evaluation.pipeline import ERRORS_FILE
 from vtbench.fusion.ekf import FusionParams
+from vtbench.io.derived import DerivedStore
 
 AXES = ("ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad")
 
@@ -28,16 +28,10 @@ AXES = ("ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad")
 def noise_study(trial_dirs: list[Path]) -> dict[str, dict[str, list[float]]]:
     """Per-axis mean absolute error and standard deviation of vision and tactile against the
     ground truth, pooled over the evaluated trials (their ``derived/errors.csv``), SI units."""
-    parts = []
-    for p in trial_dirs:
-        f = Path(p) / "derived" / ERRORS_FILE
-        if not f.is_file():
-            raise VtbenchError("trial has not been evaluated (run vtbench eval first)", f)
-        parts.append(pd.read_csv(f))
-    df = pd.concat(parts, ignore_index=True)
+    df = pd.concat([DerivedStore(p).read_errors() for p in trial_dirs], ignore_index=True)
     out: dict[str, dict[str, list[float]]] = {}
     for est in ("vision", "tactile"):
-        sub = err.window(df[(df["estimator"] == est) & (df["reference"] == "gt")], est)
+        sub = registry.get(est).in_window(df[(df["estimator"] == est) & (df["reference"] == "gt")])
         sub = sub[sub["has_ref"] & sub["has_est"]]
         if len(sub) == 0:
             raise VtbenchError(f"no {est} errors in the training trials: nothing to tune from")

@@ -4,7 +4,6 @@ a Fig. 5 per trial, and an ``index.html`` that shows them together (openable fro
 from __future__ import annotations
 
 import html
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,9 +58,9 @@ def build_report(trial_dirs: list[Path], out_dir: Path, *, figures: bool = True,
 
     annot = []
     for et in trials:
-        s = et.trial.derived_dir / "groundtruth" / "summary.json"
-        if s.is_file():
-            te = json.loads(s.read_text()).get("truth_error")
+        s = et.ctx.store.groundtruth_summary()
+        if s:
+            te = s.get("truth_error")
             if te:
                 annot.append({"trial": et.trial.trial_id, **te})
 

@@ -1,25 +1,28 @@
 """Fig.-5 style plots: displacement along the wrist axes over time for the ground truth and
 each estimator, and the orientation error about each axis, grasp phases shaded and the first
-contact marked. PNG and PDF, sized for a paper column pair."""
+contact marked. PNG and PDF, sized for a paper column pair. Every estimator of the trial's
+per-frame errors is drawn, in registry order, with its registered label and style (the paper's
+colours: GT light blue, tactile red, vision dark blue, fusion green)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from vtbench.estimates import EstimateTrack
+from vtbench.evaluation import registry
+from vtbench.io import atomic
 from vtbench.report.tables import EvaluatedTrial
 
-# the paper's colours: GT light blue, tactile red, vision dark blue, fusion green
-STYLE = {
-    "gt": dict(color="#7ec8e3", lw=2.4, label="GT"),
-    "vision": dict(color="#1f3b8c", lw=1.2, label="vision"),
-    "tactile": dict(color="#d62728", lw=1.2, label="tactile"),
-    "fusion": dict(color="#2ca02c", lw=1.4, label="fusion (paper)"),
-    "fusion-adaptive": dict(color="#ff7f0e", lw=1.2, ls="--", label="fusion (adaptive)"),
-}
+GT_STYLE = dict(color="#7ec8e3", lw=2.4, label="GT")
 PHASE_COLOURS = {"pre-grasp": "#ffffff", "grasp": "#f2f2f2", "release": "#e6f0e6"}
+
+
+def style(name: str) -> dict[str, Any]:
+    """Line style and legend label of estimator ``name``."""
+    est = registry.get(name)
+    return {**est.style, "label": est.label}
 
 
 def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
@@ -28,11 +31,13 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from vtbench.groundtruth.io import load_groundtruth
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     trial = et.trial
-    gt = load_groundtruth(trial)
+    gt = et.ctx.groundtruth
+    store = et.ctx.store
+    estimators = registry.ordered(et.errors["estimator"].unique())
     t0 = trial.frame_t_ns[0]
     tsec = lambda t: (np.asarray(t) - t0) / 1e9  # noqa: E731
     ok = gt.ok
@@ -55,14 +60,13 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
     for k, axis in enumerate("xyz"):
         ax = axes[0, k]
         gtp = np.where(ok, gt.T_wrist_object[:, k, 3] - origin[k], np.nan) * 100
-        ax.plot(tsec(gt.frame_t_ns), gtp, **STYLE["gt"], zorder=2)
-        for est in ("vision", "tactile", "fusion", "fusion-adaptive"):
-            f = trial.derived_dir / "estimates" / est / f"run_{run}.csv"
-            if not f.is_file():
+        ax.plot(tsec(gt.frame_t_ns), gtp, **GT_STYLE, zorder=2)
+        for est in estimators:
+            if not store.has_track(est, run):
                 continue
-            tr = EstimateTrack.load(f, est)
+            tr = store.load_track(est, run)
             y = np.where(tr.valid, tr.T_wrist_object[:, k, 3] - origin[k], np.nan) * 100
-            ax.plot(tsec(tr.t_ns), y, **STYLE[est], zorder=3)
+            ax.plot(tsec(tr.t_ns), y, **style(est), zorder=3)
         ax.set_title(f"displacement {axis} (wrist frame)", fontsize=9)
         ax.set_ylabel("cm", fontsize=8)
 
@@ -70,20 +74,18 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
     df = et.errors[(et.errors["reference"] == "gt") & (et.errors["run"] == run)]
     for k, (col, axis) in enumerate(zip(("rx_rad", "ry_rad", "rz_rad"), "xyz")):
         ax = axes[1, k]
-        ax.axhline(0, color=STYLE["gt"]["color"], lw=2.0, zorder=2)
-        for est in ("vision", "tactile", "fusion", "fusion-adaptive"):
+        ax.axhline(0, color=GT_STYLE["color"], lw=2.0, zorder=2)
+        for est in estimators:
             sub = df[df["estimator"] == est]
             if len(sub) == 0:
                 continue
-            ax.plot(tsec(sub["t_ns"].to_numpy()), np.degrees(sub[col].to_numpy(float)), **STYLE[est], zorder=3)
+            ax.plot(tsec(sub["t_ns"].to_numpy()), np.degrees(sub[col].to_numpy(float)), **style(est), zorder=3)
         ax.set_title(f"orientation error about {axis}", fontsize=9)
         ax.set_ylabel("deg", fontsize=8)
         ax.set_xlabel("time (s)", fontsize=8)
     for ax in axes.ravel():
         ax.tick_params(labelsize=7)
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
 
     handles += [Patch(color=PHASE_COLOURS["grasp"], label="grasp phase"),
                 Patch(color=PHASE_COLOURS["release"], label="release phase"),
@@ -93,7 +95,6 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
                  fontsize=10)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-    from vtbench.io import atomic
 
     for ext in ("png", "pdf"):
         p = out_dir / f"fig5_{trial.trial_id}.{ext}"

@@ -2,23 +2,30 @@
 visual estimate), a per-phase breakdown and the fusion's consistency (NEES).
 
 Everything is recomputed from the trials' per-frame files (``derived/errors.csv`` and the
-estimates), so a table cell is exactly the summary of the frames it covers.
+estimates, read through each trial's :class:`~vtbench.io.derived.DerivedStore`), so a table
+cell is exactly the summary of the frames it covers. Rows and columns follow the estimator
+registry's order (imported estimators last).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy.stats import chi2
 
+from vtbench import metrics
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import errors as err
-from vtbench.evaluation.pipeline import ERRORS_FILE, METRICS_FILE
-from vtbench.io.trial import Trial, load_trial, read_json
+from vtbench.evaluation import registry
+from vtbench.evaluation.context import TrialContext, load_context
+from vtbench.io.derived import DerivedStore
+from vtbench.io.trial import Trial, load_trial
 
-ESTIMATOR_ORDER = ("vision", "tactile", "fusion", "fusion-adaptive")
 TABLE3_COLUMNS = ["object", "trial", "estimator", "pos_mean_cm", "pos_std_cm", "rot_mean_deg", "rot_std_deg",
                   "n_frames", "n_runs"]
 TABLE2_COLUMNS = ["object", "trial", "pos_cm", "rot_deg"]
@@ -26,33 +33,34 @@ TABLE2_COLUMNS = ["object", "trial", "pos_cm", "rot_deg"]
 
 @dataclass
 class EvaluatedTrial:
-    trial: Trial
-    metrics: dict
+    """An evaluated trial: its context, its metrics and its per-frame errors."""
+
+    ctx: TrialContext
+    metrics: dict[str, Any]
     errors: pd.DataFrame
+
+    @property
+    def trial(self) -> Trial:
+        return self.ctx.trial
 
 
 def load_evaluated(trial_dirs: list[Path]) -> list[EvaluatedTrial]:
     """The evaluated trials among ``trial_dirs``; an unevaluated one is an error naming it."""
     out = []
     for p in trial_dirs:
-        t = load_trial(p)
-        mpath = t.derived_dir / METRICS_FILE
-        epath = t.derived_dir / ERRORS_FILE
-        if not mpath.is_file() or not epath.is_file():
-            raise VtbenchError("trial has not been evaluated: run `vtbench eval` on it first", t.path)
-        try:
-            df = pd.read_csv(epath)
-        except (pd.errors.ParserError, pd.errors.EmptyDataError) as e:
-            raise VtbenchError(f"cannot parse per-frame errors: {e}", epath) from None
-        out.append(EvaluatedTrial(t, read_json(mpath), df))
+        trial = load_trial(p)
+        store = DerivedStore.of(trial)
+        if not store.has_metrics() or not store.has_errors():
+            raise VtbenchError("trial has not been evaluated: run `vtbench eval` on it first", trial.path)
+        ctx = load_context(trial)
+        out.append(EvaluatedTrial(ctx, ctx.store.read_metrics(), ctx.store.read_errors()))
     if not out:
         raise VtbenchError("no evaluated trials to report on")
     return out
 
 
-def _ordered(estimators) -> list[str]:
-    known = [e for e in ESTIMATOR_ORDER if e in estimators]
-    return known + sorted(e for e in estimators if e not in ESTIMATOR_ORDER)
+def _ordered(estimators: Iterable[str]) -> list[str]:
+    return registry.ordered(estimators)
 
 
 def table3(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataFrame:
@@ -62,7 +70,7 @@ def table3(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataFrame:
     for et in trials:
         df = et.errors[et.errors["reference"] == reference]
         for est in _ordered(df["estimator"].unique()):
-            sub = err.window(df[df["estimator"] == est], est)
+            sub = registry.get(est).in_window(df[df["estimator"] == est])
             s = err.summarize(sub)
             rows.append({
                 "object": et.trial.meta.object.name, "trial": et.trial.trial_id, "estimator": est,
@@ -92,7 +100,7 @@ def phase_table(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataF
     for et in trials:
         df = et.errors[et.errors["reference"] == reference]
         for est in _ordered(df["estimator"].unique()):
-            sub = err.window(df[df["estimator"] == est], est)
+            sub = registry.get(est).in_window(df[df["estimator"] == est])
             for ph in err.PHASES:
                 s = err.summarize(sub[sub["phase"] == ph])
                 rows.append({"object": et.trial.meta.object.name, "trial": et.trial.trial_id, "estimator": est,
@@ -104,32 +112,20 @@ def phase_table(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataF
 def nees_table(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataFrame:
     """Consistency of the fusions' covariances: mean NEES against the reference (6 for a
     consistent 6-D estimate) and the share of frames inside the two-sided 95% chi-square(6)
-    interval."""
-    from scipy.stats import chi2
-
-    from vtbench import metrics
-    from vtbench.estimates import EstimateTrack
-    from vtbench.groundtruth.io import load_groundtruth
-    from vtbench.io.trial import load_truth
-
+    interval. Estimators marked ``nees`` in the registry."""
     lo, hi = chi2.ppf(0.025, 6), chi2.ppf(0.975, 6)
     rows = []
     for et in trials:
-        if reference == "truth":
-            tr = load_truth(et.trial)
-            if tr is None:
-                continue
-            ref_t, ref_T, ok = tr.frame_t_ns, tr.T_wrist_object, np.ones(len(tr.frame_t_ns), bool)
-        else:
-            gt = load_groundtruth(et.trial)
-            ref_t, ref_T, ok = gt.frame_t_ns, gt.T_wrist_object, gt.ok
-        for est in ("fusion", "fusion-adaptive", "tactile"):
-            d = et.trial.derived_dir / "estimates" / est
-            if not d.is_dir():
+        refs = [r for r in et.ctx.references if r.name == reference]
+        if not refs:
+            continue
+        ref_t, ref_T, ok = refs[0].frame_t_ns, refs[0].T_wrist_object, refs[0].ok
+        for est in [e.name for e in registry.REGISTRY if e.nees]:
+            runs = et.ctx.store.load_tracks(est)
+            if not runs:
                 continue
             vals = []
-            for f in sorted(d.glob("run_*.csv")):
-                tr_ = EstimateTrack.load(f, est)
+            for _, tr_ in runs:
                 if len(tr_) == 0:
                     continue
                 idx = np.searchsorted(tr_.t_ns, ref_t, side="right") - 1

@@ -30,8 +30,11 @@ Import (:func:`import_bop_results`) reads the BOP challenge CSV
 highest-scoring pose of the scene's object per image, maps it through ``vtbench_bop.json`` to
 the trial frame and converts it to the wrist frame, ``T_wrist_object = inv(T_cam_wrist) @
 T_cam_object`` with the ground truth's ``T_cam_wrist`` (frames without a hand pose are invalid).
-The track is saved as ``derived/estimates/<name>/run_<k>.csv`` and its per-frame errors are
-merged into ``derived/errors.csv`` (:func:`refresh_estimator_errors`) so Table 3 shows it.
+The track is saved as ``derived/estimates/<name>/run_<k>.csv`` through the trial's
+:class:`~vtbench.io.derived.DerivedStore` and, as an
+:class:`~vtbench.evaluation.estimator.ImportedEstimator`, its per-frame errors replace its rows
+in ``derived/errors.csv`` (:func:`vtbench.evaluation.pipeline.refresh_errors`), so Table 3,
+the phase table and Fig. 5 show it like any other estimator.
 """
 
 from __future__ import annotations
@@ -48,11 +51,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 
 from vtbench import pose
 from vtbench.errors import VtbenchError
+from vtbench.estimates import EstimateTrack
+from vtbench.evaluation import registry
+from vtbench.evaluation.context import load_context
+from vtbench.evaluation.estimator import ImportedEstimator
+from vtbench.evaluation.pipeline import refresh_errors
 from vtbench.io import atomic
 
 MAPPING_FILE = "vtbench_bop.json"
@@ -60,7 +67,6 @@ MAPPING_VERSION = 1
 SCENE_INFO_FILE = "scene_info_vtbench.json"
 RESULTS_HEADER = ("scene_id", "im_id", "obj_id", "score", "R", "t", "time")
 DEPTH_SCALE = 1.0  # no depth images are exported; BOP still requires the field
-BUILTIN_ESTIMATORS = ("vision", "tactile", "fusion", "fusion-adaptive")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 Progress = Callable[[int, int], None]  # (frames done, frames total)
@@ -556,7 +562,7 @@ class BopImport:
 def check_estimator_name(name: str) -> str:
     if not _NAME_RE.match(name):
         raise VtbenchError(f"estimator name {name!r} must be letters, digits, '_', '.', '-' (a folder name)")
-    if name in BUILTIN_ESTIMATORS:
+    if registry.is_registered(name):
         raise VtbenchError(f"estimator name {name!r} is a built-in estimator; choose another --name")
     return name
 
@@ -566,7 +572,7 @@ def default_name(results: str | Path) -> str:
     stem = Path(results).stem
     name = stem.split("_", 1)[0] if "_" in stem else stem
     name = re.sub(r"[^A-Za-z0-9_.-]", "-", name).lstrip("._-") or "bop"
-    return name if name not in BUILTIN_ESTIMATORS else f"bop-{name}"
+    return name if not registry.is_registered(name) else f"bop-{name}"
 
 
 def import_bop_results(
@@ -581,11 +587,6 @@ def import_bop_results(
     """Import a BOP results CSV for the scenes of the export in ``export_dir`` as estimator
     ``name`` (run ``run``) of each trial, then refresh that estimator's rows in each trial's
     ``derived/errors.csv``. Only scenes that appear in the results are touched."""
-    from vtbench.estimates import EstimateTrack
-    from vtbench.evaluation.pipeline import estimate_path
-    from vtbench.groundtruth.io import load_groundtruth
-    from vtbench.io.trial import load_trial
-
     results = Path(results)
     export_dir = Path(export_dir)
     name = check_estimator_name(name if name is not None else default_name(results))
@@ -616,8 +617,8 @@ def import_bop_results(
     for sid in sorted(by_scene):
         entry = scenes[str(sid)]
         tdir = _resolve_trial(entry, export_dir, Path(trials_root) if trials_root else None)
-        trial = load_trial(tdir, check_frames=False)
-        gt = load_groundtruth(trial)
+        ctx = load_context(tdir, check_frames=False)
+        trial, gt = ctx.trial, ctx.groundtruth
         n = trial.n_frames
         best: dict[int, BopResult] = {}
         for r in by_scene[sid]:
@@ -642,70 +643,8 @@ def import_bop_results(
         mode = ["detected" if v else ("no_hand_pose" if h else "lost") for v, h in zip(valid, has)]
         track = EstimateTrack(name, trial.frame_t_ns.copy(), T, valid, confidence=np.where(valid, conf, 0.0),
                               mode=mode, extra={"bop_score": np.where(has, conf, np.nan), "bop_time_s": tsec})
-        track.save(estimate_path(trial, name, run))
-        refresh_estimator_errors(trial, name, max_age_s=max_age_s)
+        ctx.store.save_track(name, run, track)
+        refresh_errors(ctx, ImportedEstimator(name, max_age_s))
         done[trial.path] = {"frames": n, "results": len(by_scene[sid]), "valid": int(valid.sum()),
                             "no_hand_pose": int((has & ~valid).sum())}
     return BopImport(name, run, done, len(rows), n_other)
-
-
-def estimator_error_frames(trial, tracks, estimator: str, *, max_age_s: float = 0.0) -> pd.DataFrame:
-    """Per-frame errors of ``tracks`` (list of :class:`EstimateTrack`, one per run) of one
-    extra estimator against the ground truth (and the synthetic truth when present), in the
-    layout of ``derived/errors.csv``: estimator, run, reference, then ``ERROR_COLUMNS``."""
-    from vtbench.evaluation import errors as err
-    from vtbench.evaluation.pipeline import first_contact_ns
-    from vtbench.groundtruth.io import load_groundtruth
-    from vtbench.io.trial import load_truth
-
-    gt = load_groundtruth(trial)
-    truth = load_truth(trial)
-    phases = err.phase_of(gt.frame_t_ns, first_contact_ns(trial), trial.event_t_ns("open_command"))
-    refs = [("gt", gt.frame_t_ns, gt.T_wrist_object, gt.ok)]
-    if truth is not None:
-        refs.append(("truth", truth.frame_t_ns, truth.T_wrist_object, np.ones(len(truth.frame_t_ns), bool)))
-    parts = []
-    for k, tr in tracks:
-        for ref_name, rt, rT, rok in refs:
-            df = err.frame_errors(tr, rt, rT, rok, max_age_ns=int(round(max_age_s * 1e9)), phases=phases)
-            df.insert(0, "reference", ref_name)
-            df.insert(0, "run", k)
-            df.insert(0, "estimator", estimator)
-            parts.append(df)
-    cols = ["estimator", "run", "reference", *err.ERROR_COLUMNS]
-    return pd.concat(parts, ignore_index=True)[cols] if parts else pd.DataFrame(columns=cols)
-
-
-def refresh_estimator_errors(trial, estimator: str, *, max_age_s: float = 0.0) -> pd.DataFrame:
-    """Recompute the per-frame errors of every stored run of ``estimator``
-    (``derived/estimates/<estimator>/run_<k>.csv``) of ``trial`` (a Trial or its path) and
-    rewrite ``derived/errors.csv`` atomically with that estimator's previous rows replaced and
-    every other estimator's rows kept. Returns the new rows."""
-    from vtbench.estimates import EstimateTrack
-    from vtbench.evaluation.pipeline import ERRORS_FILE
-    from vtbench.io.trial import Trial, load_trial
-
-    if not isinstance(trial, Trial):
-        trial = load_trial(trial, check_frames=False)
-    d = trial.derived_dir / "estimates" / estimator
-    runs = []
-    for f in sorted(d.glob("run_*.csv")):
-        m = re.fullmatch(r"run_(\d+)\.csv", f.name)
-        if m:
-            runs.append((int(m.group(1)), EstimateTrack.load(f, estimator)))
-    runs.sort(key=lambda kv: kv[0])
-    new = estimator_error_frames(trial, runs, estimator, max_age_s=max_age_s)
-    path = trial.derived_dir / ERRORS_FILE
-    if path.is_file():
-        try:
-            old = pd.read_csv(path)
-        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
-            raise VtbenchError(f"cannot parse per-frame errors ({e}); re-run `vtbench eval --force`", path) from None
-        if "estimator" not in old.columns:
-            raise VtbenchError("per-frame errors have no 'estimator' column; re-run `vtbench eval --force`", path)
-        old = old[old["estimator"] != estimator]
-        merged = pd.concat([old, new], ignore_index=True) if len(old) else new
-    else:
-        merged = new
-    atomic.write_with(path, lambda p: merged.to_csv(p, index=False, float_format="%.9g"))
-    return new

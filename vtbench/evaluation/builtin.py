@@ -1,0 +1,102 @@
+"""The paper's estimators: vision (section 2.1), tactile (2.2) and the EKF fusion (2.3) in
+its two variants, as :class:`~vtbench.evaluation.estimator.Estimator` entries."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from vtbench.estimates import EstimateTrack
+from vtbench.evaluation.estimator import Estimator
+from vtbench.fusion.ekf import FusionParams, fuse
+from vtbench.tactile.estimator import run_tactile
+from vtbench.tactile.params import TactileParams
+from vtbench.vision.estimator import run_vision
+from vtbench.vision.params import VisionParams
+
+if TYPE_CHECKING:
+    from vtbench.evaluation.config import EvalConfig
+    from vtbench.evaluation.context import TrialContext
+
+
+def prior_before_contact(vision: EstimateTrack, t_contact_ns: int) -> np.ndarray | None:
+    """The last valid vision pose (4, 4) at or before the first contact (the paper's tactile
+    prior); if vision never had a pose before, the first one after; None if it never had one."""
+    v = vision.valid
+    before = v & (vision.t_ns <= t_contact_ns)
+    if before.any():
+        return vision.T_wrist_object[np.flatnonzero(before)[-1]]
+    if v.any():
+        return vision.T_wrist_object[np.flatnonzero(v)[0]]
+    return None
+
+
+class Vision(Estimator):
+    """SIFT + RANSAC detection to start and restart, model-based optical-flow tracking."""
+
+    name = "vision"
+    label = "vision"
+    style: ClassVar[Mapping[str, Any]] = {"color": "#1f3b8c", "lw": 1.2}
+    max_age_setting = "vision_max_age_s"
+
+    def params(self, cfg: EvalConfig) -> VisionParams:
+        return cfg.vision_params()
+
+    def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
+        return run_vision(ctx.trial, ctx.obj, params=params, seed=seed, T_cam_wrist=ctx.groundtruth.T_cam_wrist)
+
+
+class Tactile(Estimator):
+    """Particle filter on the contacts' signed distances, started at the first contact from the
+    last vision pose (as the paper does); errors only while it has a pose (in contact)."""
+
+    name = "tactile"
+    label = "tactile"
+    style: ClassVar[Mapping[str, Any]] = {"color": "#d62728", "lw": 1.2}
+    requires = ("vision",)
+    needs_hand = True
+    window = "valid"
+    max_age_setting = "tactile_max_age_s"
+    nees = True
+
+    def params(self, cfg: EvalConfig) -> TactileParams:
+        return cfg.tactile_params()
+
+    def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
+        t_contact = ctx.first_contact_ns
+        prior = prior_before_contact(upstream["vision"], t_contact) if t_contact is not None else None
+        if prior is None:
+            return EstimateTrack.empty(self.name)
+        return run_tactile(ctx.trial, ctx.obj, prior=prior, params=params, seed=seed)
+
+
+class Fusion(Estimator):
+    """The EKF over vision and tactile with fixed R (variant "paper", eqs. 6-8)."""
+
+    name = "fusion"
+    label = "fusion (paper)"
+    style: ClassVar[Mapping[str, Any]] = {"color": "#2ca02c", "lw": 1.4}
+    requires = ("vision", "tactile")
+    needs_hand = True
+    max_age_setting = "fusion_max_age_s"
+    nees = True
+
+    def params(self, cfg: EvalConfig) -> FusionParams:
+        return cfg.fusion
+
+    def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
+        return fuse(upstream["vision"], upstream["tactile"], ctx.finger_motion, first_contact_ns=ctx.first_contact_ns,
+                    open_command_ns=ctx.open_command_ns, params=params, estimator_name=self.name)
+
+
+class FusionAdaptive(Fusion):
+    """The EKF with R from each estimator's own covariance (variant "adaptive")."""
+
+    name = "fusion-adaptive"
+    label = "fusion (adaptive)"
+    style: ClassVar[Mapping[str, Any]] = {"color": "#ff7f0e", "lw": 1.2, "ls": "--"}
+
+    def params(self, cfg: EvalConfig) -> FusionParams:
+        return cfg.fusion_adaptive

@@ -1,0 +1,79 @@
+"""The ordered registry of estimators: the one list the pipeline, the configuration, the
+error code, the report tables and figures, the sweep and the BOP import iterate.
+
+Order is pipeline order: an estimator comes after everything it ``requires``. An estimator
+that is not registered (an imported BOP result) is an :class:`ImportedEstimator`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from vtbench.errors import VtbenchError
+from vtbench.evaluation.builtin import Fusion, FusionAdaptive, Tactile, Vision
+from vtbench.evaluation.estimator import Estimator, ImportedEstimator
+
+REGISTRY: tuple[Estimator, ...] = (
+    Vision(),
+    Tactile(),
+    Fusion(),
+    FusionAdaptive(),
+)
+_BY_NAME = {e.name: e for e in REGISTRY}
+for _i, _e in enumerate(REGISTRY):  # pipeline order: every requirement registered before
+    if any(r not in {x.name for x in REGISTRY[:_i]} for r in _e.requires):
+        raise RuntimeError(f"registry order: {_e.name} requires {_e.requires}")
+
+
+def names() -> list[str]:
+    """Every registered estimator, in pipeline order."""
+    return [e.name for e in REGISTRY]
+
+
+def default_names() -> list[str]:
+    """The default set (`vtbench eval`, the demo): registered estimators marked ``default``."""
+    return [e.name for e in REGISTRY if e.default]
+
+
+def is_registered(name: str) -> bool:
+    return name in _BY_NAME
+
+
+def get(name: str) -> Estimator:
+    """The registered estimator ``name``, else an imported one of that name."""
+    return _BY_NAME.get(name) or ImportedEstimator(name)
+
+
+def resolve(requested: Iterable[str]) -> list[Estimator]:
+    """The requested estimators plus everything they require, in pipeline order."""
+    req = list(requested)
+    bad = [e for e in req if e not in _BY_NAME]
+    if bad:
+        raise VtbenchError(f"unknown estimator(s) {bad}; choose from {', '.join(names())}")
+    need: set[str] = set()
+    todo = list(req)
+    while todo:
+        n = todo.pop()
+        if n not in need:
+            need.add(n)
+            todo.extend(_BY_NAME[n].requires)
+    return [e for e in REGISTRY if e.name in need]
+
+
+def ordered(present: Iterable[str]) -> list[str]:
+    """``present`` estimator names in report order: registered ones in registry order, then
+    the others (imported) sorted."""
+    s = set(present)
+    return [e.name for e in REGISTRY if e.name in s] + sorted(n for n in s if n not in _BY_NAME)
+
+
+def parse(text: str) -> list[str]:
+    """``--estimators``: a comma list, ``default`` (or empty) for the default set, ``all`` for
+    every registered estimator."""
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if items in ([], ["default"]):
+        return default_names()
+    if items == ["all"]:
+        return names()
+    resolve(items)  # unknown names -> one-line error now
+    return items

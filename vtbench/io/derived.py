@@ -1,0 +1,127 @@
+"""The one owner of a trial's ``derived/`` folder: estimates, per-frame errors, metrics and the
+ground truth, all written atomically (``vtbench.io.atomic``); raw recordings are never touched.
+
+Layout (see ``docs/trial-format.md``)::
+
+    derived/estimates/<estimator>/run_<k>.csv   EstimateTrack per estimator and run
+    derived/errors.csv                          per-frame errors (estimator, run, reference, ...)
+    derived/metrics.json                        the evaluation summary (written last)
+    derived/groundtruth/                        vtbench annotate (vtbench.groundtruth.io)
+
+Every other module reaches these files through a :class:`DerivedStore`.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from vtbench.errors import VtbenchError
+from vtbench.estimates import EstimateTrack
+from vtbench.groundtruth import io as gt_io
+from vtbench.io import atomic
+from vtbench.io.trial import DERIVED_DIR, Trial, read_json
+
+METRICS_FILE = "metrics.json"
+ERRORS_FILE = "errors.csv"
+ESTIMATES_DIR = "estimates"
+_RUN_RE = re.compile(r"run_(\d+)\.csv")
+
+
+class DerivedStore:
+    """Reads and writes the ``derived/`` files of the trial at ``trial_dir``."""
+
+    def __init__(self, trial_dir: str | Path) -> None:
+        self.trial_dir = Path(trial_dir)
+        self.root = self.trial_dir / DERIVED_DIR
+
+    @staticmethod
+    def of(trial: Trial) -> DerivedStore:
+        return DerivedStore(trial.path)
+
+    # -- estimates -----------------------------------------------------------------------------
+    def estimate_path(self, estimator: str, run: int) -> Path:
+        return self.root / ESTIMATES_DIR / estimator / f"run_{int(run)}.csv"
+
+    def save_track(self, estimator: str, run: int, track: EstimateTrack) -> None:
+        track.save(self.estimate_path(estimator, run))
+
+    def runs(self, estimator: str) -> list[int]:
+        """The stored run indices of ``estimator``, ascending."""
+        d = self.root / ESTIMATES_DIR / estimator
+        if not d.is_dir():
+            return []
+        return sorted(int(m.group(1)) for f in d.iterdir() if (m := _RUN_RE.fullmatch(f.name)))
+
+    def has_track(self, estimator: str, run: int) -> bool:
+        return self.estimate_path(estimator, run).is_file()
+
+    def load_track(self, estimator: str, run: int) -> EstimateTrack:
+        return EstimateTrack.load(self.estimate_path(estimator, run), estimator)
+
+    def load_tracks(self, estimator: str) -> list[tuple[int, EstimateTrack]]:
+        """Every stored run of ``estimator`` as (run, track), by run."""
+        return [(k, self.load_track(estimator, k)) for k in self.runs(estimator)]
+
+    # -- per-frame errors ----------------------------------------------------------------------
+    @property
+    def errors_path(self) -> Path:
+        return self.root / ERRORS_FILE
+
+    def has_errors(self) -> bool:
+        return self.errors_path.is_file()
+
+    def read_errors(self) -> pd.DataFrame:
+        path = self.errors_path
+        if not path.is_file():
+            raise VtbenchError("trial has not been evaluated: run `vtbench eval` on it first", self.trial_dir)
+        try:
+            df = pd.read_csv(path)
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+            raise VtbenchError(f"cannot parse per-frame errors ({e}); re-run `vtbench eval --force`", path) from None
+        if "estimator" not in df.columns:
+            raise VtbenchError("per-frame errors have no 'estimator' column; re-run `vtbench eval --force`", path)
+        return df
+
+    def replace_errors(self, frames: pd.DataFrame, estimators: list[str]) -> pd.DataFrame:
+        """Rewrite ``errors.csv`` with the rows of ``estimators`` replaced by ``frames`` and every
+        other estimator's rows (e.g. an imported BOP result) kept; returns the merged table."""
+        merged = frames
+        if self.errors_path.is_file():
+            old = self.read_errors()
+            keep = old[~old["estimator"].isin(list(estimators))]
+            if len(keep):
+                merged = pd.concat([frames, keep], ignore_index=True) if len(frames) else keep
+        atomic.write_with(self.errors_path, lambda p: merged.to_csv(p, index=False, float_format="%.9g"))
+        return merged
+
+    # -- metrics -------------------------------------------------------------------------------
+    @property
+    def metrics_path(self) -> Path:
+        return self.root / METRICS_FILE
+
+    def has_metrics(self) -> bool:
+        return self.metrics_path.is_file()
+
+    def read_metrics(self) -> dict[str, Any]:
+        m = read_json(self.metrics_path)
+        if not isinstance(m, dict):
+            raise VtbenchError("metrics file is not a JSON object; re-run `vtbench eval --force`", self.metrics_path)
+        return m
+
+    def write_metrics(self, metrics: dict[str, Any]) -> None:
+        atomic.write_json(self.metrics_path, metrics)
+
+    # -- ground truth (files of vtbench.groundtruth.io) ----------------------------------------
+    def has_groundtruth(self) -> bool:
+        return (self.root / gt_io.GT_DIR / gt_io.GROUNDTRUTH_FILE).is_file()
+
+    def load_groundtruth(self, trial: Trial) -> gt_io.GroundTruth:
+        return gt_io.load_groundtruth(trial)
+
+    def groundtruth_summary(self) -> dict[str, Any] | None:
+        p = self.root / gt_io.GT_DIR / gt_io.SUMMARY_FILE
+        return read_json(p) if p.is_file() else None
