@@ -150,13 +150,15 @@ def run_frames(
     hand_joints: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None,
     use_cache: bool = True,
     progress: Callable[[int], None] | None = None,
+    pipeline: type[VisionPipeline] | None = None,
 ) -> EstimateTrack:
     """Run the estimator on ``frames`` (F images (H, W, 3) BGR) taken at ``frame_t_ns`` (F,).
 
     ``T_cam_wrist`` (F, 4, 4), NaN where the hand tag was not seen; None = no hand pose at
     all (the track stays invalid in the wrist frame, the camera-frame columns are filled).
     ``hand_joints`` = (preshape (F,), proximal (F, 3), distal (F, 3)) at the frame times, to
-    render the fingers' occlusion mask (needs ``T_cam_wrist``)."""
+    render the fingers' occlusion mask (needs ``T_cam_wrist``). ``pipeline`` replaces the
+    per-frame control flow (a :class:`VisionPipeline` subclass, e.g. detection only)."""
     params = params or VisionParams()
     t = np.asarray(frame_t_ns, np.int64)
     F = len(t)
@@ -169,7 +171,7 @@ def run_frames(
         from vtbench.vision.tracker import HandOccluder
 
         occluder = HandOccluder(camera, params)
-    pipe = VisionPipeline(obj, camera, params, seed=seed, use_cache=use_cache)
+    pipe = (pipeline or VisionPipeline)(obj, camera, params, seed=seed, use_cache=use_cache)
     pre, prox, dist = hand_joints if hand_joints is not None else (None, None, None)
     T_cam = np.full((F, 4, 4), np.nan)
     T_wo = np.full((F, 4, 4), np.nan)
@@ -279,6 +281,7 @@ def run_vision(
     T_cam_wrist: NDArray[np.float64] | None = None,
     use_cache: bool = True,
     progress: Callable[[int], None] | None = None,
+    pipeline: type[VisionPipeline] | None = None,
 ) -> EstimateTrack:
     """Run the vision estimator over a loaded :class:`~vtbench.io.trial.Trial` showing ``obj``
     (an ``ObjectModel``). ``T_cam_wrist`` (F, 4, 4) is the hand's pose per camera frame (NaN
@@ -300,4 +303,5 @@ def run_vision(
         joints = interpolate_states(trial.hand, trial.frame_t_ns)
     frames = (trial.frame(i) for i in range(F))
     return run_frames(frames, trial.frame_t_ns, obj, trial.meta.camera, params=params, seed=seed,
-                      T_cam_wrist=T_cam_wrist, hand_joints=joints, use_cache=use_cache, progress=progress)
+                      T_cam_wrist=T_cam_wrist, hand_joints=joints, use_cache=use_cache, progress=progress,
+                      pipeline=pipeline)
