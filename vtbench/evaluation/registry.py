@@ -12,12 +12,14 @@ from collections.abc import Iterable
 from vtbench.errors import VtbenchError
 from vtbench.evaluation.builtin import Fusion, FusionAdaptive, Tactile, Vision
 from vtbench.evaluation.estimator import Estimator, ImportedEstimator
+from vtbench.evaluation.vision_detect import VisionDetect
 
 REGISTRY: tuple[Estimator, ...] = (
     Vision(),
     Tactile(),
     Fusion(),
     FusionAdaptive(),
+    VisionDetect(),
 )
 _BY_NAME = {e.name: e for e in REGISTRY}
 for _i, _e in enumerate(REGISTRY):  # pipeline order: every requirement registered before
