@@ -151,8 +151,3 @@ def quat_average(q: ArrayLike, weights: ArrayLike | None = None) -> Array:
     )
     out = r.as_quat()
     return -out if out[3] < 0 else out
-
-
-def euler_xyz(R: ArrayLike) -> Array:
-    """Roll, pitch, yaw (rad) of rotation(s) (..., 3, 3) as extrinsic x-y-z angles."""
-    return Rotation.from_matrix(np.asarray(R, dtype=float)).as_euler("xyz")

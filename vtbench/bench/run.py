@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import importlib.util
 import math
 import os
 import platform
@@ -178,7 +177,11 @@ def _version(dist: str, module: str | None = None) -> str | None:
 
 
 def _git(*args: str) -> str | None:
+    """git in the source checkout this package runs from; None for an installed wheel (whose
+    folder is no checkout, even when the venv lies inside one)."""
     root = Path(__file__).resolve().parents[2]
+    if not (root / "pyproject.toml").is_file() or not (root / ".git").exists():
+        return None
     try:
         r = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):
@@ -476,10 +479,6 @@ SECTION_FUNCS: dict[str, Callable[[Ctx], dict[str, float]]] = {
 }
 
 # sections whose area module is optional: absent module -> unavailable (not an error)
-_MODULES = {"pf": "tactile", "vision": "vision", "render": "render", "hand": "hand", "objects": "objects",
-            "bop": "bop", "record": "record", "sim": "sim", "annotate": "annotate"}
-
-
 def parse_sections(text: str | None) -> list[str]:
     """``"pf,render"`` -> those sections, in the canonical order; None/"all" -> every section."""
     if not text or text.strip() == "all":
@@ -522,10 +521,6 @@ def run_bench(
     res.machine = machine_info()
     ctx = Ctx(quick, seed, pin, duration_s, trial, res.notes, report)
     for name in sections or SECTIONS:
-        mod = _MODULES.get(name)
-        if mod is not None and importlib.util.find_spec(f"vtbench.bench.{mod}") is None:
-            res.unavailable[name] = f"vtbench/bench/{mod}.py does not exist (yet)"
-            continue
         report(name)
         t0 = time.perf_counter()
         try:

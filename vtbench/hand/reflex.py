@@ -1,6 +1,6 @@
 """ReFlex TakkTile hand: kinematics, the 38 tactile sensors, collision boxes and render meshes.
 
-Numbers come from ``/work/shared/reference/reflex-takktile.md`` (the public ReFlex ROS package);
+Numbers come from the public ReFlex ROS package (the project's ReFlex TakkTile hardware notes);
 the model itself and every convention below are ours and are documented in ``docs/hand.md``.
 
 Frames (all right-handed, metres, radians; ``T_a_b`` maps frame-b points to frame a):

@@ -526,7 +526,7 @@ def is_trial_dir(path: str | Path) -> bool:
 
 def find_trials(root: str | Path) -> list[Path]:
     """Trial folders at or below ``root`` (a trial, a dataset folder, or a manifest's folder),
-    sorted by path. A ``manifest.toml`` listing ``trials = [...]`` limits and orders them."""
+    sorted by path (a dataset's ``manifest.toml`` is not read here)."""
     root = Path(root)
     if not root.exists():
         raise VtbenchError("path does not exist", root)

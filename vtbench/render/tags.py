@@ -38,11 +38,6 @@ def _family(family: str) -> tuple[str, int, int]:
     return FAMILIES[family]
 
 
-def n_ids(family: str = "tag36h11") -> int:
-    """Number of valid tag ids in ``family``."""
-    return _family(family)[2]
-
-
 def bits_per_side(family: str = "tag36h11") -> int:
     """Bits across the full tag image: data bits + black border (2) + white border (2)."""
     return _family(family)[1] + 4

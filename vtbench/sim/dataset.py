@@ -1,6 +1,7 @@
 """Dataset manifests: a list of synthetic trials (object, scenario, seed, overrides) to generate.
 
-A manifest (``datasets/<name>/manifest.toml``)::
+A manifest (``datasets/<name>/manifest.toml`` in the current folder, or built in:
+``vtbench/datasets/<name>/manifest.toml``, package data)::
 
     name = "paper-sim"
     description = "..."
@@ -15,13 +16,14 @@ A manifest (``datasets/<name>/manifest.toml``)::
     condition = "clean"                    # free text, copied into the output manifest
 
 The generated dataset folder holds one trial folder per entry and a ``manifest.toml`` with
-``trials = [...]`` (the order :func:`vtbench.io.trial.find_trials` uses) and each trial's
-condition.
+``trials = [...]`` and each trial's condition (a record; :func:`vtbench.io.trial.find_trials`
+finds the trials by path).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -50,18 +52,27 @@ class Manifest:
     path: Path
 
 
+def builtin_datasets() -> list[str]:
+    """Names of the dataset manifests shipped in the package (``vtbench/datasets/<name>/``)."""
+    root = resources.files("vtbench") / "datasets"
+    return sorted(d.name for d in root.iterdir() if d.is_dir() and (d / "manifest.toml").is_file())
+
+
 def resolve_dataset(name_or_path: str | Path) -> Path:
-    """The manifest file of a dataset name (``datasets/<name>/manifest.toml`` under the current
-    folder or the vtbench source tree) or of a given folder/file."""
+    """The manifest file of a given folder or ``.toml`` file, of a dataset name under
+    ``./datasets/<name>/manifest.toml``, or of a built-in dataset (package data,
+    ``vtbench/datasets/<name>/manifest.toml``, found through ``importlib.resources``)."""
     p = Path(name_or_path)
     cands = [p, p / "manifest.toml"] if (p.suffix == ".toml" or p.exists()) else []
-    here = Path.cwd() / "datasets" / str(name_or_path) / "manifest.toml"
-    src = Path(__file__).resolve().parents[2] / "datasets" / str(name_or_path) / "manifest.toml"
-    for c in cands + [here, src]:
+    cands.append(Path.cwd() / "datasets" / str(name_or_path) / "manifest.toml")
+    for c in cands:
         if c.is_file():
             return c
-    raise VtbenchError(f"dataset {str(name_or_path)!r} not found: expected datasets/{name_or_path}/manifest.toml"
-                       " (run from the vtbench folder) or a path to a manifest.toml")
+    if str(name_or_path) in builtin_datasets():
+        return Path(str(resources.files("vtbench") / "datasets" / str(name_or_path) / "manifest.toml"))
+    raise VtbenchError(f"dataset {str(name_or_path)!r} not found: not a manifest.toml or a folder with one, not "
+                       f"./datasets/{name_or_path}/manifest.toml, and not a built-in dataset "
+                       f"({', '.join(builtin_datasets()) or 'none'})")
 
 
 def load_manifest(path: str | Path) -> Manifest:
