@@ -208,7 +208,7 @@ def test_record_video_and_udp_bridge_with_protocol_and_bad_input(tmp_path: Path)
 def test_recorded_trial_annotates(tmp_path: Path) -> None:
     """A recording of a video showing a hand tag and an object tag, fronto-parallel at known
     pixels, annotates to the T_wrist_object the pinhole model gives."""
-    from vtbench.groundtruth.io import load_groundtruth  # vtbench's own: an import error fails the test
+    from vtbench.groundtruth.io import load_groundtruth
     from vtbench.render.tags import tag_image
     f, size_m, ppb = 600.0, 0.04, 10  # black square 8 bits = 80 px -> depth f * size / 80 px = 0.3 m
     pos = {0: (120, 150), 1: (380, 210)}  # top-left pixel of each 100 px tag image
