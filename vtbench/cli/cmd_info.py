@@ -39,17 +39,24 @@ def _trials(path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from vtbench.hand.contact import ContactRule
+    from vtbench.hand.events import MotionRule, grasp_events
     from vtbench.io.trial import find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
-    for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "truth", "derived"):
+    for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "grasp events",
+                "truth", "derived"):
         table.add_column(col)
     for p in find_trials(path):
         t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
         dur = (max(t.frame_t_ns[-1], t.hand.t_ns[-1] if len(t.hand) else 0) - t.frame_t_ns[0]) / 1e9
+        ge, _ = grasp_events(t.hand, t.events, ContactRule(threshold=t.meta.hand.contact_threshold), MotionRule())
+        found = [n for n, v in (("close", ge.close_command_ns), ("contact", ge.first_contact_ns),
+                                ("open", ge.open_command_ns)) if v is not None]
         table.add_row(
             t.trial_id, t.meta.object.name, t.meta.source, str(t.n_frames), str(len(t.hand)), f"{dur:.1f}",
-            ", ".join(e.name for e in t.events), "yes" if t.has_truth else "no",
+            ", ".join(e.name for e in t.events), f"{ge.source}: {', '.join(found) or 'none'}",
+            "yes" if t.has_truth else "no",
             ", ".join(sorted(d.name for d in t.derived_dir.iterdir())) if t.derived_dir.is_dir() else "",
         )
     Console().print(table)

@@ -156,6 +156,7 @@ def evaluation_from_tracks(
         "runs": runs,
         "first_contact_ns": ctx.first_contact_ns,
         "open_command_ns": ctx.open_command_ns,
+        "events": ctx.events.to_json(),  # where the grasp events came from, and how
         "duration_s": duration_s,
         "stage_seconds": times,
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
