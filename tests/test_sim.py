@@ -338,3 +338,16 @@ def test_glossy_highlight_only_on_the_object_and_light_gain(plan):
     assert np.abs(diff[obj][unsat] - expect[unsat]).max() <= 1.0
     g = light_gains(np.linspace(0.0, 10.0, 301), 0.15, np.random.default_rng(0))
     assert np.isclose(g.max() - g.min(), 0.30, atol=0.01) and np.all(light_gains(np.arange(5.0), 0.0, None) == 1)
+
+
+def test_hand_tag_mounting_error_is_in_plane_and_seeded():
+    from vtbench.sim.rig import mounting_error, named_rng
+
+    assert np.array_equal(mounting_error(named_rng(3, "realism"), 0.0, 0.0), np.eye(4))
+    E = np.stack([mounting_error(named_rng(s, "realism"), 0.001, 1.0) for s in range(400)])
+    assert np.allclose(E[:, 2, 3], 0.0) and np.allclose(E[:, :3, 2], [0, 0, 1])  # in the tag's plane
+    assert 0.0008 < E[:, 0, 3].std() < 0.0012
+    ang = np.degrees(np.arctan2(E[:, 1, 0], E[:, 0, 0]))
+    assert 0.8 < ang.std() < 1.2
+    assert np.array_equal(mounting_error(named_rng(7, "realism"), 0.001, 1.0),
+                          mounting_error(named_rng(7, "realism"), 0.001, 1.0))

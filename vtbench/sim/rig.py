@@ -12,6 +12,7 @@ calibration error, sensor offsets/noise, image noise, settling, clutter, clocks.
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -62,6 +63,21 @@ _STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock",
 TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
 
 
+def named_rng(seed: int, name: str) -> np.random.Generator:
+    """A random stream of its own for ``name``, from the trial seed."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(name.encode())]))
+
+
+def mounting_error(rng: np.random.Generator, shift_m: float, rot_deg: float) -> Array:
+    """``T_tag_tag'``: a tag glued by hand, shifted in its own plane (x, y; 1 sigma ``shift_m``)
+    and turned about its normal (z; 1 sigma ``rot_deg``). Identity when both are 0."""
+    if shift_m <= 0 and rot_deg <= 0:
+        return np.eye(4)
+    dx, dy = rng.normal(0.0, shift_m, 2) if shift_m > 0 else (0.0, 0.0)
+    a = np.radians(rng.normal(0.0, rot_deg)) if rot_deg > 0 else 0.0
+    return pose.make(Rotation.from_euler("z", a).as_matrix(), [dx, dy, 0.0])
+
+
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
     ss = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))
     return {n: np.random.default_rng(s) for n, s in zip(_STREAMS, ss)}
@@ -99,6 +115,7 @@ class TrialPlan:
     contact_true: NDArray[np.bool_]  # (N, 38)
     events: list[tuple[int, str]]
     info: dict[str, Any] = field(default_factory=dict)
+    T_wrist_hand_tag_true: Array | None = None  # (4, 4) the hand tag as glued (meta.json: as declared)
     # for motion blur: dense physics timeline
     phys_t: Array | None = None
     phys_joints: Array | None = None  # (P, 7)
@@ -408,7 +425,9 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     noise = sens.SensorNoise.draw(sc.sensors, rng["sensors"])
     pressure, contact = noise.measure(p_true, rng["sensors"], hand_t, np.asarray(hand.sensor_link))
     contact_true = noise.truth(p_true)
-    prox_meas = sens.quantise(hj[:, 1:4], sc.sensors.encoder_bits)
+    realism = named_rng(seed, "realism")  # its own stream: clean trials keep their numbers
+    enc_offset = realism.normal(0.0, sc.sensors.encoder_offset_rad, 3) if sc.sensors.encoder_offset_rad > 0 else 0.0
+    prox_meas = sens.quantise(hj[:, 1:4] + enc_offset, sc.sensors.encoder_bits)
     motor_meas = sens.quantise(hm, sc.sensors.encoder_bits)
     dist_meas = sens.distal_approx(motor_meas, prox_meas)
 
@@ -428,6 +447,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     # ---- tags
     T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m)
     T_wrist_tag, surf = hand_top_tag(hand, T_grasp, sc.tags.hand_surface, sc.tags.hand_size_m)
+    T_wrist_tag_true = T_wrist_tag @ mounting_error(realism, sc.tags.hand_mount_error_m, sc.tags.hand_mount_error_deg)
     tags = [TagSpec(sc.tags.hand_id, sc.tags.hand_size_m, "hand", T_wrist_tag, sc.tags.family),
             TagSpec(sc.tags.object_id, sc.tags.object_size_m, "object", T_object_tag, sc.tags.family)]
     if sc.tags.hand_id == sc.tags.object_id:
@@ -442,6 +462,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         "t_attach_s": grasp_state.get("t_attach"),
         "t_release_s": grasp_state.get("t_release"),
         "hand_tag_surface": surf,
+        "encoder_offset_rad": np.broadcast_to(enc_offset, (3,)).tolist(),
         "T_world_cam": T_world_cam.tolist(),
         "T_world_object_rest": T_wo0.tolist(),
         "T_world_wrist_grasp": T_grasp.tolist(),
@@ -460,6 +481,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         hand_proximal=prox_meas, hand_distal=dist_meas, hand_true_proximal=hj[:, 1:4],
         hand_true_distal=hj[:, 4:7], pressure=pressure, contact=contact, pressure_true=p_true,
         contact_true=contact_true, events=events, info=info, phys_t=phys_t, phys_joints=joints,
+        T_wrist_hand_tag_true=T_wrist_tag_true,
         path=path, object_path=object_path,
     )
 
@@ -612,7 +634,8 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
         Tcam_o = Tcw @ To
         d = {"object": Tcam_o,
              "tag_object": Tcam_o @ tag_of["object"].T_mount_tag,
-             "tag_hand": Tcam_w @ tag_of["hand"].T_mount_tag}
+             "tag_hand": Tcam_w @ (tag_of["hand"].T_mount_tag if plan.T_wrist_hand_tag_true is None
+                                   else plan.T_wrist_hand_tag_true)}
         for k, name in enumerate(LINKS):
             d[f"hand_{name}"] = Tcam_w @ pose.make(R[0, k], t[0, k])
         out.append(d)

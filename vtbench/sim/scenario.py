@@ -162,6 +162,7 @@ class SensorCfg:
     saturation: float = 0.0  # offset-subtracted reading at which the 10-bit ADC clips [counts]; 0: never
     dead_sensors: int = 0  # sensors that read a constant (stuck) value for the whole trial
     crosstalk: float = 0.0  # fraction of each neighbour's pressure (same link) added to a sensor
+    encoder_offset_rad: float = 0.0  # 1-sigma zero error of each proximal encoder's calibration
 
 
 @dataclass
@@ -186,6 +187,10 @@ class TagsCfg:
     object_id: int = 1
     object_size_m: float = 0.036
     family: str = "tag36h11"
+    # the hand tag as glued by hand: its true pose differs from the declared T_mount_tag by a
+    # shift in the tag plane (1 sigma per axis, m) and a rotation about its normal (1 sigma, deg)
+    hand_mount_error_m: float = 0.0
+    hand_mount_error_deg: float = 0.0
 
 
 @dataclass
