@@ -9,7 +9,7 @@ PIP := $(VENV)/bin/pip
 install: system-deps
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --upgrade pip
-	$(PIP) install -e '.[test,dask]'
+	$(PIP) install -e '.[test,dask,interop]'
 	$(PY) -c "import open3d, cv2, fcl, pupil_apriltags; print('vtbench installed: open3d', open3d.__version__, 'opencv', cv2.__version__)"
 
 # open3d needs libusb-1.0.so.0 (Debian package libusb-1.0-0) to import.

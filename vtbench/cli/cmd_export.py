@@ -1,4 +1,4 @@
-"""`vtbench export`: Export trials to other formats (BOP)."""
+"""`vtbench export`: Export trials to other formats (BOP, TUM trajectories for evo)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import typer
 
 
 def register(app: typer.Typer) -> None:
-    sub = typer.Typer(help="Export trials to other formats (BOP).", no_args_is_help=True)
+    sub = typer.Typer(help="Export trials to other formats (BOP, TUM trajectories for evo).", no_args_is_help=True)
     app.add_typer(sub, name="export")
 
     @sub.command("bop", help="Export annotated trials as a BOP dataset: one scene per trial (rgb/, scene_camera.json, "
@@ -48,3 +48,21 @@ def register(app: typer.Typer) -> None:
                     highlight=False, soft_wrap=True)
         typer.echo(f"{out}: BOP dataset with {len(res.scenes)} scenes, {res.n_images} images, "
                    f"{len(res.objects)} objects (mapping in {out / 'vtbench_bop.json'})")
+
+    @sub.command("tum", help="Write per trial the ground truth and every estimator run as TUM trajectories "
+                 "(timestamp s, tx ty tz qx qy qz qw; T_wrist_object) for evo_ape / evo_rpe / evo_traj.")
+    def export_tum(
+        dataset: Path = typer.Argument(..., help="A trial folder or a dataset folder of annotated trials."),
+        out: Path = typer.Option(..., "--out", "-o", help="Folder to write (one sub-folder per trial)."),
+        sampling: str = typer.Option("native", "--sampling", help="native: every valid estimator sample; gt: the "
+                                     "estimate in force at each ground-truth frame (what vtbench scores)."),
+        max_age_s: float = typer.Option(0.05, "--max-age-s", help="With --sampling gt: an estimate older than "
+                                        "this at a ground-truth frame is left out (vtbench eval's default)."),
+    ) -> None:
+        from vtbench.io.trial import find_trials
+        from vtbench.io.tum import export_tum as run
+
+        res = run(find_trials(dataset), out, sampling=sampling, max_age_s=max_age_s)
+        n = sum(len(f) for f in res.files.values())
+        typer.echo(f"{out}: {n} TUM files for {len(res.files)} trial(s) (sampling {sampling}); "
+                   f"e.g. evo_ape tum {out}/<trial>/groundtruth.tum {out}/<trial>/vision_run0.tum")

@@ -1,0 +1,177 @@
+"""`vtbench export tum`: TUM trajectories that evo reads, and whose APE is vtbench's own error.
+
+The evo checks need the optional ``interop`` extra (``pip install -e '.[interop]'``); they are
+skipped only when evo is not installed."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.spatial.transform import Rotation
+from trialfactory import make_trial
+
+from vtbench import pose
+from vtbench.cli.main import main
+from vtbench.estimates import EstimateTrack
+from vtbench.evaluation.config import EvalConfig
+from vtbench.evaluation.pipeline import evaluation_from_tracks, write_evaluation
+from vtbench.groundtruth.io import DETECTION_COLUMNS, GroundTruth, groundtruth_frame, load_groundtruth, write_groundtruth
+from vtbench.io.trial import load_trial
+from vtbench.io.tum import export_tum, read_tum, stamp_s
+
+
+def _moving_trial(root: Path, seed: int = 3) -> Path:
+    """60 frames at 30 fps, hand at 40 Hz; the object turns and slides in the hand; vision has
+    per-frame noise at the frame times, tactile noise at the hand times while in contact."""
+    rng = np.random.default_rng(seed)
+    n = 60
+    make_trial(root, n_frames=n, n_hand=80, trial_id="moving-1", seed=seed)
+    trial = load_trial(root)
+    t = trial.frame_t_ns
+    s = (t - t[0]) / 1e9
+    T_cw = np.repeat(pose.make(np.eye(3), [0.0, 0.0, 0.5])[None], n, 0)
+    R = Rotation.from_euler("zx", np.c_[20 + 30 * s, 5 * np.sin(3 * s)], degrees=True)
+    T_wo = np.repeat(np.eye(4)[None], n, 0)
+    T_wo[:, :3, :3] = R.as_matrix()
+    T_wo[:, :3, 3] = np.c_[0.10 + 0.02 * s, 0.01 * np.cos(4 * s), np.full(n, 0.05)]
+    quality = np.array(["ok"] * n, dtype=object)
+    quality[[4, 17]] = "no_object_tag"
+    T_wo[[4, 17]] = np.nan
+    T_co = T_cw @ T_wo
+    gt = GroundTruth(t, T_cw, T_co, T_wo, quality.astype(str))
+    write_groundtruth(trial, pd.DataFrame(columns=list(DETECTION_COLUMNS)),
+                      groundtruth_frame(gt, np.ones(n, np.int64), (quality == "ok").astype(np.int64)), {"frames": n})
+    gt = load_groundtruth(trial)
+    ref = np.where(gt.ok[:, None, None], gt.T_wrist_object, np.eye(4))
+    noise = np.c_[rng.normal(0, 0.006, (n, 3)), rng.normal(0, 0.03, (n, 3))]
+    vis_valid = gt.ok & (rng.random(n) > 0.1)
+    T_vis = np.where(vis_valid[:, None, None], pose.boxplus(ref, noise), np.nan)
+    vision = EstimateTrack("vision", t, T_vis, vis_valid)
+    # tactile at the hand samples while in contact (first contact 0.1 s .. open 0.15 s is short:
+    # use the whole trial's hand stream here, every sample valid)
+    th = trial.hand.t_ns
+    Tgt_h, ok_h = EstimateTrack("gt", t, ref, gt.ok).at(th)
+    Tgt_h[~ok_h] = np.eye(4)
+    nh = np.c_[rng.normal(0, 0.004, (len(th), 3)), rng.normal(0, 0.02, (len(th), 3))]
+    tactile = EstimateTrack("tactile", th, pose.boxplus(Tgt_h, nh), np.ones(len(th), bool))
+    ev = evaluation_from_tracks(trial, {"vision": [vision], "tactile": [tactile]}, gt, EvalConfig(), runs=1, seed=0)
+    write_evaluation(ev)
+    return root
+
+
+@pytest.fixture(scope="module")
+def trial_dir(tmp_path_factory) -> Path:
+    return _moving_trial(tmp_path_factory.mktemp("tum") / "obj" / "moving-1")
+
+
+def _vtbench_pos_errors(trial_dir: Path, estimator: str) -> pd.DataFrame:
+    e = pd.read_csv(trial_dir / "derived" / "errors.csv")
+    e = e[(e.estimator == estimator) & (e.reference == "gt") & (e.run == 0) & e.has_ref & e.has_est]
+    return e
+
+
+def test_stamps_are_exact_decimal_seconds():
+    assert stamp_s(0) == "0.000000000"
+    assert stamp_s(1_234_567_890_123) == "1234.567890123"
+    assert stamp_s(-5) == "-0.000000005"
+
+
+def test_export_round_trip_and_gt_sampling_reproduces_vtbench_errors(trial_dir, tmp_path, capsys):
+    out = tmp_path / "tum"
+    assert main(["export", "tum", str(trial_dir), "--out", str(out), "--sampling", "gt"]) == 0
+    assert "TUM files" in capsys.readouterr().out
+    d = out / "moving-1"
+    assert sorted(p.name for p in d.iterdir()) == ["groundtruth.tum", "tactile_run0.tum", "vision_run0.tum"]
+    gt = load_groundtruth(load_trial(trial_dir))
+    t_gt, T_gt = read_tum(d / "groundtruth.tum")
+    assert np.array_equal(t_gt, gt.frame_t_ns[gt.ok])  # exact nanoseconds survive the seconds text
+    assert np.allclose(T_gt, gt.T_wrist_object[gt.ok], atol=2e-9)
+    first = next(line for line in (d / "groundtruth.tum").read_text().splitlines() if not line.startswith("#"))
+    vals = first.split()
+    assert len(vals) == 8 and float(vals[7]) >= 0  # tx ty tz qx qy qz qw, qw last and >= 0
+    assert np.isclose(np.linalg.norm([float(v) for v in vals[4:]]), 1.0)
+    for est in ("vision", "tactile"):
+        e = _vtbench_pos_errors(trial_dir, est)
+        t_e, T_e = read_tum(d / f"{est}_run0.tum")
+        assert np.array_equal(t_e, e.t_ns.to_numpy())  # exactly the frames vtbench scored
+        idx = np.searchsorted(gt.frame_t_ns, t_e)
+        err = np.linalg.norm(T_e[:, :3, 3] - gt.T_wrist_object[idx, :3, 3], axis=1)
+        assert np.allclose(err, e.pos_err_m.to_numpy(), atol=1e-8)
+
+
+def test_native_sampling_keeps_the_estimator_rate(trial_dir, tmp_path):
+    res = export_tum([trial_dir], tmp_path / "n", sampling="native")
+    trial = load_trial(trial_dir)
+    t_tac, _ = read_tum(tmp_path / "n" / "moving-1" / "tactile_run0.tum")
+    assert np.array_equal(t_tac, trial.hand.t_ns)  # 40 Hz hand samples, not the 30 fps frames
+    assert res.files["moving-1"]["tactile_run0.tum"] == len(trial.hand.t_ns)
+
+
+def test_bad_sampling_and_unannotated_trial_are_one_line(tmp_path, capsys):
+    make_trial(tmp_path / "bare", trial_id="bare")
+    assert main(["export", "tum", str(tmp_path / "bare"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "annotate" in err[0]
+    assert main(["export", "tum", str(tmp_path / "bare"), "--out", str(tmp_path / "o"), "--sampling", "x"]) == 2
+    assert "--sampling" in capsys.readouterr().err
+
+
+# -- evo (optional extra "interop") ----------------------------------------------------------
+
+
+def _evo_rmse_cli(ref: Path, est: Path) -> float:
+    """`evo_ape tum REF EST` as a user runs it: no -a (alignment), no -s (scale); association
+    within 1 us (the timestamps are equal); the printed translation RMSE in metres."""
+    evo_bin = Path(sys.executable).with_name("evo_ape")
+    p = subprocess.run([str(evo_bin), "tum", str(ref), str(est), "--t_max_diff", "0.000001", "--no_warnings"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    m = re.search(r"^\s*rmse\s+([0-9.eE+-]+)", p.stdout, re.M)
+    assert m, p.stdout
+    return float(m.group(1))
+
+
+def test_evo_reads_the_export_and_its_ape_equals_vtbench(trial_dir, tmp_path):
+    """evo's own reader and APE (translation part, no alignment, no scale correction, exact
+    association) on the gt-sampled export: RMSE and mean equal vtbench's per-frame errors."""
+    pytest.importorskip("evo")
+    from evo.core import metrics, sync
+    from evo.main_ape import ape
+    from evo.tools import file_interface
+
+    out = tmp_path / "tum"
+    export_tum([trial_dir], out, sampling="gt")
+    d = out / "moving-1"
+    ref = file_interface.read_tum_trajectory_file(str(d / "groundtruth.tum"))
+    gt = load_groundtruth(load_trial(trial_dir))
+    assert ref.num_poses == int(gt.ok.sum())
+    assert np.allclose(ref.timestamps, gt.frame_t_ns[gt.ok] / 1e9, rtol=0, atol=1e-9)
+    assert np.allclose(ref.positions_xyz, gt.T_wrist_object[gt.ok, :3, 3], atol=2e-9)
+    for est in ("vision", "tactile"):
+        e = _vtbench_pos_errors(trial_dir, est)
+        est_traj = file_interface.read_tum_trajectory_file(str(d / f"{est}_run0.tum"))
+        r, s = sync.associate_trajectories(ref, est_traj, max_diff=1e-6)
+        assert s.num_poses == len(e)
+        res = ape(r, s, metrics.PoseRelation.translation_part, align=False, correct_scale=False)
+        assert res.stats["rmse"] == pytest.approx(float(np.sqrt(np.mean(e.pos_err_m ** 2))), abs=1e-8)
+        assert res.stats["mean"] == pytest.approx(float(e.pos_err_m.mean()), abs=1e-8)
+
+
+@pytest.mark.slow
+def test_evo_ape_command_prints_vtbench_rmse(trial_dir, tmp_path):
+    pytest.importorskip("evo")
+    out = tmp_path / "tum"
+    export_tum([trial_dir], out, sampling="gt")
+    d = out / "moving-1"
+    for est in ("vision", "tactile"):
+        e = _vtbench_pos_errors(trial_dir, est)
+        mine = float(np.sqrt(np.mean(e.pos_err_m.to_numpy() ** 2)))
+        theirs = _evo_rmse_cli(d / "groundtruth.tum", d / f"{est}_run0.tum")
+        print(f"{est}: evo_ape rmse {theirs:.6f} m, vtbench rmse {mine:.6f} m ({len(e)} frames)")
+        assert theirs == pytest.approx(mine, abs=1e-6)  # evo prints 6 decimals
