@@ -21,7 +21,13 @@ from vtbench.cli.main import main
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation.config import EvalConfig
 from vtbench.evaluation.pipeline import evaluation_from_tracks, write_evaluation
-from vtbench.groundtruth.io import DETECTION_COLUMNS, GroundTruth, groundtruth_frame, load_groundtruth, write_groundtruth
+from vtbench.groundtruth.io import (
+    DETECTION_COLUMNS,
+    GroundTruth,
+    groundtruth_frame,
+    load_groundtruth,
+    write_groundtruth,
+)
 from vtbench.io.trial import load_trial
 from vtbench.io.tum import export_tum, read_tum, stamp_s
 
