@@ -22,6 +22,12 @@ def register(app: typer.Typer) -> None:
         masks: bool = typer.Option(True, "--masks/--no-masks", help="Render mask/, mask_visib/ and scene_gt_info.json "
                                    "(object silhouette, part not hidden by the hand model)."),
         force: bool = typer.Option(False, "--force", help="Replace an earlier BOP export in --out."),
+        results: bool = typer.Option(False, "--results", help="Also write vtbench's own estimators (every stored "
+                                     "run) as BOP result CSVs in OUT/results/, for the BOP toolkit to score."),
+        bop_name: str = typer.Option(None, "--bop-name", help="With --results: the BOP dataset name in the result "
+                                     "file names (default: the --out folder name; letters and digits)."),
+        max_age_s: float = typer.Option(0.05, "--max-age-s", help="With --results: an estimate older than this at "
+                                        "a frame gives no result line (vtbench eval's default)."),
     ) -> None:
         from rich.console import Console
         from rich.progress import (
@@ -32,9 +38,12 @@ def register(app: typer.Typer) -> None:
             TimeElapsedColumn,
         )
 
+        from vtbench.io.bop_results import check_dataset_name, write_estimator_results
         from vtbench.io.trial import find_trials
         from vtbench.report.bop import export_bop as run
 
+        if results:  # refuse a name the BOP toolkit cannot parse before writing anything
+            check_dataset_name(bop_name if bop_name is not None else out.resolve().name)
         trials = find_trials(dataset)
         with Progress(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       transient=True) as prog:
@@ -46,8 +55,13 @@ def register(app: typer.Typer) -> None:
             c.print(f"scene {sid:06d}: {s['trial_id']} ({s['object']}, obj {s['obj_id']}): {s['n_images']} images,"
                     f" {s['omitted_frames']['count']} omitted" + (", undistorted" if s["undistorted"] else ""),
                     highlight=False, soft_wrap=True)
+        if results:
+            rr = write_estimator_results(out, dataset_name=bop_name, max_age_s=max_age_s)
+            for p, n in rr.files.items():
+                c.print(f"results: {p.name}: {n} poses", highlight=False, soft_wrap=True)
         typer.echo(f"{out}: BOP dataset with {len(res.scenes)} scenes, {res.n_images} images, "
-                   f"{len(res.objects)} objects (mapping in {out / 'vtbench_bop.json'})")
+                   f"{len(res.objects)} objects (mapping in {out / 'vtbench_bop.json'})"
+                   + (f"; {len(rr.files)} result files in {out / 'results'}" if results else ""))
 
     @sub.command("tum", help="Write per trial the ground truth and every estimator run as TUM trajectories "
                  "(timestamp s, tx ty tz qx qy qz qw; T_wrist_object) for evo_ape / evo_rpe / evo_traj.")
