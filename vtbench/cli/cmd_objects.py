@@ -114,6 +114,8 @@ def register(app: typer.Typer) -> None:
         base_url: str = typer.Option(None, "--base-url", help="YCB data URL (default: the YCB benchmark site)."),
         resolution: str = typer.Option("google_16k", "--resolution", help="google_16k, google_64k or google_512k."),
         force: bool = typer.Option(False, "--force", help="Download again even if cached."),
+        sha256: str = typer.Option(None, "--sha256", help="The archive's known SHA256: a download that does not "
+                                   "match is refused (without it the hash is computed and recorded in fetch.json)."),
     ) -> None:
         from rich.console import Console
         from rich.progress import (
@@ -124,7 +126,7 @@ def register(app: typer.Typer) -> None:
             TransferSpeedColumn,
         )
 
-        from vtbench.objects.fetch import DEFAULT_YCB_BASE, fetch_object
+        from vtbench.objects.fetch import DEFAULT_YCB_BASE, fetch_object, fetch_record
         from vtbench.objects.model import YCB_CREDIT
         from vtbench.objects.ycb import load_model_dir
 
@@ -139,8 +141,12 @@ def register(app: typer.Typer) -> None:
                 prog.update(tasks[url], completed=done, total=total)
 
             path = fetch_object(name, base_url=base_url or DEFAULT_YCB_BASE, resolution=resolution,
-                                force=force, progress=progress)
+                                force=force, progress=progress, sha256=sha256)
         m = load_model_dir(path, name=name)
         ex = " x ".join(f"{x * 100:.1f}" for x in m.extents)
         console.print(f"{name}: {path} ({m.n_triangles} triangles, {ex} cm); use it as --object {name}")
+        rec = fetch_record(path)
+        if rec:
+            console.print(f"archive: {rec['url']} ({rec['bytes']} bytes, sha256 {rec['sha256']}"
+                          f"{', checked' if rec.get('sha256_checked') else ''})", highlight=False, soft_wrap=True)
         console.print(f"credit: {YCB_CREDIT}")

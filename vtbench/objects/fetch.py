@@ -1,28 +1,38 @@
 """Downloading YCB models into the cache (``vtbench.config.cache_dir("objects")/<id>/``).
 
 Archives: ``{base}google/{obj}_{resolution}.tgz``; when that is missing (HTTP 404, e.g. the chips
-can has no google scan) ``{base}berkeley/{obj}/{obj}_berkeley_meshes.tgz``. The archive is
-streamed to a temporary file, extracted into a temporary folder inside the cache (tar members
-that would escape it are refused), loaded with the model loader to prove it is usable, and only
-then moved into place with one ``os.replace``. YCB models are CC BY 4.0 (``YCB_CREDIT``).
+can has no google scan) ``{base}berkeley/{obj}/{obj}_berkeley_meshes.tgz``. The download goes
+through pooch (``pooch.retrieve``: SHA256 of every archive, checked against a known hash when one
+is given, and the archive moved into ``cache_dir("downloads")/ycb/`` only when it matches) with
+:class:`ResumableDownloader`, an HTTP downloader for pooch that resumes an interrupted transfer
+with a ``Range`` request (pooch's own ``HTTPDownloader`` restarts from zero). The archive is
+then extracted into a temporary folder inside the cache (tar members that would escape it are
+refused), loaded with the model loader to prove it is usable, and only then moved into place with
+one ``os.replace``; ``fetch.json`` beside the model records the URL, size and SHA256. YCB models
+are CC BY 4.0 (``YCB_CREDIT``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import json
+import logging
 import os
 import shutil
 import tarfile
 import tempfile
-import urllib.error
-import urllib.request
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path, PurePosixPath
+from urllib.parse import urlsplit
 
 from vtbench.errors import VtbenchError
 
 DEFAULT_YCB_BASE = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/"
 RESOLUTIONS = ("google_16k", "google_64k", "google_512k")
 CHUNK = 1 << 16
+FETCH_RECORD = "fetch.json"
+PART_SUFFIX = ".part"
 
 #: progress(done_bytes, total_bytes_or_None, url)
 Progress = Callable[[int, "int | None", str], None]
@@ -34,37 +44,98 @@ def archive_urls(name: str, base_url: str = DEFAULT_YCB_BASE, resolution: str = 
     return [f"{base}google/{name}_{resolution}.tgz", f"{base}berkeley/{name}/{name}_berkeley_meshes.tgz"]
 
 
-def _download(url: str, dest: Path, progress: Progress | None, timeout: float) -> bool:
-    """Stream ``url`` into ``dest``; False on HTTP 404, VtbenchError on other failures."""
+class NotFound(Exception):
+    """The server has no such archive (HTTP 404, or 403 from an S3 website endpoint)."""
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())[:200]
+
+
+class ResumableDownloader:
+    """A pooch downloader (``downloader(url, output_file, pooch)``) over HTTP(S) with requests
+    that keeps the bytes received so far in ``part`` and, when called again after an
+    interruption, asks only for the rest (``Range: bytes=N-``; a server answering 200 instead
+    of 206 sends the whole file again, which then replaces the partial one)."""
+
+    def __init__(self, part: Path, progress: Progress | None = None, timeout: float = 60.0) -> None:
+        self.part = Path(part)
+        self.progress = progress
+        self.timeout = timeout
+
+    def __call__(self, url: str, output_file: str, pooch: object, check_only: bool = False) -> None:
+        import requests
+
+        have = self.part.stat().st_size if self.part.is_file() else 0
+        headers = {"Range": f"bytes={have}-"} if have else {}
+        try:
+            resp = requests.get(url, headers=headers, stream=True, timeout=self.timeout)
+        except requests.RequestException as e:
+            host = urlsplit(url).netloc or url
+            raise VtbenchError(f"download failed: cannot reach {host} ({type(e).__name__}); offline? check the "
+                               f"network or --base-url ({url})") from None
+        with resp:
+            if resp.status_code in (403, 404):
+                raise NotFound(url)
+            if resp.status_code == 416 and have:  # our partial file is not a prefix of this one: start again
+                self.part.unlink()
+                return self(url, output_file, pooch)
+            if resp.status_code not in (200, 206):
+                raise VtbenchError(f"download failed: HTTP {resp.status_code} {resp.reason} for {url}")
+            resumed = resp.status_code == 206 and resp.headers.get("Content-Range", "").startswith(f"bytes {have}-")
+            if not resumed:
+                have = 0
+            length = resp.headers.get("Content-Length")
+            total = have + int(length) if length and length.isdigit() else None
+            done = have
+            self.part.parent.mkdir(parents=True, exist_ok=True)
+            if self.progress:
+                self.progress(done, total, url)
+            with open(self.part, "ab" if resumed else "wb") as fh:
+                try:
+                    for chunk in resp.iter_content(CHUNK):
+                        fh.write(chunk)
+                        done += len(chunk)
+                        if self.progress:
+                            self.progress(done, total, url)
+                except (requests.RequestException, OSError) as e:
+                    raise VtbenchError(f"download interrupted after {done} bytes ({_one_line(e)}) from {url}; "
+                                       "run the same command again to resume") from None
+        if total is not None and done != total:
+            raise VtbenchError(f"download interrupted: got {done} of {total} bytes from {url}; run the same "
+                               "command again to resume")
+        os.replace(self.part, output_file)  # pooch checks the hash, then moves it into the cache
+
+
+@contextlib.contextmanager
+def _quiet_pooch() -> Iterator[None]:
+    """pooch logs each download at INFO to stderr; vtbench prints its own one line."""
+    import pooch
+
+    log = pooch.get_logger()
+    old = log.level
+    log.setLevel(logging.WARNING)
     try:
-        resp = urllib.request.urlopen(url, timeout=timeout)  # noqa: S310 (http(s) URLs only)
-    except urllib.error.HTTPError as e:
-        if e.code in (403, 404):  # S3 website endpoints answer 403 for missing keys too
-            return False
-        raise VtbenchError(f"download failed: HTTP {e.code} {e.reason} for {url}") from None
-    except (urllib.error.URLError, OSError) as e:
-        reason = getattr(e, "reason", e)
-        raise VtbenchError(f"download failed: {reason} for {url} (check the network or --base-url)") from None
-    with resp, open(dest, "wb") as fh:
-        total = resp.headers.get("Content-Length")
-        total_i = int(total) if total and total.isdigit() else None
-        done = 0
-        if progress:
-            progress(0, total_i, url)
-        while True:
-            try:
-                chunk = resp.read(CHUNK)
-            except OSError as e:
-                raise VtbenchError(f"download interrupted: {e} for {url}") from None
-            if not chunk:
-                break
-            fh.write(chunk)
-            done += len(chunk)
-            if progress:
-                progress(done, total_i, url)
-    if total_i is not None and done != total_i:
-        raise VtbenchError(f"download truncated: got {done} of {total_i} bytes from {url}")
-    return True
+        yield
+    finally:
+        log.setLevel(old)
+
+
+def download_archive(url: str, downloads: Path, *, known_hash: str | None = None,
+                     progress: Progress | None = None, timeout: float = 60.0) -> Path:
+    """``url`` into ``downloads/<file name>`` with pooch (checksum, resume): kept there, and not
+    fetched again while its hash matches ``known_hash`` (any file if None). Raises
+    :class:`NotFound` on HTTP 404/403, a one-line VtbenchError otherwise."""
+    import pooch
+
+    fname = url.rstrip("/").rsplit("/", 1)[-1]
+    part = downloads / (fname + PART_SUFFIX)
+    try:
+        with _quiet_pooch():
+            return Path(pooch.retrieve(url, known_hash=known_hash, fname=fname, path=downloads,
+                                       downloader=ResumableDownloader(part, progress, timeout)))
+    except ValueError as e:  # pooch: hash mismatch (the bad file is deleted, nothing is resumed from it)
+        raise VtbenchError(f"checksum mismatch for {url}: {_one_line(e)}") from None
 
 
 def safe_extract(archive: Path, dest: Path, url: str) -> None:
@@ -111,10 +182,16 @@ def fetch_object(
     force: bool = False,
     progress: Progress | None = None,
     timeout: float = 60.0,
+    sha256: str | None = None,
 ) -> Path:
     """Download the YCB model ``name`` (e.g. ``"003_cracker_box"``) and return its folder
     ``dest/name`` (default ``dest``: ``cache_dir("objects")``). An existing folder is kept
-    unless ``force``. Raises a one-line :class:`VtbenchError` naming the URL on failure."""
+    unless ``force``. ``sha256``: the archive's known SHA256 (pooch refuses a file that does not
+    match); without it the hash is computed and recorded in ``fetch.json``. An interrupted
+    download resumes where it stopped on the next call. Raises a one-line
+    :class:`VtbenchError` naming the URL on failure."""
+    import pooch
+
     from vtbench.config import cache_dir
     from vtbench.objects.ycb import load_model_dir
 
@@ -122,30 +199,46 @@ def fetch_object(
         raise VtbenchError(f"bad object name {name!r}: give a YCB id such as 003_cracker_box")
     if resolution not in RESOLUTIONS:
         raise VtbenchError(f"resolution must be one of {RESOLUTIONS}, got {resolution!r}")
+    if sha256 is not None and not (len(sha256) == 64 and all(c in "0123456789abcdefABCDEF" for c in sha256)):
+        raise VtbenchError(f"--sha256 must be 64 hexadecimal digits, got {sha256!r}")
     root = Path(dest).expanduser() if dest is not None else cache_dir("objects")
     root.mkdir(parents=True, exist_ok=True)
     final = root / name
     if final.is_dir() and not force:
         return final
+    downloads = cache_dir("downloads") / "ycb"
     urls = archive_urls(name, base_url, resolution)
+    archive, used = None, None
+    for url in urls:
+        if force:
+            (downloads / url.rsplit("/", 1)[-1]).unlink(missing_ok=True)
+        try:
+            archive = download_archive(url, downloads, known_hash=sha256.lower() if sha256 else None,
+                                       progress=progress, timeout=timeout)
+        except NotFound:
+            continue
+        used = url
+        break
+    if archive is None or used is None:
+        raise VtbenchError(f"no model archive for {name!r}: not found (HTTP 404) at {' and '.join(urls)}")
     with tempfile.TemporaryDirectory(prefix=f".fetch-{name}-", dir=root) as tmp:
         tmp_p = Path(tmp)
-        archive = tmp_p / "archive.tgz"
-        used = None
-        for url in urls:
-            if _download(url, archive, progress, timeout):
-                used = url
-                break
-        if used is None:
-            raise VtbenchError(f"no model archive for {name!r}: not found (HTTP 404) at {' and '.join(urls)}")
         extracted = tmp_p / "x"
         extracted.mkdir()
-        safe_extract(archive, extracted, used)
-        obj_root = _object_root(extracted, name)
         try:
-            load_model_dir(obj_root, name=name)
-        except VtbenchError as e:
-            raise VtbenchError(f"archive from {used} holds no loadable model: {e}") from None
+            safe_extract(archive, extracted, used)
+            obj_root = _object_root(extracted, name)
+            try:
+                load_model_dir(obj_root, name=name)
+            except VtbenchError as e:
+                raise VtbenchError(f"archive from {used} holds no loadable model: {e}") from None
+        except VtbenchError:
+            archive.unlink(missing_ok=True)  # never reuse an archive that does not give a model
+            raise
+        record = {"url": used, "bytes": archive.stat().st_size, "sha256": pooch.file_hash(str(archive)),
+                  "sha256_checked": sha256 is not None, "resolution": resolution,
+                  "fetched_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+        (obj_root / FETCH_RECORD).write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
         staged = tmp_p / "staged"
         os.replace(obj_root, staged)
         if final.exists():  # force: move the old one aside, then swap in
@@ -153,3 +246,12 @@ def fetch_object(
             os.replace(final, old)
         os.replace(staged, final)
     return final
+
+
+def fetch_record(model_dir: str | Path) -> dict | None:
+    """The ``fetch.json`` of a fetched model folder (URL, bytes, sha256), or None."""
+    p = Path(model_dir) / FETCH_RECORD
+    try:
+        return json.loads(p.read_text(encoding="utf-8")) if p.is_file() else None
+    except (OSError, json.JSONDecodeError):
+        return None
