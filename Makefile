@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 PIP := $(VENV)/bin/pip
 
-.PHONY: install test test-slow demo lint bench clean system-deps
+.PHONY: install test test-slow demo lint bench clean system-deps report-check
 
 install: system-deps
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,15 @@ test-slow:
 
 demo:
 	$(VENV)/bin/vtbench demo
+
+# The demo report as a reader sees it: every image and link resolves, and headless chromium
+# renders it (screenshot next to the page). Needs a browser: sudo apt-get install -y chromium
+REPORT ?= reports/demo
+report-check:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || command -v google-chrome >/dev/null 2>&1 || { \
+	  echo "report-check needs a headless browser. Install Debian's chromium (as root):"; \
+	  echo "    apt-get update && apt-get install -y chromium"; exit 2; }
+	$(PY) -m vtbench.report.check $(REPORT)/index.html --screenshot $(REPORT)/screenshot.png
 
 bench:
 	$(VENV)/bin/vtbench bench

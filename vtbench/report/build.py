@@ -1,11 +1,10 @@
 """Write a report folder: Tables 2 and 3 (Markdown, LaTeX, CSV), per-phase and NEES tables,
-a Fig. 5 per trial, and an ``index.html`` that shows them together (openable from disk)."""
+a Fig. 5 per trial, a summary figure, and an ``index.html`` that shows them together in the
+paper's layout (:mod:`vtbench.report.page`; openable from disk)."""
 
 from __future__ import annotations
 
-import html
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -15,6 +14,7 @@ from vtbench.errors import VtbenchError
 from vtbench.io import atomic
 from vtbench.report import tables as tb
 from vtbench.report.figures import fig5
+from vtbench.report.page import render_page, summary_figure
 
 
 @dataclass
@@ -27,6 +27,7 @@ class Report:
     truth_table3: pd.DataFrame | None
     figures: list[Path] = field(default_factory=list)
     annotate_truth: list[dict] = field(default_factory=list)
+    summary_figure: Path | None = None  # figures/summary.png
 
 
 def _csv(path: Path, df: pd.DataFrame) -> None:
@@ -67,47 +68,11 @@ def build_report(trial_dirs: list[Path], out_dir: Path, *, figures: bool = True,
 
     rep = Report(out_dir, t3, t2, ph, ne, t3_truth, annotate_truth=annot)
     if figures:
+        rep.summary_figure = next(p for p in summary_figure(t3, out_dir / "figures") if p.suffix == ".png")
         for et in trials:
             rep.figures += [p for p in fig5(et, out_dir / "figures") if p.suffix == ".png"]
-    atomic.write_text(out_dir / "index.html", _html(rep, title))
+    atomic.write_text(out_dir / "index.html", render_page(rep, title))
     return rep
-
-
-def _df_html(df: pd.DataFrame) -> str:
-    return df.to_html(index=False, float_format=lambda v: f"{v:.2f}", na_rep="-", border=0, classes="t")
-
-
-def _html(rep: Report, title: str) -> str:
-    t3 = rep.table3.copy()
-    parts = [
-        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
-        "<style>body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}"
-        "table.t{border-collapse:collapse;font-size:13px;margin-bottom:1.5em}"
-        "table.t td,table.t th{padding:3px 8px;border-bottom:1px solid #ddd;text-align:right}"
-        "img{max-width:100%;border:1px solid #eee}</style></head><body>",
-        f"<h1>{html.escape(title)}</h1>",
-        f"<p>Generated {time.strftime('%Y-%m-%d %H:%M:%S')} from {rep.table2.shape[0]} trial(s). "
-        "Errors against the AprilTag ground truth: position in cm, orientation in degrees; vision and "
-        "fusion over the whole grasping action, tactile only while in contact (as in the paper). "
-        "Files: <a href='table3.csv'>table3.csv</a>, <a href='table3.md'>.md</a>, "
-        "<a href='table3.tex'>.tex</a>; <a href='table2.csv'>table2.csv</a>.</p>",
-        "<h2>Table 3: mean and standard deviation of the pose errors</h2>", _df_html(t3),
-        "<h2>Table 2: error of the initial visual estimate</h2>", _df_html(rep.table2),
-        "<h2>Errors per grasp phase</h2>", _df_html(rep.phases),
-        "<h2>Consistency of the covariances (NEES vs ground truth; 6 is consistent)</h2>", _df_html(rep.nees),
-    ]
-    if rep.truth_table3 is not None:
-        parts += ["<h2>Table 3 against the synthetic rig's exact truth</h2>", _df_html(rep.truth_table3)]
-    if rep.annotate_truth:
-        parts += ["<h2>Ground truth (AprilTags) against the synthetic rig's exact truth</h2>",
-                  _df_html(pd.DataFrame(rep.annotate_truth))]
-    for p in rep.figures:
-        rel = p.relative_to(rep.out_dir)
-        parts.append(f"<h3>Fig. 5: {html.escape(p.stem.removeprefix('fig5_'))}</h3>"
-                     f"<a href='{rel.with_suffix('.pdf')}'><img src='{rel}'></a>")
-    parts.append("<p>YCB object models (where used) are CC BY 4.0, Calli et al., The YCB object and model set.</p>")
-    parts.append("</body></html>")
-    return "\n".join(parts)
 
 
 def compare_reports(new_dir: Path, old_dir: Path) -> pd.DataFrame:
