@@ -35,6 +35,49 @@ def _versions() -> None:
     Console().print(table)
 
 
+def _config(config: Path | None, overrides: list[str]) -> None:
+    """The evaluation configuration `vtbench eval` would use with the same --config/--set:
+    every key, its value and where it came from."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from vtbench.config import read_toml
+    from vtbench.evaluation.config import default_config, load_config
+
+    cfg = load_config(config, overrides)  # validates exactly as eval does
+    defaults = default_config()
+    from_file = read_toml(config) if config is not None else {}
+    set_keys = {tuple(o.split("=", 1)[0].strip().split(".")) for o in overrides}
+    src = f"{config}" if config is not None else "defaults"
+    table = Table(title=f"configuration in force ({src}{', --set' if overrides else ''}; digest {cfg.digest()})")
+    for col in ("section", "key", "value", "from"):
+        table.add_column(col)
+    for sec, vals in cfg.to_dict().items():
+        for k, v in vals.items():
+            where = ("--set" if (sec, k) in set_keys else "file" if k in from_file.get(sec, {}) else
+                     "default" if defaults[sec].get(k) == v else "derived")
+            table.add_row(sec, k, repr(v) if isinstance(v, str) else str(v), where)
+    console = Console()
+    Console(width=max(console.width, 110)).print(table)  # keys and values unabridged off a terminal too
+
+
+def unclosed_reason(t) -> str | None:  # t: Trial
+    """Why a recorded trial is not a closed recording (docs/recording.md), or None: the recorder
+    still marked it ``recording`` (killed), or it has no ``stop`` event, or no ``ended_by``."""
+    if t.meta.status == "recording":
+        return "unclosed recording (status 'recording': the recorder was killed); run vtbench record --repair"
+    if t.meta.source != "record":
+        return None
+    why = []
+    if t.event_t_ns("stop") is None:
+        why.append("no stop event")
+    if t.meta.extra.get("ended_by") is None:
+        why.append("ended_by is null")
+    if not why:
+        return None
+    return "unclosed recording (" + ", ".join(why) + (", repaired" if t.meta.extra.get("repaired") else "") + ")"
+
+
 def _trials(path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -42,25 +85,41 @@ def _trials(path: Path) -> None:
     from vtbench.io.trial import find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
-    for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "truth", "derived"):
+    for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "truth", "derived",
+                "closed"):
         table.add_column(col)
+    unclosed = []
     for p in find_trials(path):
         t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
+        why = unclosed_reason(t)
+        if why:
+            unclosed.append(f"{t.path}: {why}")
         dur = (max(t.frame_t_ns[-1], t.hand.t_ns[-1] if len(t.hand) else 0) - t.frame_t_ns[0]) / 1e9
         table.add_row(
             t.trial_id, t.meta.object.name, t.meta.source, str(t.n_frames), str(len(t.hand)), f"{dur:.1f}",
             ", ".join(e.name for e in t.events), "yes" if t.has_truth else "no",
             ", ".join(sorted(d.name for d in t.derived_dir.iterdir())) if t.derived_dir.is_dir() else "",
+            "NO" if why else "yes",
         )
     Console().print(table)
-    typer.echo("all trials valid")
+    for u in unclosed:
+        typer.echo(u)
+    typer.echo("all trials valid" + (f"; {len(unclosed)} unclosed recording(s)" if unclosed else ""))
 
 
 def register(app: typer.Typer) -> None:
     @app.command("info", help="Versions of vtbench and its key libraries and the config in force; "
                  "with PATH, validate the trial folder(s) there and summarise them.")
-    def info_cmd(path: Path | None = typer.Argument(None, help="A trial folder or dataset folder to validate.")) -> None:
+    def info_cmd(
+        path: Path | None = typer.Argument(None, help="A trial folder or dataset folder to validate."),
+        config: Path | None = typer.Option(None, "--config", help="Show the configuration this TOML file gives "
+                                           "(as vtbench eval --config would use it)."),
+        overrides: list[str] = typer.Option([], "--set", help="section.key=value, as for vtbench eval (repeatable)."),
+    ) -> None:
         if path is None:
             _versions()
+            _config(config, overrides)
         else:
             _trials(path)
+            if config is not None or overrides:
+                _config(config, overrides)
