@@ -91,13 +91,19 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
     fig.legend(handles=handles, loc="outside lower center", ncol=8, fontsize=7, frameon=False)
     fig.suptitle(f"{trial.meta.object.name} / {trial.trial_id}: estimates vs AprilTag ground truth (run {run})",
                  fontsize=10)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
+    paths = save_figure(fig, out_dir, f"fig5_{trial.trial_id}", dpi=200)
+    plt.close(fig)
+    return paths
+
+
+def save_figure(fig, out_dir: Path, stem: str, dpi: int) -> list[Path]:  # fig: matplotlib Figure
+    """Write ``out_dir/stem.png`` and ``.pdf`` atomically; returns the two paths."""
     from vtbench.io import atomic
 
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
     for ext in ("png", "pdf"):
-        p = out_dir / f"fig5_{trial.trial_id}.{ext}"
-        atomic.write_with(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=200, format=ext))
+        p = out_dir / f"{stem}.{ext}"
+        atomic.write_with(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=dpi, format=ext))
         paths.append(p)
-    plt.close(fig)
     return paths

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vtbench.report.figures import STYLE
+from vtbench.report.figures import STYLE, save_figure
 from vtbench.report.tables import ESTIMATOR_ORDER
 
 CSS = (
@@ -50,6 +50,11 @@ def _best(values: dict[str, float]) -> set[str]:
 
 def fig_anchor(trial_id: str) -> str:
     return "fig5-" + "".join(c if c.isalnum() or c in "-_" else "-" for c in str(trial_id))
+
+
+def _head(lead: tuple[str, ...], ests: list[str]) -> str:
+    return ("<tr>" + "".join(f"<th class='k'>{c}</th>" for c in lead)
+            + "".join(f"<th>{html.escape(e)}</th>" for e in ests) + "</tr>")
 
 
 def _cell(text: str, best: bool) -> str:
@@ -91,8 +96,7 @@ def phase_pivot_html(ph: pd.DataFrame) -> str:
     if ph.empty:
         return "<p>no phases</p>"
     ests = _ordered(ph["estimator"].unique())
-    head = ("<tr><th class='k'>object</th><th class='k'>trial</th><th class='k'>phase</th>"
-            + "".join(f"<th>{html.escape(e)}</th>" for e in ests) + "</tr>")
+    head = _head(("object", "trial", "phase"), ests)
     rows = []
     for (obj, trial), g in ph.groupby(["object", "trial"], sort=False):
         first = True
@@ -120,8 +124,7 @@ def nees_pivot_html(ne: pd.DataFrame) -> str:
     if ne.empty:
         return "<p>no covariances to check</p>"
     ests = _ordered(ne["estimator"].unique())
-    head = ("<tr><th class='k'>object</th><th class='k'>trial</th>"
-            + "".join(f"<th>{html.escape(e)}</th>" for e in ests) + "</tr>")
+    head = _head(("object", "trial"), ests)
     rows = []
     for (obj, trial), g in ne.groupby(["object", "trial"], sort=False):
         by = {r.estimator: r for r in g.itertuples()}
@@ -148,8 +151,6 @@ def summary_figure(t3: pd.DataFrame, out_dir: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vtbench.io import atomic
-
     ests = _ordered(t3["estimator"].unique())
     keys = list(dict.fromkeys(zip(t3["object"], t3["trial"])))
     n, m = len(keys), max(len(ests), 1)
@@ -172,12 +173,7 @@ def summary_figure(t3: pd.DataFrame, out_dir: Path) -> list[Path]:
         ax.grid(axis="y", alpha=0.3, lw=0.5)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncol=len(ests), fontsize=7, frameon=False)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for ext in ("png", "pdf"):
-        p = out_dir / f"summary.{ext}"
-        atomic.write_with(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=150, format=ext))
-        paths.append(p)
+    paths = save_figure(fig, out_dir, "summary", dpi=150)
     plt.close(fig)
     return paths
 
