@@ -116,3 +116,15 @@ def test_a_dataset_name_bop_cannot_parse_is_refused_first(tmp_path, capsys, expo
     assert not out.exists()
     assert main(["export", "bop", str(trial), "--out", str(out), "--no-masks", "--results", "--bop-name", "vtb2"]) == 0
     assert (out / "results" / "vision-run0_vtb2-test.csv").is_file()
+
+
+def test_rewriting_results_drops_our_stale_files_and_keeps_others(export):
+    from vtbench.io.bop_results import write_estimator_results
+
+    _, out = export
+    (out / "results" / "vision-run7_vtb-test.csv").write_text(HEADER + "\n")  # a run that no longer exists
+    (out / "results" / "mymethod_vtb-test.csv").write_text(HEADER + "\n")  # someone else's results
+    res = write_estimator_results(out)
+    names = sorted(p.name for p in (out / "results").iterdir())
+    assert names == ["mymethod_vtb-test.csv", "tactile-run0_vtb-test.csv", "vision-run0_vtb-test.csv"]
+    assert sorted(p.name for p in res.files) == ["tactile-run0_vtb-test.csv", "vision-run0_vtb-test.csv"]

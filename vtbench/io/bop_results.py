@@ -113,6 +113,11 @@ def write_estimator_results(export_dir: str | Path, *, dataset_name: str | None 
                     rows[method].append((sid, int(i), int(entry["obj_id"]), c if np.isfinite(c) else 1.0,
                                          gt.T_cam_wrist[i] @ T[j], -1.0))
     out = BopResultsExport()
+    stale = re.compile(rf"^.+-run\d+_{re.escape(name)}-{re.escape(split)}\.csv$")  # ours from an earlier export
+    if (export_dir / RESULTS_DIR).is_dir():
+        for f in (export_dir / RESULTS_DIR).iterdir():
+            if stale.match(f.name) and f.stem.split("_", 1)[0] not in rows:
+                f.unlink()
     for method, rs in rows.items():
         p = export_dir / RESULTS_DIR / f"{method}_{name}-{split}.csv"
         atomic.write_text(p, results_lines(rs))

@@ -83,6 +83,9 @@ class ResumableDownloader:
             if resp.status_code not in (200, 206):
                 raise VtbenchError(f"download failed: HTTP {resp.status_code} {resp.reason} for {url}")
             resumed = resp.status_code == 206 and resp.headers.get("Content-Range", "").startswith(f"bytes {have}-")
+            if resp.status_code == 206 and not resumed:  # another range than asked for: start again
+                self.part.unlink(missing_ok=True)
+                return self(url, output_file, pooch)
             if not resumed:
                 have = 0
             length = resp.headers.get("Content-Length")
