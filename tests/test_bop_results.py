@@ -126,5 +126,6 @@ def test_rewriting_results_drops_our_stale_files_and_keeps_others(export):
     (out / "results" / "mymethod_vtb-test.csv").write_text(HEADER + "\n")  # someone else's results
     res = write_estimator_results(out)
     names = sorted(p.name for p in (out / "results").iterdir())
-    assert names == ["mymethod_vtb-test.csv", "tactile-run0_vtb-test.csv", "vision-run0_vtb-test.csv"]
-    assert sorted(p.name for p in res.files) == ["tactile-run0_vtb-test.csv", "vision-run0_vtb-test.csv"]
+    ours = sorted(p.name for p in res.files)
+    assert {"tactile-run0_vtb-test.csv", "vision-run0_vtb-test.csv"} <= set(ours)  # (+ imported estimators)
+    assert names == sorted([*ours, "mymethod_vtb-test.csv"])  # the stale run 7 is gone
