@@ -118,6 +118,9 @@ def test_evo_reads_the_export_and_its_ape_equals_vtbench(trial_dir, tmp_path):
         res = ape(r, s, metrics.PoseRelation.translation_part, align=False, correct_scale=False)
         assert res.stats["rmse"] == pytest.approx(float(np.sqrt(np.mean(e.pos_err_m ** 2))), abs=1e-8)
         assert res.stats["mean"] == pytest.approx(float(e.pos_err_m.mean()), abs=1e-8)
+        # the quaternions too (order qx qy qz qw, scalar last): evo's rotation angle is vtbench's
+        rot = ape(r, s, metrics.PoseRelation.rotation_angle_deg, align=False, correct_scale=False)
+        np.testing.assert_allclose(rot.np_arrays["error_array"], e.rot_err_deg.to_numpy(), atol=1e-5)
 
 
 @pytest.mark.slow
@@ -132,3 +135,8 @@ def test_evo_ape_command_prints_vtbench_rmse(trial_dir, tmp_path):
         theirs = _evo_rmse_cli(d / "groundtruth.tum", d / f"{est}_run0.tum")
         print(f"{est}: evo_ape rmse {theirs:.6f} m, vtbench rmse {mine:.6f} m ({len(e)} frames)")
         assert theirs == pytest.approx(mine, abs=1e-6)  # evo prints 6 decimals
+        for tool, extra in (("evo_rpe", ["--t_max_diff", "0.000001"]), ("evo_traj", ["--ref", str(d / "groundtruth.tum")])):
+            args = [str(d / "groundtruth.tum")] if tool == "evo_rpe" else []
+            p = subprocess.run([str(Path(sys.executable).with_name(tool)), "tum", *args, str(d / f"{est}_run0.tum"),
+                                *extra, "--no_warnings"], capture_output=True, text=True, timeout=300)
+            assert p.returncode == 0, (tool, p.stderr)
