@@ -220,5 +220,5 @@ def test_offline_is_one_clear_line(home, capsys):
         port = s.getsockname()[1]
     assert main(["objects", "fetch", "003_cracker_box", "--base-url", f"http://127.0.0.1:{port}/data/"]) == 2
     cap = capsys.readouterr()
-    lines = [x for x in (cap.out + cap.err).splitlines() if x.strip()]
-    assert len(lines) == 1 and "cannot reach 127.0.0.1" in lines[0] and "offline" in lines[0], lines
+    lines = (cap.out + cap.err).splitlines()
+    assert len(lines) == 1 and "cannot reach 127.0.0.1" in lines[0] and "offline" in lines[0], lines  # no blank line

@@ -132,7 +132,7 @@ def register(app: typer.Typer) -> None:
 
         console = Console()
         with Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
-                      console=console, transient=False) as prog:
+                      console=console, transient=True, disable=not console.is_terminal) as prog:
             tasks: dict[str, int] = {}
 
             def progress(done: int, total: int | None, url: str) -> None:
