@@ -63,7 +63,12 @@ def test_export_round_trip_and_gt_sampling_reproduces_vtbench_errors(trial_dir, 
 
 
 def test_native_sampling_keeps_the_estimator_rate(trial_dir, tmp_path):
+    (tmp_path / "n" / "moving-1").mkdir(parents=True)
+    (tmp_path / "n" / "moving-1" / "vision_run9.tum").write_text("# an earlier export's run\n")
+    (tmp_path / "n" / "moving-1" / "notes.txt").write_text("mine")
     res = export_tum([trial_dir], tmp_path / "n", sampling="native")
+    assert not (tmp_path / "n" / "moving-1" / "vision_run9.tum").exists()  # stale: removed
+    assert (tmp_path / "n" / "moving-1" / "notes.txt").is_file()  # not ours: kept
     trial = load_trial(trial_dir)
     t_tac, _ = read_tum(tmp_path / "n" / "moving-1" / "tactile_run0.tum")
     assert np.array_equal(t_tac, trial.hand.t_ns)  # 40 Hz hand samples, not the 30 fps frames

@@ -36,6 +36,7 @@ SAMPLINGS = ("native", "gt")
 GT_FILE = "groundtruth.tum"
 TRUTH_FILE = "truth.tum"
 _RUN_RE = re.compile(r"run_(\d+)\.csv")
+_TUM_RUN_RE = re.compile(r".+_run\d+\.tum")
 
 
 def stamp_s(t_ns: int) -> str:
@@ -164,5 +165,8 @@ def export_tum(trial_dirs: list[Path], out: str | Path, *, sampling: str = "nati
                 how = "every valid sample of the estimator"
             name = f"{est}_run{k}.tum"
             files[name] = write_tum(d / name, ts, T, f"vtbench {est} run {k} T_wrist_object, {how}, {what}")
+        for f in d.glob("*.tum"):  # ours from an earlier export that this one did not write again
+            if f.name not in files and (_TUM_RUN_RE.fullmatch(f.name) or f.name in (GT_FILE, TRUTH_FILE)):
+                f.unlink()
         res.files[t.trial_id] = files
     return res
