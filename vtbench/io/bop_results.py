@@ -30,6 +30,7 @@ import numpy as np
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.io.tum import stored_runs
 from vtbench.report.bop import RESULTS_HEADER, load_mapping
 
 RESULTS_DIR = "results"
@@ -90,28 +91,23 @@ def write_estimator_results(export_dir: str | Path, *, dataset_name: str | None 
         sgt = read_json(export_dir / split / f"{sid:06d}" / "scene_gt.json")
         im_ids = np.array(sorted(int(k) for k in sgt), dtype=np.int64)
         hand_ok = np.all(np.isfinite(gt.T_cam_wrist.reshape(gt.n_frames, -1)), axis=1)
-        est_root = trial.derived_dir / "estimates"
-        for d in sorted(p for p in est_root.iterdir() if p.is_dir()) if est_root.is_dir() else []:
-            for f in sorted(d.glob("run_*.csv")):
-                m = re.fullmatch(r"run_(\d+)\.csv", f.name)
-                if not m:
+        for est, k, f in stored_runs(trial):
+            method = bop_method_name(est, k)
+            tr = EstimateTrack.load(f, est)
+            rows.setdefault(method, [])
+            vi = np.flatnonzero(tr.valid)
+            if len(im_ids) == 0 or len(vi) == 0:
+                continue
+            q = trial.frame_t_ns[im_ids]
+            T, has = tr.at(q, max_age_ns=int(round(max_age_s * 1e9)))
+            idx = vi[np.clip(np.searchsorted(tr.t_ns[vi], q, side="right") - 1, 0, None)]  # the sample in force
+            conf = np.asarray(tr.confidence, dtype=float)
+            for j, i in enumerate(im_ids):
+                if not (has[j] and hand_ok[i]):
                     continue
-                method = bop_method_name(d.name, int(m.group(1)))
-                tr = EstimateTrack.load(f, d.name)
-                rows.setdefault(method, [])
-                if len(im_ids) == 0:
-                    continue
-                q = trial.frame_t_ns[im_ids]
-                T, has = tr.at(q, max_age_ns=int(round(max_age_s * 1e9)))
-                vi = np.flatnonzero(tr.valid)  # the sample in force is the last valid one (as in .at)
-                idx = vi[np.clip(np.searchsorted(tr.t_ns[vi], q, side="right") - 1, 0, None)] if len(vi) else None
-                conf = np.asarray(tr.confidence, dtype=float)
-                for j, i in enumerate(im_ids):
-                    if not (has[j] and hand_ok[i]):
-                        continue
-                    c = conf[idx[j]]
-                    rows[method].append((sid, int(i), int(entry["obj_id"]), c if np.isfinite(c) else 1.0,
-                                         gt.T_cam_wrist[i] @ T[j], -1.0))
+                c = conf[idx[j]]
+                rows[method].append((sid, int(i), int(entry["obj_id"]), c if np.isfinite(c) else 1.0,
+                                     gt.T_cam_wrist[i] @ T[j], -1.0))
     out = BopResultsExport()
     stale = re.compile(rf"^.+-run\d+_{re.escape(name)}-{re.escape(split)}\.csv$")  # ours from an earlier export
     if (export_dir / RESULTS_DIR).is_dir():

@@ -102,8 +102,9 @@ class TumExport:
     files: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
-def _tracks(trial) -> list[tuple[str, int, Path]]:  # trial: Trial
-    """(estimator, run, path) of every stored estimate track, in name and run order."""
+def stored_runs(trial) -> list[tuple[str, int, Path]]:  # trial: Trial
+    """(estimator, run, path) of every stored estimate track
+    (``derived/estimates/<estimator>/run_<k>.csv``), in name and run order."""
     root = trial.derived_dir / "estimates"
     out = []
     if root.is_dir():
@@ -152,7 +153,7 @@ def export_tum(trial_dirs: list[Path], out: str | Path, *, sampling: str = "nati
         if truth is not None:
             files[TRUTH_FILE] = write_tum(d / TRUTH_FILE, truth.frame_t_ns, truth.T_wrist_object,
                                           f"synthetic rig's exact T_wrist_object, {what}")
-        for est, k, f in _tracks(t):
+        for est, k, f in stored_runs(t):
             tr = EstimateTrack.load(f, est)
             if sampling == "gt":
                 T, has = tr.at(gt.frame_t_ns, max_age_ns=int(round(max_age_s * 1e9)))
