@@ -45,9 +45,16 @@ def register(app: typer.Typer) -> None:
         if repair is not None:
             from vtbench.record.recorder import repair as do_repair
 
-            trial, was_open = do_repair(repair)
-            state = "repaired and closed" if was_open else "was already complete"
-            console.print(f"{repair}: {state}: {trial.n_frames} frames, {len(trial.hand)} hand samples, {len(trial.events)} events")
+            rep = do_repair(repair)
+            trial = rep.trial
+            if rep.was_open:
+                added = rep.frames_unlisted_added + rep.frames_tmp_added + rep.frames_from_spool
+                state = (f"repaired and closed ({added} frames listed from disk, {rep.frames_dropped} half-written"
+                         f" dropped, stop event added)")
+            else:
+                state = "was already complete"
+            console.print(f"{repair}: {state}: {trial.n_frames} frames, {len(trial.hand)} hand samples,"
+                          f" {len(trial.events)} events", highlight=False)
             return
         missing = [n for n, v in (("--camera", camera), ("--hand", hand), ("--calibration", calibration),
                                   ("--object", object_name), ("--tags", tags), ("--out", out)) if v is None]
@@ -66,7 +73,15 @@ def register(app: typer.Typer) -> None:
             stall_abort_s=stall_abort, realtime=not no_realtime, png_level=png_level, encode_threads=encoders,
         )
         rec = Recorder(opts)
-        prev = signal.signal(signal.SIGTERM, lambda *_: rec.stop.set())
+
+        def on_signal(signum: int, _frame: object) -> None:
+            # the first Ctrl-C / SIGTERM asks for a clean stop (every frame and sample given so far
+            # is written); a second Ctrl-C aborts the drain (the spool keeps the rest for --repair)
+            if rec.stop.is_set() and signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            rec.stop.set()
+
+        prev = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
         if keys and sys.stdin.isatty():
             def read_keys() -> None:
                 for _ in sys.stdin:
@@ -77,6 +92,8 @@ def register(app: typer.Typer) -> None:
             t = Table(title=f"recording {opts.out}", show_header=False, box=None)
             t.add_row("elapsed", f"{s.elapsed_s:7.1f} s", "protocol", s.protocol_state)
             t.add_row("frames", f"{s.n_frames} ({s.frame_hz:4.1f} Hz)", "dropped", str(s.dropped_frames))
+            if s.backlog:
+                t.add_row("encoding", f"{s.backlog} frames behind", "", "")
             t.add_row("hand", f"{s.n_hand} ({s.hand_hz:4.1f} Hz)", "contacts", str(s.n_contacts))
             b = s.bridge
             t.add_row("bridge bad", str(b.n_bad), "lost (seq)", str(b.seq_gaps))
@@ -101,10 +118,11 @@ def register(app: typer.Typer) -> None:
                         last[0] = s.elapsed_s
                         console.print(f"{s.elapsed_s:6.1f} s  frames {s.n_frames} ({s.frame_hz:.1f} Hz)  hand {s.n_hand}"
                                       f" ({s.hand_hz:.1f} Hz)  contacts {s.n_contacts}  dropped {s.dropped_frames}"
-                                      f"  bad {s.bridge.n_bad}", highlight=False)
+                                      f"  bad {s.bridge.n_bad}  backlog {s.backlog}", highlight=False)
                 result = rec.run(on_status=line)
         finally:
-            signal.signal(signal.SIGTERM, prev)
+            for sig, handler in prev.items():
+                signal.signal(sig, handler)
         b = result.bridge
         console.print(
             f"{result.trial}: {result.n_frames} frames ({result.frame_hz:.1f} Hz), {result.n_hand} hand samples"

@@ -558,14 +558,60 @@ def encode_png(image_bgr: NDArray[np.uint8], level: int = 1) -> bytes:
     return buf.tobytes()
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_TIME_KEY = b"vtbench.t_ns"  # tEXt keyword of the frame's trial-clock time in every written PNG
+
+
+def png_time_chunk(t_ns: int) -> bytes:
+    """A PNG ``tEXt`` chunk ``vtbench.t_ns=<t_ns>``: written after ``IHDR`` in every frame, so a
+    frame file names its own time and a killed recording's unlisted frames can be listed."""
+    import zlib
+
+    body = b"tEXt" + PNG_TIME_KEY + b"\x00" + str(int(t_ns)).encode()
+    return (len(body) - 4).to_bytes(4, "big") + body + zlib.crc32(body).to_bytes(4, "big")
+
+
+def frame_tmp_name(name: str) -> str:
+    """The temporary name a frame file is written under before it is renamed to ``name``."""
+    return "." + name + ".tmp.png"
+
+
+def write_frame_file(path: Path, png: bytes, t_ns: int) -> None:
+    """Write PNG bytes as frame file ``path``, with its time chunk after ``IHDR``, under a
+    temporary name first: ``path`` only ever holds a complete PNG."""
+    tmp = path.with_name(frame_tmp_name(path.name))
+    view = memoryview(png)
+    with open(tmp, "wb") as fh:  # signature + IHDR (33 bytes), the time, the rest
+        fh.write(view[:33])
+        fh.write(png_time_chunk(t_ns))
+        fh.write(view[33:])
+    os.replace(tmp, path)
+
+
+def _open_append(path: Path, header: str) -> int:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
+    _write_all(fd, header.encode())
+    return fd
+
+
+def _write_all(fd: int, data: bytes | memoryview) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
 class TrialWriter:
     """Writes a raw trial folder as data arrives; crash-safe and never overwriting.
 
-    Frames are written as complete PNG files, then listed in ``camera/timestamps.csv``; hand
-    samples and events are appended to CSVs flushed at least every ``flush_s`` seconds. While
-    writing, ``meta.json`` says ``status: recording``; :meth:`close` marks it complete. A
-    folder left by a killed writer loads (see :func:`load_trial`) and :func:`repair_trial`
-    closes it.
+    Frames are written as complete PNG files (temporary name, then rename; each carries its
+    time in a ``tEXt`` chunk, :func:`png_time_chunk`), then listed in
+    ``camera/timestamps.csv``. Every CSV line (frames, hand samples, events) is handed to the
+    kernel with one ``os.write`` on an ``O_APPEND`` descriptor as it is added, so a killed
+    process loses no line it wrote; the CSVs are fsynced every ``flush_s`` seconds and at each
+    event (what survives a power loss). While writing, ``meta.json`` says ``status:
+    recording``; :meth:`close` marks it complete. A folder left by a killed writer loads (see
+    :func:`load_trial`) and :func:`repair_trial` closes it. Frames and hand samples may be
+    added from two different threads.
     """
 
     def __init__(self, trial_dir: str | Path, meta: TrialMeta, *, flush_s: float = 0.5, png_level: int = 1):
@@ -579,12 +625,9 @@ class TrialWriter:
         if not self.meta.created_utc:
             self.meta.created_utc = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         atomic.write_json(self.root / META_FILE, meta.to_json())
-        self._frames = open(self.root / FRAME_TIMES_FILE, "w", newline="", encoding="utf-8")
-        self._frames.write(",".join(FRAME_TIME_COLUMNS) + "\n")
-        self._hand = open(self.root / HAND_FILE, "w", newline="", encoding="utf-8")
-        self._hand.write(",".join(HAND_COLUMNS) + "\n")
-        self._events = open(self.root / EVENTS_FILE, "w", newline="", encoding="utf-8")
-        self._events.write(",".join(EVENT_COLUMNS) + "\n")
+        self._frames = _open_append(self.root / FRAME_TIMES_FILE, ",".join(FRAME_TIME_COLUMNS) + "\n")
+        self._hand = _open_append(self.root / HAND_FILE, ",".join(HAND_COLUMNS) + "\n")
+        self._events = _open_append(self.root / EVENTS_FILE, ",".join(EVENT_COLUMNS) + "\n")
         self._flush_s = flush_s
         self._last_flush = time.monotonic()
         self._png_level = png_level
@@ -605,15 +648,11 @@ class TrialWriter:
         t_ns = int(t_ns)
         if self._last_frame_t is not None and t_ns <= self._last_frame_t:
             raise VtbenchError(f"frame time {t_ns} ns is not after the previous {self._last_frame_t} ns", self.root)
-        if not bytes(png[:8]) == b"\x89PNG\r\n\x1a\n":
+        if not bytes(png[:8]) == PNG_SIGNATURE:
             raise VtbenchError("add_frame_png needs PNG-encoded bytes")
         name = f"{self.n_frames:06d}.png"
-        path = self.root / FRAMES_DIR / name
-        tmp = path.with_name("." + name + ".tmp.png")
-        with open(tmp, "wb") as fh:
-            fh.write(png)
-        os.replace(tmp, path)
-        self._frames.write(f"{self.n_frames},{t_ns},{name}\n")
+        write_frame_file(self.root / FRAMES_DIR / name, png, t_ns)
+        _write_all(self._frames, f"{self.n_frames},{t_ns},{name}\n".encode())
         self._last_frame_t = t_ns
         self.n_frames += 1
         self._maybe_flush()
@@ -638,7 +677,7 @@ class TrialWriter:
         for k in range(3):
             vals += [proximal[k], distal[k]]
         row = [str(t_ns)] + [_fmt(v) for v in vals] + [_fmt(p) for p in pressure] + ["1" if c else "0" for c in contact]
-        self._hand.write(",".join(row) + "\n")
+        _write_all(self._hand, (",".join(row) + "\n").encode())
         self._last_hand_t = t_ns
         self.n_hand += 1
         self._maybe_flush()
@@ -646,27 +685,27 @@ class TrialWriter:
     def add_event(self, t_ns: int, name: str) -> None:
         if name not in KNOWN_EVENTS:
             raise VtbenchError(f"unknown event {name!r}; known events: {', '.join(KNOWN_EVENTS)}")
-        self._events.write(f"{int(t_ns)},{name}\n")
+        _write_all(self._events, f"{int(t_ns)},{name}\n".encode())
         self._maybe_flush(force=True)
 
     def _maybe_flush(self, force: bool = False) -> None:
         now = time.monotonic()
         if force or now - self._last_flush >= self._flush_s:
-            self.flush()
             self._last_flush = now
+            self.flush()
 
     def flush(self) -> None:
-        for fh in (self._frames, self._hand, self._events):
-            fh.flush()
-            os.fsync(fh.fileno())
+        """fsync the CSVs (lines are in the kernel already; this is for power loss)."""
+        for fd in (self._frames, self._hand, self._events):
+            os.fsync(fd)
 
     def close(self) -> None:
         """Flush everything and mark the trial complete."""
         if self._closed:
             return
         self.flush()
-        for fh in (self._frames, self._hand, self._events):
-            fh.close()
+        for fd in (self._frames, self._hand, self._events):
+            os.close(fd)
         self.meta.status = "complete"
         atomic.write_json(self.root / META_FILE, self.meta.to_json())
         self._closed = True
@@ -679,34 +718,12 @@ class TrialWriter:
 
 
 def repair_trial(trial_dir: str | Path) -> Trial:
-    """Close a trial left by a killed recorder: drop the partial tail of every stream, rewrite
-    the CSVs atomically and mark the metadata complete. Returns the loaded trial."""
-    root = Path(trial_dir)
-    meta = load_meta(root)
-    if meta.status != "recording":
-        return load_trial(root)
-    trial = load_trial(root)
-    h = trial.hand
-    lines = [",".join(HAND_COLUMNS)]
-    for i in range(len(h)):
-        vals = [h.preshape[i]]
-        for k in range(3):
-            vals += [h.proximal[i, k], h.distal[i, k]]
-        lines.append(
-            ",".join([str(h.t_ns[i])] + [_fmt(v) for v in vals] + [_fmt(p) for p in h.pressure[i]]
-                     + ["1" if c else "0" for c in h.contact[i]])
-        )
-    atomic.write_text(root / HAND_FILE, "\n".join(lines) + "\n")
-    frames = [",".join(FRAME_TIME_COLUMNS)] + [
-        f"{i},{t},{f}" for i, (t, f) in enumerate(zip(trial.frame_t_ns, trial.frame_files))
-    ]
-    atomic.write_text(root / FRAME_TIMES_FILE, "\n".join(frames) + "\n")
-    ev = [",".join(EVENT_COLUMNS)] + [f"{e.t_ns},{e.name}" for e in trial.events]
-    atomic.write_text(root / EVENTS_FILE, "\n".join(ev) + "\n")
-    meta.status = "complete"
-    meta.extra = {**meta.extra, "repaired": True}
-    atomic.write_json(root / META_FILE, meta.to_json())
-    return load_trial(root)
+    """Close a trial left by a killed recorder (:func:`vtbench.record.repair.repair_recording`:
+    every complete frame on disk listed, torn lines dropped, a ``stop`` event, ``ended_by:
+    repair``). Returns the loaded trial."""
+    from vtbench.record.repair import repair_recording
+
+    return repair_recording(trial_dir).trial
 
 
 # --------------------------------------------------------------------------------------------

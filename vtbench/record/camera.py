@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import queue
 import re
+import struct
 import threading
 import time
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from numpy.typing import NDArray
 from vtbench.errors import VtbenchError
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
+SYNTHETIC_SCHEME = "synthetic://"  # a rig-free live camera (vtbench.record.live_sim.SyntheticCamera)
 URL_RE = re.compile(r"^[a-zA-Z][a-zA-Z0-9+.-]*://")
 
 
@@ -62,7 +64,7 @@ def _to_bgr(img: NDArray[Any], where: str) -> NDArray[np.uint8]:
 class CameraMode:
     """What a source really delivers."""
 
-    kind: str  # "device", "video", "stream", "folder"
+    kind: str  # "device", "video", "stream", "folder", "synthetic"
     source: str
     width: int
     height: int
@@ -243,8 +245,14 @@ def camera_kind(src: str) -> str:
 def open_camera(src: str | Path, *, width: int = 640, height: int = 480, fps: float = 30.0,
                 realtime: bool = True) -> FrameSource:
     """Open a camera source (see module docstring). ``fps`` is requested from devices and is
-    the playback rate of image folders; video files play at their own rate."""
+    the playback rate of image folders; video files play at their own rate.
+    ``synthetic://WxH@FPS?seed=S&log=FILE`` is a rig-free live camera
+    (:class:`vtbench.record.live_sim.SyntheticCamera`)."""
     src = str(src)
+    if src.startswith(SYNTHETIC_SCHEME):
+        from vtbench.record.live_sim import SyntheticCamera
+
+        return SyntheticCamera.from_url(src)
     kind = camera_kind(src)
     if kind == "folder":
         return FolderSource(Path(src), fps=fps, realtime=realtime)
@@ -255,24 +263,109 @@ def open_camera(src: str | Path, *, width: int = 640, height: int = 480, fps: fl
     return CaptureSource(src, kind, width=width, height=height, fps=fps, realtime=realtime)
 
 
-class CameraThread:
-    """Reads a :class:`FrameSource` in a background thread into a bounded queue.
+SPOOL_DIR = "camera/.spool"  # under a trial folder: raw frames not yet written as PNG
 
-    If the consumer falls behind, the oldest queued frame is dropped and counted
-    (``dropped_queue``); gaps between grab times longer than 1.5 frame periods are counted as
-    frames the camera dropped (``dropped_gap``). ``ended`` is set at the end of the stream,
-    ``error`` holds an exception raised by the source.
+
+class FrameSpool:
+    """Write-ahead copies of raw frames: each grabbed frame is written at once, uncompressed,
+    as ``<folder>/<t_ns>.bgr`` (a 20-byte header ``VTBSPOOL``, height, width, channels as
+    little-endian uint32, then the BGR bytes), and removed once its PNG is written and listed.
+    A frame still waiting for the PNG encoders when the recorder is killed is therefore on
+    disk, and ``vtbench record --repair`` encodes it. Writing one 640x480 frame and removing
+    it costs about 0.2 ms of CPU (a PNG costs 30-45 ms); the file usually lives less than a
+    second, in the page cache. A file cut short (killed mid-write) is recognised by its size
+    and ignored (:meth:`read_file` returns None)."""
+
+    MAGIC = b"VTBSPOOL"
+    HEADER = struct.Struct("<8sIII")
+
+    def __init__(self, folder: str | Path) -> None:
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+
+    def path(self, t_ns: int) -> Path:
+        return self.folder / f"{int(t_ns):020d}.bgr"
+
+    def put(self, t_ns: int, img: NDArray[np.uint8]) -> None:
+        """Write one (H, W, 3) uint8 frame (one ``os.writev``: no copy of the pixels)."""
+        img = np.ascontiguousarray(img)
+        h, w = img.shape[:2]
+        c = img.shape[2] if img.ndim == 3 else 1
+        header = self.HEADER.pack(self.MAGIC, h, w, c)
+        fd = os.open(self.path(t_ns), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        try:
+            bufs: list[memoryview] = [memoryview(header), memoryview(img).cast("B")]
+            while bufs:
+                n = os.writev(fd, bufs)
+                while bufs and n >= len(bufs[0]):
+                    n -= len(bufs[0])
+                    bufs.pop(0)
+                if bufs and n:
+                    bufs[0] = bufs[0][n:]
+        finally:
+            os.close(fd)
+
+    def load(self, t_ns: int) -> NDArray[np.uint8]:
+        got = self.read_file(self.path(t_ns))
+        if got is None:
+            raise VtbenchError("spooled frame is missing or incomplete", self.path(t_ns))
+        return got[1]
+
+    def remove(self, t_ns: int) -> None:
+        try:
+            os.unlink(self.path(t_ns))
+        except FileNotFoundError:
+            pass
+
+    @classmethod
+    def read_file(cls, path: Path) -> tuple[int, NDArray[np.uint8]] | None:
+        """(t_ns, (H, W, C) image) of a spool file, or None if it is incomplete or not one."""
+        try:
+            t_ns = int(path.stem)
+            data = path.read_bytes()
+        except (ValueError, OSError):
+            return None
+        if len(data) < cls.HEADER.size:
+            return None
+        magic, h, w, c = cls.HEADER.unpack_from(data)
+        if magic != cls.MAGIC or len(data) != cls.HEADER.size + h * w * c:
+            return None
+        img = np.frombuffer(data, np.uint8, offset=cls.HEADER.size).reshape(h, w, c)
+        return t_ns, img
+
+    def entries(self) -> list[Path]:
+        """Spool files, oldest first."""
+        if not self.folder.is_dir():
+            return []
+        return sorted(p for p in self.folder.iterdir() if p.suffix == ".bgr")
+
+
+class CameraThread:
+    """Reads a :class:`FrameSource` in a background thread into a queue of ``(t_ns, image)``.
+
+    With a ``spool`` (:class:`FrameSpool`) every frame is first written there, the queue is
+    unbounded and nothing is dropped: past ``max_queue`` frames waiting, new items carry
+    ``None`` instead of the image (the consumer reads it back from the spool), so memory stays
+    bounded while a slow consumer catches up. Without a spool the queue holds ``max_queue``
+    frames and, if the consumer falls behind, the oldest is dropped and counted
+    (``dropped_queue``). Gaps between grab times longer than 1.5 frame periods of a live
+    source are counted as frames the camera dropped (``dropped_gap``). ``ended`` is set at the
+    end of the stream; ``error`` holds an exception raised by the source, ``spool_error`` an
+    OSError writing the spool (disk full).
     """
 
-    def __init__(self, source: FrameSource, *, max_queue: int = 30) -> None:
+    def __init__(self, source: FrameSource, *, max_queue: int = 30, spool: FrameSpool | None = None) -> None:
         self.source = source
-        self.frames: queue.Queue[tuple[int, NDArray[np.uint8]]] = queue.Queue(max_queue)
+        self.spool = spool
+        self.max_queue = max_queue
+        self.frames: queue.Queue[tuple[int, NDArray[np.uint8] | None]] = queue.Queue(0 if spool else max_queue)
         self.dropped_queue = 0
         self.dropped_gap = 0
         self.grabbed = 0
         self.last_grab_ns: int | None = None
         self.ended = threading.Event()
         self.error: BaseException | None = None
+        self.spool_error: OSError | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
 
@@ -282,7 +375,7 @@ class CameraThread:
 
     def _run(self) -> None:
         period = 1e9 / max(self.source.mode.fps, 1e-3)
-        live = self.source.mode.kind in ("device", "stream")  # files are paced, not dropped
+        live = self.source.mode.kind in ("device", "stream", "synthetic")  # files are paced, not dropped
         try:
             while not self._stop.is_set():
                 got = self.source.read()
@@ -295,6 +388,14 @@ class CameraThread:
                         self.dropped_gap += int(round(gap)) - 1
                 self.last_grab_ns = t
                 self.grabbed += 1
+                if self.spool is not None:
+                    try:
+                        self.spool.put(t, img)
+                    except OSError as e:
+                        self.spool_error = e
+                        break
+                    self.frames.put((t, img if self.frames.qsize() < self.max_queue else None))
+                    continue
                 while True:
                     try:
                         self.frames.put_nowait((t, img))
@@ -311,6 +412,7 @@ class CameraThread:
             self.ended.set()
 
     def stop(self) -> None:
+        """Stop grabbing (the frame being grabbed is still queued) and close the source."""
         self._stop.set()
         self._thread.join(timeout=2.0)
         self.source.close()

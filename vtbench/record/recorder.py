@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import errno
 import queue
+import shutil
 import threading
 import time
 from collections import deque
@@ -28,9 +29,9 @@ import numpy as np
 
 from vtbench import __version__
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import HandInfo, TrialMeta, TrialWriter
-from vtbench.record.bridge import BRIDGE_VERSION, HAND_SCHEMA, BridgeStats, HandBridge
-from vtbench.record.camera import CameraThread, open_camera
+from vtbench.io.trial import HandInfo, TrialMeta, TrialWriter, encode_png
+from vtbench.record.bridge import BRIDGE_VERSION, HAND_SCHEMA, BridgeStats, HandBridge, HandSample
+from vtbench.record.camera import SPOOL_DIR, CameraThread, FrameSpool, open_camera
 from vtbench.record.inputs import (
     check_calibration_matches,
     check_object,
@@ -38,6 +39,7 @@ from vtbench.record.inputs import (
     load_tag_layout,
 )
 from vtbench.record.protocol import GraspProtocol
+from vtbench.record.repair import RepairReport, repair_recording
 
 END_REASONS = ("duration", "end_of_stream", "interrupt", "camera_stalled", "camera_error", "disk_full", "write_error")
 
@@ -87,6 +89,7 @@ class RecordStatus:
     protocol_state: str
     camera_stalled_s: float
     warnings: list[str] = field(default_factory=list)
+    backlog: int = 0  # frames grabbed, not yet written as PNG (waiting in the spool)
 
 
 @dataclass
@@ -187,7 +190,8 @@ class Recorder:
     def run(self, on_status: Callable[[RecordStatus], None] | None = None, status_period_s: float = 0.25) -> RecordResult:
         o = self.opts
         writer = TrialWriter(o.out, self._meta(), flush_s=o.flush_s)
-        cam = CameraThread(self.source)
+        spool = FrameSpool(Path(o.out) / SPOOL_DIR)
+        cam = CameraThread(self.source, spool=spool)
         events: list[tuple[int, str]] = []
         warnings: list[str] = []
         last_event_t = [0]
@@ -204,18 +208,20 @@ class Recorder:
         ended_by = "interrupt"
         error: BaseException | None = None
         start = time.monotonic_ns()
-        last_frame_arrival = start
         last_flush = start
         last_status = 0
         stall_warned = False
+        backlog_warned = False
 
-        def write_hand() -> None:
+        def write_hand(first: HandSample | None = None) -> None:
             nonlocal last_hand_t, n_contacts
+            s = first
             while True:
-                try:
-                    s = self.bridge.samples.get_nowait()
-                except queue.Empty:
-                    return
+                if s is None:
+                    try:
+                        s = self.bridge.samples.get_nowait()
+                    except queue.Empty:
+                        return
                 t = max(s.recv_ns, last_hand_t + 1)
                 writer.add_hand(t, s.preshape, s.proximal, s.distal, s.pressure, s.contact)
                 last_hand_t = t
@@ -223,32 +229,20 @@ class Recorder:
                 n_contacts = int(np.count_nonzero(s.contact))
                 if self.protocol.on_hand(t, s.contact):
                     event(t, "first_contact")
+                s = None
+
+        frames = _FrameWriter(writer, cam, spool, int(o.png_level), max(1, int(o.encode_threads)), fr)
 
         def status(now: int) -> RecordStatus:
-            stalled = (now - last_frame_arrival) / 1e9
+            stalled = (now - (cam.last_grab_ns or start)) / 1e9
             return RecordStatus(
                 elapsed_s=(now - start) / 1e9, n_frames=writer.n_frames, n_hand=writer.n_hand,
                 frame_hz=fr.hz(now), hand_hz=hr.hz(now), n_contacts=n_contacts,
                 dropped_frames=cam.dropped_queue + cam.dropped_gap, bridge=self.bridge.snapshot(),
                 protocol_state=self.protocol.state if self.protocol.active else "-",
                 camera_stalled_s=stalled if stalled > o.stall_warn_s else 0.0, warnings=list(warnings[-3:]),
+                backlog=frames.backlog,
             )
-
-        from vtbench.io.trial import encode_png
-
-        def encode(img: np.ndarray) -> bytes:
-            return encode_png(img, int(o.png_level))
-
-        # frames are encoded in worker threads (cv2 releases the GIL) and written in order
-        pool = ThreadPoolExecutor(max_workers=max(1, int(o.encode_threads)), thread_name_prefix="png")
-        pending: deque[tuple[int, Future[bytes]]] = deque()
-        max_pending = 2 * max(1, int(o.encode_threads)) + 2
-
-        def write_frames(block: bool = False) -> None:
-            while pending and (block or pending[0][1].done()):
-                t, fut = pending.popleft()
-                writer.add_frame_png(t, fut.result())
-                block = False
 
         try:
             event(start, "start")
@@ -256,29 +250,28 @@ class Recorder:
             if self._replay is not None:
                 self._replay.start()
             cam.start()
+            frames.start()
             while True:
                 if self.stop.is_set():
                     ended_by = "interrupt"
                     break
-                write_hand()
-                try:
-                    t, img = cam.frames.get(timeout=0.01)
-                    pending.append((t, pool.submit(encode, img)))
-                    fr.add(t)
-                    last_frame_arrival = time.monotonic_ns()
-                    stall_warned = False
+                try:  # a hand sample is written the moment it arrives
+                    write_hand(self.bridge.samples.get(timeout=0.01))
                 except queue.Empty:
                     pass
-                write_frames(block=len(pending) > max_pending)
                 now = time.monotonic_ns()
                 for cmd in self.protocol.tick(now, start):
                     if not self.bridge.send_command(cmd):
                         warnings.append(f"'{cmd}' command not delivered: no hand bridge has connected yet")
                     event(now, f"{cmd}_command")
                 if now - last_flush >= o.flush_s * 1e9:
-                    writer.flush()  # also when nothing arrived since the last write
+                    writer.flush()  # fsync, also when nothing arrived since the last write
                     last_flush = now
-                if cam.ended.is_set() and cam.frames.empty():
+                if frames.error is not None:
+                    raise frames.error
+                if cam.spool_error is not None:
+                    raise cam.spool_error
+                if cam.ended.is_set():
                     if cam.error is not None:
                         ended_by, error = "camera_error", cam.error
                     else:
@@ -289,14 +282,20 @@ class Recorder:
                 if o.duration_s is not None and now - start >= o.duration_s * 1e9:
                     ended_by = "duration"
                     break
-                stalled = (now - last_frame_arrival) / 1e9
+                stalled = (now - (cam.last_grab_ns or start)) / 1e9
                 if stalled > o.stall_warn_s and not stall_warned:
                     warnings.append(f"camera delivered no frame for {stalled:.1f} s")
                     stall_warned = True
+                elif stalled <= o.stall_warn_s:
+                    stall_warned = False
                 if stalled > o.stall_abort_s:
                     ended_by = "camera_stalled"
                     warnings.append(f"camera stalled for {stalled:.1f} s: recording stopped")
                     break
+                if not backlog_warned and frames.backlog > 2 * o.fps:
+                    warnings.append(f"PNG encoders are {frames.backlog} frames behind (frames wait in the spool;"
+                                    " --png-level 0 or more --encoders)")
+                    backlog_warned = True
                 if on_status is not None and now - last_status >= status_period_s * 1e9:
                     on_status(status(now))
                     last_status = now
@@ -306,15 +305,12 @@ class Recorder:
             ended_by = "disk_full" if _is_disk_full(e) else "write_error"
             error = e
         finally:
-            cam.stop()
-            try:
-                if ended_by not in ("disk_full", "write_error"):
-                    while pending:
-                        write_frames(block=True)
-            except (OSError, VtbenchError) as e3:
-                ended_by = "disk_full" if _is_disk_full(e3) else "write_error"
-                error = e3
-            pool.shutdown(wait=True, cancel_futures=True)
+            cam.stop()  # no new frames; every frame grabbed so far is queued or written
+            # a graceful stop writes every frame it was given, however far behind the encoders are
+            frames.finish(drain=ended_by not in ("disk_full", "write_error"))
+            if frames.error is not None and error is None:
+                ended_by = "disk_full" if _is_disk_full(frames.error) else "write_error"
+                error = frames.error
             if self._replay is not None:
                 self._replay.stop()
             closed = False
@@ -333,6 +329,8 @@ class Recorder:
                     "warnings": warnings,
                 })
                 writer.close()
+                if not spool.entries():
+                    shutil.rmtree(spool.folder, ignore_errors=True)
                 closed = True
             except (OSError, VtbenchError) as e2:
                 if error is None:
@@ -354,6 +352,68 @@ class Recorder:
         return result
 
 
+class _FrameWriter:
+    """The frame path in its own thread: takes grabbed frames from the camera queue in order,
+    encodes them as PNG in ``n_encoders`` worker threads (OpenCV releases the GIL), writes
+    them in arrival order and removes their spool copies. The recorder's loop (hand samples,
+    protocol, status) never waits for it. :meth:`finish` with ``drain`` writes every queued
+    frame before returning."""
+
+    def __init__(self, writer: TrialWriter, cam: CameraThread, spool: FrameSpool, png_level: int, n_encoders: int,
+                 rate: _Rate) -> None:
+        self.writer, self.cam, self.spool, self.level, self.rate = writer, cam, spool, png_level, rate
+        self.pool = ThreadPoolExecutor(max_workers=n_encoders, thread_name_prefix="png")
+        self.max_pending = 2 * n_encoders + 2
+        self.pending: deque[tuple[int, Future[bytes]]] = deque()
+        self.error: BaseException | None = None
+        self._drain = threading.Event()
+        self._abort = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="frame-writer", daemon=True)
+
+    @property
+    def backlog(self) -> int:
+        """Frames grabbed but not yet written."""
+        return self.cam.frames.qsize() + len(self.pending)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _encode(self, t_ns: int, img: np.ndarray | None) -> bytes:
+        return encode_png(self.spool.load(t_ns) if img is None else img, self.level)
+
+    def _write_oldest(self) -> None:
+        t, fut = self.pending.popleft()
+        self.writer.add_frame_png(t, fut.result())
+        self.spool.remove(t)
+        self.rate.add(t)
+
+    def _run(self) -> None:
+        try:
+            while not self._abort.is_set():
+                try:
+                    t, img = self.cam.frames.get(timeout=0.01)
+                except queue.Empty:
+                    if self.pending and self.pending[0][1].done():
+                        self._write_oldest()
+                    elif self._drain.is_set() and not self.pending:
+                        return  # the camera is stopped and everything is written
+                    elif self._drain.is_set():
+                        self._write_oldest()
+                    continue
+                self.pending.append((t, self.pool.submit(self._encode, t, img)))
+                while self.pending and (self.pending[0][1].done() or len(self.pending) > self.max_pending):
+                    self._write_oldest()
+        except BaseException as e:  # reported by the recorder's loop
+            self.error = e
+
+    def finish(self, drain: bool = True) -> None:
+        """After the camera stopped: write everything queued (``drain``) or stop at once
+        (after a write error; the spool keeps the rest for ``--repair``)."""
+        (self._drain if drain else self._abort).set()
+        self._thread.join()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
 class RecordingFailed(VtbenchError):
     """The recording stopped on an error (disk full, camera failure); ``result`` describes
     what was kept."""
@@ -368,11 +428,6 @@ def record(opts: RecordOptions, on_status: Callable[[RecordStatus], None] | None
     return Recorder(opts).run(on_status)
 
 
-def repair(trial_dir: str | Path) -> tuple[Any, bool]:
-    """Close a trial left by a killed recorder (:func:`vtbench.io.trial.repair_trial`):
-    returns (the loaded trial, whether it was still open)."""
-    from vtbench.io.trial import load_meta, repair_trial
-
-    root = Path(trial_dir)
-    was_open = load_meta(root).status == "recording"
-    return repair_trial(root), was_open
+def repair(trial_dir: str | Path) -> RepairReport:
+    """Close a trial left by a killed recorder (:func:`vtbench.record.repair.repair_recording`)."""
+    return repair_recording(trial_dir)
