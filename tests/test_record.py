@@ -38,7 +38,10 @@ from vtbench.record.bridge import (
     hand_message,
     parse_hand_message,
 )
-from vtbench.record.camera import CameraMode, FrameSource, open_camera
+from vtbench.record.camera import SPOOL_DIR, CameraMode, FrameSource, open_camera
+from vtbench.record.crashtest import StopMeasurement, busy_load, measure_stop
+from vtbench.record.live_sim import decode_index as synthetic_index
+from vtbench.record.live_sim import read_sent_log
 from vtbench.record.protocol import GraspProtocol
 from vtbench.record.recorder import Recorder, RecordingFailed, RecordOptions
 
@@ -255,55 +258,138 @@ def test_recorded_trial_annotates(tmp_path: Path) -> None:
     assert np.abs(R - np.eye(3)).max() < 0.05
 
 
-def test_sigkill_mid_recording_loads_and_repairs(tmp_path: Path) -> None:
-    video = write_video(tmp_path / "cam.avi", 240)  # 8 s: the recorder is killed before the end
-    cal, tags = write_inputs(tmp_path)
-    out = tmp_path / "trial"
-    port = _free_port()
-    sim = HandSim(f"udp://127.0.0.1:{port}", rate=100.0)
-    sim.start()
-    cmd = [sys.executable, "-m", "vtbench.cli.main", "record", "--camera", str(video), "--hand",
-           f"udp://127.0.0.1:{port}", "--calibration", str(cal), "--object", OBJECT, "--tags", str(tags),
-           "--out", str(out)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:  # wait until data is landing on disk
-            p = out / HAND_FILE
-            if p.is_file() and p.stat().st_size > 10000:
-                break
-            assert proc.poll() is None, proc.stderr.read().decode()
-            time.sleep(0.05)
-        time.sleep(1.2)
-        t_kill = time.monotonic_ns()
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(10)
-    finally:
-        sim.finish()
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == -signal.SIGKILL
-    assert load_meta(out).status == "recording"
-    trial = load_trial(out)  # loads as it is
-    one_s = 1_000_000_000
-    # hand: every sample sent more than 1 s before the kill is there
-    got = set(trial.hand.pressure[:, 0].astype(int).tolist())
-    due = {s for s, t in sim.sent if t < t_kill - one_s and s >= min(got)}
-    assert due and due <= got
-    # frames: consecutive video frames up to within 1 s of the kill
-    assert trial.frame_t_ns[-1] > t_kill - one_s
-    idx = [decode_index(trial.frame(i)) for i in range(trial.n_frames)]
-    assert idx == list(range(idx[0], idx[0] + len(idx)))
-    assert [e.name for e in trial.events][:1] == ["start"]
-    n_frames, n_hand = trial.n_frames, len(trial.hand)
+QUARTER_S = 0.25  # issue 19: a kill may lose at most this much of each stream
 
-    assert main(["record", "--repair", str(out)]) == 0
-    meta = load_meta(out)
-    assert meta.status == "complete" and meta.extra.get("repaired") is True
-    fixed = load_trial(out)
-    assert fixed.n_frames == n_frames and len(fixed.hand) == n_hand
-    assert main(["record", "--repair", str(out)]) == 0  # already complete: unchanged
-    assert load_trial(out).n_frames == n_frames
+
+def _check_killed(m: StopMeasurement) -> None:
+    """A SIGKILLed recording, repaired: at most QUARTER_S of frames and hand samples lost (tail
+    only), every complete frame on disk listed, the stop event and ended_by written."""
+    assert m.recorder_exit == -signal.SIGKILL
+    assert m.frames_sent > 20 and m.hand_sent > 20
+    assert m.frames_lost_s <= QUARTER_S and m.frames_missing_inside == 0, m
+    assert m.hand_lost_s <= QUARTER_S, m
+    assert m.hand_kept == m.hand_sent - m.hand_lost and m.hand_lost <= QUARTER_S * 40 + 1
+    assert m.at_stop["as_is_frames"] >= 1 and m.at_stop["as_is_hand"] >= 1  # it loaded before the repair
+    assert m.unlisted_after == 0
+    assert m.events[0] == "start" and m.events[-1] == "stop" and m.ended_by == "repair"
+    added = m.repair["frames_unlisted_added"] + m.repair["frames_tmp_added"] + m.repair["frames_from_spool"]
+    assert m.repair["frames_listed"] + added == m.frames_kept
+
+
+def test_sigkill_loses_at_most_a_quarter_second_and_repair_lists_everything(tmp_path: Path) -> None:
+    """`vtbench record` on the synthetic live camera + hand, SIGKILLed 1.5 s after its start;
+    loss measured against what the two sources logged as sent."""
+    m = measure_stop(tmp_path, 1.5, signal.SIGKILL)
+    _check_killed(m)
+    fixed = load_trial(tmp_path / "trial")
+    assert fixed.meta.status == "complete" and fixed.meta.extra["repaired"] is True
+    assert not (tmp_path / "trial" / SPOOL_DIR).exists()
+    assert main(["record", "--repair", str(tmp_path / "trial")]) == 0  # already complete: unchanged
+    again = load_trial(tmp_path / "trial")
+    assert again.n_frames == fixed.n_frames and [e.name for e in again.events] == [e.name for e in fixed.events]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("after_s", [5.0, 6.0, 8.0])
+def test_sigkill_at_5_6_8_s(tmp_path: Path, after_s: float) -> None:
+    _check_killed(measure_stop(tmp_path, after_s, signal.SIGKILL))
+
+
+@pytest.mark.slow
+def test_sigint_under_load_loses_nothing(tmp_path: Path) -> None:
+    """Ctrl-C with 5 busy loops (nice 10) on the cores: every frame the camera delivered and
+    every hand message sent before the signal is in the closed trial."""
+    with busy_load(5):
+        m = measure_stop(tmp_path, 4.0, signal.SIGINT)
+    assert m.recorder_exit == 0 and m.ended_by == "interrupt" and not m.repair
+    assert m.frames_lost == 0 and m.hand_lost == 0 and m.frames_sent > 30, m
+    assert m.events[-1] == "stop" and m.unlisted_after == 0
+    assert not (tmp_path / "trial" / SPOOL_DIR).exists()
+
+
+def _png_with_time(t_ns: int, k: int) -> bytes:
+    from vtbench.io.trial import encode_png, png_time_chunk
+
+    png = encode_png(frame_image(k))
+    return png[:33] + png_time_chunk(t_ns) + png[33:]
+
+
+def test_repair_lists_every_complete_frame_and_drops_half_written(tmp_path: Path) -> None:
+    """Hand-made leftovers of a killed recorder, each kind once, with known times."""
+    from vtbench.io.trial import FRAME_TIMES_FILE, FRAMES_DIR
+    from vtbench.record.camera import FrameSpool
+    from vtbench.record.repair import png_frame_time, png_is_complete, repair_recording
+
+    meta = TrialMeta(trial_id="k", source="record", object=ObjectRef(OBJECT),
+                     camera=CameraInfo(W, H, np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]]), np.zeros(5)),
+                     hand=HandInfo(), tags=[])
+    root = tmp_path / "t"
+    w = TrialWriter(root, meta)
+    w.add_event(1000, "start")
+    for k in range(4):
+        w.add_frame(10_000 + k, frame_image(k))
+        w.add_hand(20_000 + k, 0.0, [0.0] * 3, [0.0] * 3, [float(k)] * 38, [False] * 38)
+    fdir = root / FRAMES_DIR
+    assert png_frame_time((fdir / "000002.png").read_bytes()) == 10_002
+    (fdir / "000003.png").write_bytes((fdir / "000003.png").read_bytes()[:5000])  # power loss: listed, torn
+    (fdir / "000004.png").write_bytes(_png_with_time(10_004, 4))  # renamed, line never written
+    (fdir / ".000005.png.tmp.png").write_bytes(_png_with_time(10_005, 5))  # written, never renamed
+    (fdir / ".000006.png.tmp.png").write_bytes(_png_with_time(10_006, 6)[:-7])  # killed mid-write
+    spool = FrameSpool(root / "camera" / ".spool")
+    spool.put(10_007, frame_image(7))
+    spool.put(10_008, frame_image(8))
+    p8 = spool.path(10_008)
+    p8.write_bytes(p8.read_bytes()[:-100])  # killed mid-write
+    spool.put(10_002, frame_image(2))  # written as PNG, its spool copy not yet removed
+    with open(root / HAND_FILE, "a") as fh:
+        fh.write("30000,0.0,0.1")  # torn line
+    with open(root / FRAME_TIMES_FILE, "a") as fh:
+        fh.write("4,10004,0000")  # torn line
+    # not closed: the "killed" writer leaves status recording
+    rep = repair_recording(root)
+    t = rep.trial
+    assert t.meta.status == "complete" and t.meta.extra["ended_by"] == "repair"
+    assert t.frame_t_ns.tolist() == [10_000, 10_001, 10_002, 10_004, 10_005, 10_007]
+    assert [decode_index(t.frame(i)) for i in range(t.n_frames)] == [0, 1, 2, 4, 5, 7]
+    assert np.array_equal(t.frame(5), frame_image(7))  # the spool frame, losslessly
+    assert (rep.frames_listed, rep.frames_unlisted_added, rep.frames_tmp_added, rep.frames_from_spool) == (3, 1, 1, 1)
+    assert rep.frames_dropped == 2 and rep.torn_lines == 2
+    assert len(t.hand) == 4 and [e.name for e in t.events] == ["start", "stop"]
+    assert t.events[-1].t_ns == 20_003  # the last data time
+    on_disk = sorted(n for n in os.listdir(fdir))
+    assert on_disk == sorted(t.frame_files) and all(png_is_complete((fdir / n).read_bytes()) for n in on_disk)
+    assert not spool.folder.exists()
+
+
+def test_png_integrity_check() -> None:
+    from vtbench.record.repair import png_is_complete
+
+    png = _png_with_time(5, 1)
+    assert png_is_complete(png)
+    for cut in (8, 33, len(png) // 2, len(png) - 12, len(png) - 1):
+        assert not png_is_complete(png[:cut])
+    flipped = bytearray(png)
+    flipped[len(png) // 2] ^= 0x40
+    assert not png_is_complete(bytes(flipped)) and not png_is_complete(png + b"x")
+
+
+def test_graceful_stop_writes_every_frame_behind_slow_encoders(tmp_path: Path) -> None:
+    """One encoder at PNG level 6 cannot keep up with 30 fps: frames wait in the spool; a stop
+    request still writes every frame the camera delivered."""
+    cal, tags = write_inputs(tmp_path)
+    log = tmp_path / "sent.csv"
+    rec = Recorder(RecordOptions(camera=f"synthetic://640x480@30?log={log}", hand="udp://127.0.0.1:0",
+                                 calibration=cal, object_name=OBJECT, out=tmp_path / "t", tags=tags,
+                                 png_level=6, encode_threads=1))
+    statuses: list = []
+    threading.Timer(0.6, rec.stop.set).start()
+    result = rec.run(on_status=statuses.append, status_period_s=0.1)
+    idx, t_sent = read_sent_log(log)
+    trial = load_trial(tmp_path / "t")
+    assert result.ended_by == "interrupt" and max(s.backlog for s in statuses) > 5
+    assert np.array_equal(trial.frame_t_ns, t_sent) and len(t_sent) > 10
+    assert [synthetic_index(trial.frame(i)) for i in (0, trial.n_frames - 1)] == [idx[0], idx[-1]]
+    assert not (tmp_path / "t" / SPOOL_DIR).exists()
 
 
 def test_tcp_bridge_bad_lines_and_image_folder(tmp_path: Path) -> None:

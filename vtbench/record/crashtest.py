@@ -171,6 +171,8 @@ def measure_stop(work: str | Path, after_s: float, sig: int = signal.SIGKILL, *,
     m.at_stop = {"listed": listed, "png_files": len(pngs), "unlisted_png_files": max(0, len(pngs) - listed),
                  "spool_files": len(os.listdir(spool)) if spool.is_dir() else 0}
     if load_meta(out).status == "recording":
+        as_is = load_trial(out)  # a killed trial loads as it is, before any repair
+        m.at_stop.update({"as_is_frames": as_is.n_frames, "as_is_hand": len(as_is.hand)})
         m.repair = repair_recording(out).to_json()
     trial = load_trial(out)
     m.ended_by = str(trial.meta.extra.get("ended_by"))
