@@ -75,7 +75,7 @@ def bench_record(n_messages: int = 2000, n_frames: int = 30, rate_hz: float = 10
         t_pool = time.perf_counter() - t0
         w2.close()
     lat_a = np.array(lat) if lat else np.array([np.nan])
-    return {
+    return {**bench_write_policy(n_lines=20 * n_messages, n_frames=n_frames, seed=seed),
         "parse_messages_per_s": n_messages / t_parse,
         "udp_rate_hz": rate_hz,
         "udp_sent": n_udp,
@@ -84,4 +84,60 @@ def bench_record(n_messages: int = 2000, n_frames: int = 30, rate_hz: float = 10
         "udp_latency_ms_p99": float(np.percentile(lat_a, 99)),
         "png_frames_per_s_640x480": n_frames / t_frames,
         "png_frames_per_s_640x480_2_encoders": n_frames / t_pool,
+    }
+
+
+def bench_write_policy(n_lines: int = 40000, n_frames: int = 30, n_fsync: int = 50, seed: int = 0) -> dict[str, float]:
+    """CPU cost of the recorder's crash-safety policy against its baselines, same run
+    (``time.process_time``): a hand CSV line (integer pressures) appended with one ``os.write``
+    on an ``O_APPEND`` descriptor (what ``TrialWriter`` does) vs. through a buffered text file
+    flushed every 0.5 s (the old policy); one ``fsync`` of a CSV; a raw 640x480 frame written to
+    the spool and removed (``FrameSpool``) vs. the PNG level-1 encoding it protects."""
+    import os
+
+    from vtbench.io.trial import encode_png
+    from vtbench.record.camera import FrameSpool
+
+    rng = np.random.default_rng(seed)
+    row = [str(10**12)] + ["0.0"] * 7 + [repr(float(v)) for v in rng.integers(-5, 2, 38)] + ["0"] * 38
+    line = ",".join(row) + "\n"
+    data = line.encode()
+    img = np.clip(rng.normal(128, 2, (480, 640, 3)) + np.linspace(0, 100, 640)[None, :, None], 0, 255).astype(np.uint8)
+    with tempfile.TemporaryDirectory() as tmp:
+        with open(Path(tmp) / "buffered.csv", "w") as fh:
+            t0 = time.process_time()
+            for i in range(n_lines):
+                fh.write(line)
+                if i % 20 == 19:  # 0.5 s at 40 Hz
+                    fh.flush()
+            t_buffered = time.process_time() - t0
+        fd = os.open(Path(tmp) / "append.csv", os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+        t0 = time.process_time()
+        for _ in range(n_lines):
+            os.write(fd, data)
+        t_append = time.process_time() - t0
+        t0 = time.process_time()
+        for _ in range(n_fsync):
+            os.write(fd, data)
+            os.fsync(fd)
+        t_fsync = time.process_time() - t0
+        os.close(fd)
+        spool = FrameSpool(Path(tmp) / "spool")
+        t0 = time.process_time()
+        for i in range(n_frames):
+            spool.put(i, img)
+            spool.remove(i)
+        t_spool = time.process_time() - t0
+        t0 = time.process_time()
+        for _ in range(n_frames):
+            encode_png(img, 1)
+        t_png = time.process_time() - t0
+    return {
+        "csv_line_us_os_write": 1e6 * t_append / n_lines,
+        "csv_line_us_buffered": 1e6 * t_buffered / n_lines,
+        "csv_line_os_write_over_buffered": t_append / max(t_buffered, 1e-12),
+        "fsync_us_cpu": 1e6 * t_fsync / n_fsync,
+        "spool_ms_per_frame": 1e3 * t_spool / n_frames,
+        "png1_ms_per_frame": 1e3 * t_png / n_frames,
+        "spool_over_png1": t_spool / max(t_png, 1e-12),
     }

@@ -2,13 +2,16 @@
 
 One clock: every frame and hand sample is stamped with ``time.monotonic_ns()`` when it
 arrives (camera: right after the grab; hand: when the datagram/line is read). Data is
-written as it arrives through :class:`vtbench.io.trial.TrialWriter` (frames as complete PNG
-files, CSVs appended and fsynced at least every ``flush_s`` seconds, also when nothing new
-arrives). Ctrl-C (KeyboardInterrupt), SIGTERM (``stop`` event), the end of a file source,
-``duration_s``, a stalled camera and a full disk all end the trial cleanly: the stop event is
-written, the metadata records why the recording ended and is marked complete. After
+written as it arrives through :class:`vtbench.io.trial.TrialWriter`: every CSV line with one
+``os.write`` (in the kernel at once: a kill loses none), fsynced every ``flush_s`` seconds
+(power loss). Frames go first to a raw spool (:class:`vtbench.record.camera.FrameSpool`, a
+fraction of a millisecond), then through the PNG encoders in their own thread
+(:class:`_FrameWriter`), so the hand path never waits for them and a kill loses no grabbed
+frame. Ctrl-C / SIGTERM (the CLI sets ``stop``), the end of a file source, ``duration_s``, a
+stalled camera and a full disk all end the trial cleanly: every frame grabbed is written,
+the stop event, the metadata records why the recording ended and is marked complete. After
 ``kill -9`` or a power loss the folder still loads (status ``recording``) and
-``vtbench record --repair`` closes it.
+``vtbench record --repair`` (:mod:`vtbench.record.repair`) closes it.
 """
 
 from __future__ import annotations
@@ -67,7 +70,7 @@ class RecordOptions:
     hand_rate_hz: float = 40.0
     stall_warn_s: float = 1.0
     stall_abort_s: float = 5.0
-    flush_s: float = 0.5
+    flush_s: float = 0.5  # fsync period of the CSVs (power loss; a kill loses no written line)
     realtime: bool = True  # play video files/folders at their frame rate
     encode_threads: int = 2  # PNG encoders (a noisy 640x480 frame costs ~45 ms of CPU at level 1)
     png_level: int = 1
