@@ -271,7 +271,8 @@ class Recorder:
                     writer.flush()  # fsync, also when nothing arrived since the last write
                     last_flush = now
                 if frames.error is not None:
-                    raise frames.error
+                    e = frames.error
+                    raise e if isinstance(e, (OSError, VtbenchError)) else VtbenchError(f"writing a frame failed: {e}", o.out)
                 if cam.spool_error is not None:
                     raise cam.spool_error
                 if cam.ended.is_set():

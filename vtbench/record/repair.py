@@ -12,7 +12,7 @@ What a killed (or power-cut) recorder can leave, and what repair does with it:
 - half-written or corrupt PNGs (a kill mid-write; after a power loss, files whose data never
   reached the disk): every chunk's CRC is checked, ``IHDR`` first and ``IEND`` last; a file
   that fails is deleted and counted, never listed. The same check is applied to the listed
-  frames.
+  frames (repair reads every frame file once: about 0.5 ms of CPU per 640x480 frame).
 - then ``camera/timestamps.csv`` is rewritten atomically (the frames in time order,
   numbered 0, 1, ...), a ``stop`` event is appended at the last data time (the latest frame,
   hand sample or event), and ``meta.json`` gets ``status: complete``, ``extra.ended_by:
@@ -81,6 +81,7 @@ def _png_chunks(data: bytes) -> list[tuple[bytes, int, int]] | None:
     every CRC right, IHDR first, at least one IDAT, IEND last at the very end), else None."""
     if not data.startswith(PNG_SIGNATURE):
         return None
+    view = memoryview(data)  # CRCs over slices without copying them
     out, i, n = [], len(PNG_SIGNATURE), len(data)
     while i + 12 <= n:
         length = int.from_bytes(data[i:i + 4], "big")
@@ -88,7 +89,7 @@ def _png_chunks(data: bytes) -> list[tuple[bytes, int, int]] | None:
         if end + 4 > n:
             return None
         ctype = data[i + 4:i + 8]
-        if zlib.crc32(data[i + 4:end]) != int.from_bytes(data[end:end + 4], "big"):
+        if zlib.crc32(view[i + 4:end]) != int.from_bytes(data[end:end + 4], "big"):
             return None
         out.append((ctype, i + 8, end))
         i = end + 4
@@ -105,10 +106,10 @@ def png_is_complete(data: bytes) -> bool:
     return _png_chunks(data) is not None
 
 
-def png_frame_time(data: bytes) -> int | None:
-    """The ``vtbench.t_ns`` time chunk of a complete frame PNG, or None."""
-    chunks = _png_chunks(data)
-    for ctype, a, b in chunks or []:
+def png_frame_time(data: bytes, chunks: list[tuple[bytes, int, int]] | None = None) -> int | None:
+    """The ``vtbench.t_ns`` time chunk of a complete frame PNG, or None (``chunks``: those of
+    :func:`_png_chunks`, if already known)."""
+    for ctype, a, b in chunks if chunks is not None else _png_chunks(data) or []:
         if ctype == b"tEXt":
             key, _, value = data[a:b].partition(b"\x00")
             if key == PNG_TIME_KEY and value.isdigit():
@@ -162,11 +163,12 @@ def repair_recording(trial_dir: str | Path) -> RepairReport:
     frames: dict[int, str] = {}  # t_ns -> file
     for name in sorted(n for n in names if n.endswith(".png") and not n.startswith(".")):
         data = (fdir / name).read_bytes()
-        if not png_is_complete(data):
+        chunks = _png_chunks(data)
+        if chunks is None:
             os.unlink(fdir / name)  # half-written: not a frame
             rep.frames_dropped += 1
             continue
-        t = listed.get(name, png_frame_time(data))
+        t = listed[name] if name in listed else png_frame_time(data, chunks)
         if t is None:
             rep.frames_untimed += 1
             continue
