@@ -499,6 +499,28 @@ def test_stalled_camera_and_disk_full_are_reported(tmp_path: Path, monkeypatch: 
     assert e.value.result.ended_by == "disk_full"
     assert load_trial(tmp_path / "full").n_frames == 3
 
+    # the hand path (written in the bridge's thread) reports a full disk the same way
+    monkeypatch.setattr(TrialWriter, "add_frame_png", real_add)
+    real_hand = TrialWriter.add_hand
+
+    def add_hand(self, *a):  # noqa: ANN001, ANN002, ANN202
+        if self.n_hand >= 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_hand(self, *a)
+
+    monkeypatch.setattr(TrialWriter, "add_hand", add_hand)
+    rec = Recorder(RecordOptions(camera="0", hand="udp://127.0.0.1:0", calibration=cal, object_name=OBJECT,
+                                 out=tmp_path / "full_hand", tags=tags))
+    sim = HandSim(f"udp://127.0.0.1:{rec.bridge.port}", rate=100.0)
+    sim.start()
+    try:
+        with pytest.raises(RecordingFailed, match="disk full") as e:
+            rec.run()
+    finally:
+        sim.finish()
+    assert e.value.result.ended_by == "disk_full" and e.value.result.n_hand == 3
+    assert len((tmp_path / "full_hand" / HAND_FILE).read_text().splitlines()) == 1 + 3
+
 
 def test_bad_recorder_inputs(tmp_path: Path) -> None:
     cal, tags = write_inputs(tmp_path)

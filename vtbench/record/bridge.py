@@ -42,6 +42,7 @@ import queue
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import urlparse
@@ -279,7 +280,9 @@ class HandBridge:
     """Receives hand messages on ``url`` in a background thread.
 
     ``samples`` is a queue of :class:`HandSample` (stamped with ``time.monotonic_ns()`` on
-    arrival); ``stats`` counts everything. :meth:`send_command` sends ``close``/``open``.
+    arrival), unless ``on_sample`` is set: then each accepted sample is handed to it at once,
+    in the receiving thread, instead (the recorder writes it there, with no queue between the
+    socket and the file); ``stats`` counts everything. :meth:`send_command` sends ``close``/``open``.
     Use as a context manager or call :meth:`start`/:meth:`stop`.
     """
 
@@ -288,6 +291,7 @@ class HandBridge:
         self.scheme, self.host, self.port = parse_url(url)
         self.contact_threshold = contact_threshold
         self.samples: queue.Queue[HandSample] = queue.Queue(max_queue)
+        self.on_sample: Callable[[HandSample], None] | None = None
         self.stats = BridgeStats()
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -361,6 +365,9 @@ class HandBridge:
                 if self._last_seq is not None and s.seq > self._last_seq + 1:
                     self.stats.seq_gaps += s.seq - self._last_seq - 1
                 self._last_seq = s.seq
+        if self.on_sample is not None:
+            self.on_sample(s)
+            return
         try:
             self.samples.put_nowait(s)
         except queue.Full:

@@ -135,6 +135,11 @@ def _is_disk_full(e: BaseException) -> bool:
     return isinstance(e, VtbenchError) and "disk full" in str(e)
 
 
+def _as_write_error(e: BaseException, where: Path) -> OSError | VtbenchError:
+    """An exception of a writing thread as what the loop handles (OSError / VtbenchError)."""
+    return e if isinstance(e, (OSError, VtbenchError)) else VtbenchError(f"writing failed: {e!r}", where)
+
+
 class Recorder:
     """Prepare everything (inputs checked, camera opened, bridge bound) in the constructor,
     before any file is created; :meth:`run` records. ``protocol.key()`` may be called from
@@ -216,23 +221,38 @@ class Recorder:
         stall_warned = False
         backlog_warned = False
 
-        def write_hand(first: HandSample | None = None) -> None:
-            nonlocal last_hand_t, n_contacts
-            s = first
-            while True:
-                if s is None:
-                    try:
-                        s = self.bridge.samples.get_nowait()
-                    except queue.Empty:
-                        return
+        hand_lock = threading.Lock()
+        hand_written: queue.Queue[tuple[int, np.ndarray]] = queue.Queue()
+        hand_error: list[BaseException] = []
+
+        def on_sample(s: HandSample) -> None:
+            """In the bridge's receiving thread: the sample is written the moment it is parsed."""
+            nonlocal last_hand_t
+            with hand_lock:
+                if hand_error:
+                    return
                 t = max(s.recv_ns, last_hand_t + 1)
-                writer.add_hand(t, s.preshape, s.proximal, s.distal, s.pressure, s.contact)
+                try:
+                    writer.add_hand(t, s.preshape, s.proximal, s.distal, s.pressure, s.contact)
+                except BaseException as e:  # reported by the loop
+                    hand_error.append(e)
+                    return
                 last_hand_t = t
+            hand_written.put((t, s.contact))
+
+        def book_hand(timeout: float = 0.0) -> None:
+            """In the loop: rates, contacts and the first-contact event of the written samples."""
+            nonlocal n_contacts
+            while True:
+                try:
+                    t, contact = hand_written.get(timeout=timeout) if timeout else hand_written.get_nowait()
+                except queue.Empty:
+                    return
+                timeout = 0.0
                 hr.add(t)
-                n_contacts = int(np.count_nonzero(s.contact))
-                if self.protocol.on_hand(t, s.contact):
+                n_contacts = int(np.count_nonzero(contact))
+                if self.protocol.on_hand(t, contact):
                     event(t, "first_contact")
-                s = None
 
         frames = _FrameWriter(writer, cam, spool, int(o.png_level), max(1, int(o.encode_threads)), fr)
 
@@ -249,6 +269,7 @@ class Recorder:
 
         try:
             event(start, "start")
+            self.bridge.on_sample = on_sample
             self.bridge.start()
             if self._replay is not None:
                 self._replay.start()
@@ -258,10 +279,9 @@ class Recorder:
                 if self.stop.is_set():
                     ended_by = "interrupt"
                     break
-                try:  # a hand sample is written the moment it arrives
-                    write_hand(self.bridge.samples.get(timeout=0.01))
-                except queue.Empty:
-                    pass
+                book_hand(timeout=0.01)
+                if hand_error:
+                    raise _as_write_error(hand_error[0], o.out)
                 now = time.monotonic_ns()
                 for cmd in self.protocol.tick(now, start):
                     if not self.bridge.send_command(cmd):
@@ -271,8 +291,7 @@ class Recorder:
                     writer.flush()  # fsync, also when nothing arrived since the last write
                     last_flush = now
                 if frames.error is not None:
-                    e = frames.error
-                    raise e if isinstance(e, (OSError, VtbenchError)) else VtbenchError(f"writing a frame failed: {e}", o.out)
+                    raise _as_write_error(frames.error, o.out)
                 if cam.spool_error is not None:
                     raise cam.spool_error
                 if cam.ended.is_set():
@@ -319,9 +338,11 @@ class Recorder:
                 self._replay.stop()
             closed = False
             try:
-                self.bridge.stop()  # first, so every accepted sample is in the queue
-                if ended_by not in ("disk_full", "write_error"):
-                    write_hand()
+                self.bridge.stop()  # every sample received is written when its thread ends
+                book_hand()
+                if hand_error and error is None:
+                    error = _as_write_error(hand_error[0], o.out)
+                    ended_by = "disk_full" if _is_disk_full(error) else "write_error"
                 end = time.monotonic_ns()
                 event(end, "stop")
                 writer.meta.extra.update({
