@@ -353,7 +353,7 @@ def test_repair_lists_every_complete_frame_and_drops_half_written(tmp_path: Path
     assert [decode_index(t.frame(i)) for i in range(t.n_frames)] == [0, 1, 2, 4, 5, 7]
     assert np.array_equal(t.frame(5), frame_image(7))  # the spool frame, losslessly
     assert (rep.frames_listed, rep.frames_unlisted_added, rep.frames_tmp_added, rep.frames_from_spool) == (3, 1, 1, 1)
-    assert rep.frames_dropped == 2 and rep.torn_lines == 2
+    assert rep.frames_dropped == 3 and rep.torn_lines == 2  # torn PNG, torn tmp, torn spool file
     assert len(t.hand) == 4 and [e.name for e in t.events] == ["start", "stop"]
     assert t.events[-1].t_ns == 20_003  # the last data time
     on_disk = sorted(n for n in os.listdir(fdir))

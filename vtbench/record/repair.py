@@ -63,7 +63,7 @@ class RepairReport:
     frames_unlisted_added: int = 0  # complete PNGs on disk that were not listed
     frames_tmp_added: int = 0  # complete PNGs still under their temporary name
     frames_from_spool: int = 0  # raw spool frames encoded as PNG
-    frames_dropped: int = 0  # half-written / corrupt PNGs (deleted) and listed files not on disk
+    frames_dropped: int = 0  # half-written / corrupt PNGs and spool files (deleted), listed files not on disk
     frames_untimed: int = 0  # complete PNGs without a time chunk, left unlisted
     hand_samples: int = 0
     torn_lines: int = 0  # partial last lines cut off the CSVs
@@ -190,6 +190,8 @@ def repair_recording(trial_dir: str | Path) -> RepairReport:
             frames[t] = name
             next_index += 1
             rep.frames_from_spool += 1
+        elif got is None:
+            rep.frames_dropped += 1  # cut short by the kill
         path.unlink()
     shutil.rmtree(spool.folder, ignore_errors=True)
     if not frames:
