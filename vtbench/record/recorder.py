@@ -17,6 +17,7 @@ the stop event, the metadata records why the recording ended and is marked compl
 from __future__ import annotations
 
 import errno
+import math
 import queue
 import shutil
 import threading
@@ -197,7 +198,8 @@ class Recorder:
 
     def run(self, on_status: Callable[[RecordStatus], None] | None = None, status_period_s: float = 0.25) -> RecordResult:
         o = self.opts
-        writer = TrialWriter(o.out, self._meta(), flush_s=o.flush_s)
+        # fsync on the loop's timer (below), never in the threads writing hand samples and frames
+        writer = TrialWriter(o.out, self._meta(), flush_s=math.inf)
         spool = FrameSpool(Path(o.out) / SPOOL_DIR)
         cam = CameraThread(self.source, spool=spool)
         events: list[tuple[int, str]] = []
