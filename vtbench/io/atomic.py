@@ -50,3 +50,47 @@ def write_with(path: str | Path, writer: Callable[[Path], None]) -> None:
     (e.g. ``write_with(p, lambda t: df.to_csv(t, index=False))``)."""
     with atomic_path(path) as tmp:
         writer(tmp)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    """The nearest existing path at or above ``path`` (a file or a folder)."""
+    p = path
+    while not os.path.lexists(p) and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_writable_dir(path: str | Path, what: str = "") -> Path:
+    """Check, before any work, that folder ``path`` exists or can be created and can hold new
+    files; a :class:`~vtbench.errors.VtbenchError` naming the path otherwise.
+
+    Permission bits alone do not decide (root ignores them; ``/proc`` refuses new files even
+    to root), so a temporary file is created and removed in the nearest existing folder.
+    """
+    from vtbench.errors import VtbenchError
+
+    path = Path(path)
+    label = f"{what} " if what else ""
+    base = _existing_ancestor(path.absolute())
+    if not base.is_dir():
+        raise VtbenchError(f"cannot write {label}here: {base} is a regular file, not a folder", path)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".vtbench-probe-", dir=base)
+    except OSError as e:
+        raise VtbenchError(f"cannot write {label}here: {base} does not accept new files ({e.strerror})", path) from None
+    os.close(fd)
+    os.unlink(probe)
+    return path
+
+
+def check_writable_file(path: str | Path, what: str = "") -> Path:
+    """Like :func:`check_writable_dir` for a file to be written at ``path`` (which must not be
+    a folder)."""
+    from vtbench.errors import VtbenchError
+
+    path = Path(path)
+    if path.is_dir():
+        label = f"{what} " if what else ""
+        raise VtbenchError(f"{label}is a folder; give a file name", path)
+    check_writable_dir(path.parent, what)
+    return path

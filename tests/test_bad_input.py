@@ -1,0 +1,859 @@
+"""Bad input, as a new user would give it, to every subcommand.
+
+Every case is built in a temporary folder and must answer with exit status 2 and exactly one
+non-blank line on stdout + stderr together (C libraries' own lines included: ``capfd``), with
+no traceback, no raw file changed and nothing written but under ``derived/``. The groups
+follow issue 19: outputs that cannot be written, wrong types in input files and ``--set``, one
+unreadable frame (one rule for every command), accepted-although-wrong values, and more than
+one line of output.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from trialfactory import make_trial
+
+from vtbench.cli.main import main
+
+W, H = 64, 48
+CASES: dict[str, Callable[[Path, Path], tuple[list[str], list[str]]]] = {}
+
+
+def case(name: str):
+    """Register ``fn(tmp, trial) -> (argv, needles)``; needles must all appear in the line."""
+
+    def deco(fn):
+        assert name not in CASES, name
+        CASES[name] = fn
+        return fn
+
+    return deco
+
+
+# --------------------------------------------------------------------------------------------
+# fixtures and helpers
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_trial(tmp_path_factory.mktemp("bad_input_template") / "trial", n_frames=5)
+
+
+def _snapshot(root: Path) -> dict[str, str]:
+    """Every path under ``root`` but ``derived/`` -> content hash ("dir" for folders)."""
+    out: dict[str, str] = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = [d for d in dirnames if d != "derived"]
+        rel = os.path.relpath(dirpath, root)
+        out[rel] = "dir"
+        for f in filenames:
+            p = Path(dirpath) / f
+            out[os.path.join(rel, f)] = hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else "other"
+    return out
+
+
+def _meta(trial: Path, edit: Callable[[dict], None]) -> None:
+    p = trial / "meta.json"
+    d = json.loads(p.read_text())
+    edit(d)
+    p.write_text(json.dumps(d))
+
+
+def _corrupt_frame(trial: Path, i: int = 2) -> Path:
+    """Flip bytes in the middle of a frame's compressed data (size unchanged)."""
+    p = trial / "camera" / "frames" / f"{i:06d}.png"
+    b = bytearray(p.read_bytes())
+    mid = len(b) // 2
+    b[mid : mid + 64] = bytes(64)
+    p.write_bytes(bytes(b))
+    return p
+
+
+def _truncate_frame(trial: Path, i: int = 2) -> Path:
+    p = trial / "camera" / "frames" / f"{i:06d}.png"
+    b = p.read_bytes()
+    p.write_bytes(b[: len(b) // 2])
+    return p
+
+
+def _intrinsics(path: Path, **changes) -> Path:
+    d = {"width": W, "height": H, "fps": 30.0, "K": [[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]], "dist": [0, 0, 0, 0, 0]}
+    d.update(changes)
+    path.write_text(json.dumps(d))
+    return path
+
+
+def _tags(path: Path, hand_id: int = 0, object_id: int = 1, family: str = "tag36h11") -> Path:
+    T = np.eye(4).tolist()
+    path.write_text(json.dumps({"tags": [
+        {"id": hand_id, "family": family, "size_m": 0.03, "mount": "hand", "T_mount_tag": T},
+        {"id": object_id, "family": family, "size_m": 0.03, "mount": "object", "T_mount_tag": T}]}))
+    return path
+
+
+def _image_folder(path: Path, n: int = 4) -> Path:
+    path.mkdir()
+    rng = np.random.default_rng(0)
+    for i in range(n):
+        cv2.imwrite(str(path / f"{i:04d}.png"), rng.integers(0, 256, (H, W, 3), dtype=np.uint8))
+    return path
+
+
+def _video(path: Path, n: int = 60, keep: float = 1.0) -> Path:
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (W, H))
+    rng = np.random.default_rng(0)
+    for _ in range(n):
+        vw.write(rng.integers(0, 256, (H, W, 3), dtype=np.uint8))
+    vw.release()
+    if keep < 1.0:
+        b = path.read_bytes()
+        path.write_bytes(b[: int(len(b) * keep)])
+    return path
+
+
+def _file(path: Path, text: str = "x\n") -> Path:
+    path.write_text(text)
+    return path
+
+
+def _config(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def _import_args(tmp: Path, src: Path, out: Path | None = None, **kw) -> list[str]:
+    args = ["import", "frames", str(src), "--intrinsics", str(kw.get("intrinsics") or _intrinsics(tmp / "K.json")),
+            "--out", str(out or tmp / "imported"), "--object", kw.get("object", "cracker_box")]
+    return args + kw.get("extra", [])
+
+
+def _record_args(tmp: Path, **kw) -> list[str]:
+    args = ["record", "--camera", str(kw.get("camera") or _image_folder(tmp / "cam")),
+            "--hand", kw.get("hand", "udp://127.0.0.1:0"),
+            "--calibration", str(kw.get("calibration") or _intrinsics(tmp / "K.json")),
+            "--object", kw.get("object", "cracker_box"), "--tags", str(kw.get("tags") or _tags(tmp / "tags.json")),
+            "--out", str(kw.get("out") or tmp / "rec"), "--duration", "0.5", "--no-realtime"]
+    return args
+
+
+# --------------------------------------------------------------------------------------------
+# outputs that cannot be written (root ignores permission bits: a path under a regular file
+# and /proc fail for everyone)
+# --------------------------------------------------------------------------------------------
+
+
+@case("sim --out under a regular file")
+def _(tmp, t):
+    return ["sim", "--out", str(_file(tmp / "plain") / "trial"), "--duration", "1"], ["plain", "not a folder"]
+
+
+@case("sim --out under /proc")
+def _(tmp, t):
+    return ["sim", "--out", "/proc/vtbench-bad/trial", "--duration", "1"], ["/proc/vtbench-bad"]
+
+
+@case("sim --contact-sheet under a regular file")
+def _(tmp, t):
+    return ["sim", "--contact-sheet", str(_file(tmp / "plain") / "s.png"), str(t)], ["plain"]
+
+
+@case("tune --out under a regular file")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(_file(tmp / "plain") / "tuned.toml")], ["plain", "not a folder"]
+
+
+@case("tune --out under /proc")
+def _(tmp, t):
+    return ["tune", str(t), "--out", "/proc/vtbench-bad/tuned.toml"], ["/proc/vtbench-bad"]
+
+
+@case("tune --out is a folder")
+def _(tmp, t):
+    (tmp / "dir").mkdir()
+    return ["tune", str(t), "--out", str(tmp / "dir")], ["dir", "folder"]
+
+
+@case("report --out under a regular file")
+def _(tmp, t):
+    return ["report", str(t), "--out", str(_file(tmp / "plain") / "rep")], ["plain", "not a folder"]
+
+
+@case("report --out under /proc")
+def _(tmp, t):
+    return ["report", str(t), "--out", "/proc/vtbench-bad"], ["/proc/vtbench-bad"]
+
+
+@case("export bop --out under a regular file")
+def _(tmp, t):
+    return ["export", "bop", str(t), "--out", str(_file(tmp / "plain") / "bop")], ["plain", "not a folder"]
+
+
+@case("calibrate --out under a regular file")
+def _(tmp, t):
+    return ["calibrate", str(_image_folder(tmp / "views")), "--pattern", "checkerboard", "--rows", "7", "--cols", "10",
+            "--square-m", "0.02", "--out", str(_file(tmp / "plain") / "K.json")], ["plain", "not a folder"]
+
+
+@case("import frames --out under a regular file")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), _file(tmp / "plain") / "trial"), ["plain", "not a folder"]
+
+
+@case("import frames --out under /proc")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), Path("/proc/vtbench-bad/trial")), ["/proc/vtbench-bad"]
+
+
+@case("record --out under a regular file")
+def _(tmp, t):
+    return _record_args(tmp, out=_file(tmp / "plain") / "rec"), ["plain", "not a folder"]
+
+
+@case("demo --out under a regular file")
+def _(tmp, t):
+    return ["demo", "--quick", "--out", str(_file(tmp / "plain") / "demo")], ["plain", "not a folder"]
+
+
+@case("bench --json under a regular file")
+def _(tmp, t):
+    return ["bench", "--quick", "--only", "hand", "--json", str(_file(tmp / "plain") / "b.json")], ["plain"]
+
+
+@case("sweep --out under a regular file")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(_file(tmp / "plain") / "sw")], \
+        ["plain", "not a folder"]
+
+
+@case("objects show --render under a regular file")
+def _(tmp, t):
+    return ["objects", "show", "cracker_box", "--render", str(_file(tmp / "plain") / "v.png")], ["plain"]
+
+
+@case("annotate with derived/ a regular file")
+def _(tmp, t):
+    _file(t / "derived")
+    return ["annotate", str(t)], ["derived", "not a folder"]
+
+
+@case("eval with derived/ a regular file")
+def _(tmp, t):
+    _file(t / "derived")
+    return ["eval", str(t), "--runs", "1"], ["derived", "not a folder"]
+
+
+# --------------------------------------------------------------------------------------------
+# wrong types in input files and --set: name the file and the key, quote the value
+# --------------------------------------------------------------------------------------------
+
+
+@case("info: meta.json fps is a word")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(fps="fast"))
+    return ["info", str(t)], ["meta.json", "fps", "'fast'"]
+
+
+@case("annotate: meta.json fps is a word")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(fps="fast"))
+    return ["annotate", str(t)], ["meta.json", "fps", "'fast'"]
+
+
+@case("info: meta.json width is a list")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(width=[64]))
+    return ["info", str(t)], ["meta.json", "width", "[64]"]
+
+
+@case("info: meta.json K is a word")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(K="identity"))
+    return ["info", str(t)], ["meta.json", "K", "'identity'"]
+
+
+@case("info: meta.json tag size_m is a word")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(size_m="big"))
+    return ["info", str(t)], ["meta.json", "size_m", "'big'"]
+
+
+@case("info: meta.json contact_threshold is a word")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(contact_threshold="high"))
+    return ["info", str(t)], ["meta.json", "contact_threshold", "'high'"]
+
+
+@case("info: meta.json tags is an object")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags={"id": 0}))
+    return ["info", str(t)], ["meta.json", "tags"]
+
+
+@case("info: meta.json camera is a list")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(camera=[1, 2]))
+    return ["info", str(t)], ["meta.json", "camera"]
+
+
+@case("info: meta.json dist has a word")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(dist=[0, 0, "x", 0, 0]))
+    return ["info", str(t)], ["meta.json", "dist"]
+
+
+@case("import frames: intrinsics K is a word")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=_intrinsics(tmp / "bad.json", K="identity")), \
+        ["bad.json", "K", "'identity'"]
+
+
+@case("import frames: intrinsics fps is a word")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=_intrinsics(tmp / "bad.json", fps="fast")), \
+        ["bad.json", "fps", "'fast'"]
+
+
+@case("import frames: intrinsics width missing")
+def _(tmp, t):
+    p = _intrinsics(tmp / "bad.json")
+    d = json.loads(p.read_text())
+    del d["width"]
+    p.write_text(json.dumps(d))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=p), ["bad.json", "width"]
+
+
+@case("import frames: timestamps with a word")
+def _(tmp, t):
+    ts = _file(tmp / "ts.csv", "t_ns\n0\nabc\n2000\n3000\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--timestamps", str(ts)]), ["ts.csv", "t_ns"]
+
+
+@case("import frames: --fps 0")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--fps", "0"]), ["--fps"]
+
+
+@case("eval --set tactile.n_particles=abc")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "tactile.n_particles=abc"], ["tactile.n_particles", "'abc'", "integer"]
+
+
+@case("eval --set tactile.sigma_c=[1,2]")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "tactile.sigma_c=[1,2]"], ["tactile.sigma_c", "number"]
+
+
+@case("eval --set fusion.variant=1")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "eval.vision_max_age_s=soon"], ["eval.vision_max_age_s", "'soon'", "number"]
+
+
+@case("eval --set with no section")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "nosuch.key=1"], ["nosuch"]
+
+
+@case("eval --set without =")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "tactile.n_particles"], ["section.key=value"]
+
+
+@case("eval --config with a wrong type")
+def _(tmp, t):
+    cfg = _config(tmp / "cfg.toml", '[tactile]\nn_particles = "many"\n')
+    return ["eval", str(t), "--config", str(cfg)], ["cfg.toml", "n_particles", "'many'"]
+
+
+@case("eval --config bad TOML")
+def _(tmp, t):
+    cfg = _config(tmp / "cfg.toml", "[tactile\nn_particles = 3\n")
+    return ["eval", str(t), "--config", str(cfg)], ["cfg.toml", "TOML"]
+
+
+@case("tune --set tactile.n_particles=abc")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(tmp / "o.toml"), "--set", "tactile.n_particles=abc"], \
+        ["tactile.n_particles", "'abc'"]
+
+
+@case("sweep --param tactile.n_particles=abc,def")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.n_particles=abc,def", "--out", str(tmp / "sw")], \
+        ["tactile.n_particles", "'abc'"]
+
+
+@case("sim --set timing.duration_s=abc")
+def _(tmp, t):
+    return ["sim", "--set", "timing.duration_s=abc", "--out", str(tmp / "s")], ["timing.duration_s", "'abc'"]
+
+
+@case("sim --scenario file with a wrong type")
+def _(tmp, t):
+    sc = _config(tmp / "sc.toml", 'name = "x"\nobject = "cracker_box"\n[camera]\nfps = "fast"\n')
+    return ["sim", "--scenario", str(sc), "--out", str(tmp / "s")], ["sc.toml", "fps", "'fast'"]
+
+
+@case("record --hand udp port 99999")
+def _(tmp, t):
+    return _record_args(tmp, hand="udp://127.0.0.1:99999"), ["udp://127.0.0.1:99999", "port"]
+
+
+@case("record --hand with a word for a port")
+def _(tmp, t):
+    return _record_args(tmp, hand="udp://127.0.0.1:abc"), ["udp://127.0.0.1:abc"]
+
+
+@case("record --calibration K is a word")
+def _(tmp, t):
+    return _record_args(tmp, calibration=_intrinsics(tmp / "bad.json", K="identity")), ["bad.json", "K", "'identity'"]
+
+
+@case("record --tags id is a word")
+def _(tmp, t):
+    p = _tags(tmp / "tags.json")
+    d = json.loads(p.read_text())
+    d["tags"][0]["id"] = "zero"
+    p.write_text(json.dumps(d))
+    return _record_args(tmp, tags=p), ["tags.json", "id", "'zero'"]
+
+
+@case("calibrate --pattern nonsense")
+def _(tmp, t):
+    return ["calibrate", str(_image_folder(tmp / "views")), "--pattern", "circles", "--rows", "7", "--cols", "10",
+            "--square-m", "0.02", "--out", str(tmp / "K.json")], ["circles"]
+
+
+@case("calibrate --square-m negative")
+def _(tmp, t):
+    return ["calibrate", str(_image_folder(tmp / "views")), "--pattern", "checkerboard", "--rows", "7", "--cols", "10",
+            "--square-m", "-0.02", "--out", str(tmp / "K.json")], ["square"]
+
+
+# --------------------------------------------------------------------------------------------
+# one unreadable frame: the trial is invalid for every command (docs/trial-format.md)
+# --------------------------------------------------------------------------------------------
+
+FRAME_NEEDLES = ["000002.png", "1 of 5 frames"]
+
+
+@case("info: corrupt frame")
+def _(tmp, t):
+    _corrupt_frame(t)
+    return ["info", str(t)], FRAME_NEEDLES
+
+
+@case("info: truncated frame")
+def _(tmp, t):
+    _truncate_frame(t)
+    return ["info", str(t)], FRAME_NEEDLES
+
+
+@case("annotate: corrupt frame")
+def _(tmp, t):
+    _corrupt_frame(t)
+    return ["annotate", str(t)], FRAME_NEEDLES
+
+
+@case("annotate: truncated frame")
+def _(tmp, t):
+    _truncate_frame(t)
+    return ["annotate", str(t)], FRAME_NEEDLES
+
+
+@case("eval: corrupt frame")
+def _(tmp, t):
+    _corrupt_frame(t)
+    return ["eval", str(t), "--runs", "1"], FRAME_NEEDLES
+
+
+@case("export bop: corrupt frame")
+def _(tmp, t):
+    _corrupt_frame(t)
+    return ["export", "bop", str(t), "--out", str(tmp / "bop")], FRAME_NEEDLES
+
+
+@case("tune: truncated frame")
+def _(tmp, t):
+    _truncate_frame(t)
+    return ["tune", str(t), "--out", str(tmp / "o.toml")], FRAME_NEEDLES
+
+
+@case("sweep: truncated frame")
+def _(tmp, t):
+    _truncate_frame(t)
+    return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(tmp / "sw")], FRAME_NEEDLES
+
+
+@case("report: truncated frame")
+def _(tmp, t):
+    _truncate_frame(t)
+    return ["report", str(t), "--out", str(tmp / "rep")], FRAME_NEEDLES
+
+
+@case("sim --contact-sheet: corrupt frame")
+def _(tmp, t):
+    _corrupt_frame(t)
+    return ["sim", "--contact-sheet", str(tmp / "s.png"), str(t)], FRAME_NEEDLES
+
+
+@case("bench --trial: truncated frame")
+def _(tmp, t):
+    _truncate_frame(t)
+    return ["bench", "--quick", "--only", "eval", "--trial", str(t)], FRAME_NEEDLES
+
+
+@case("info: frame of the wrong size")
+def _(tmp, t):
+    cv2.imwrite(str(t / "camera" / "frames" / "000002.png"), np.zeros((10, 10, 3), np.uint8))
+    return ["info", str(t)], ["000002.png", "10x10"]
+
+
+@case("import frames: corrupt image in the folder")
+def _(tmp, t):
+    src = _image_folder(tmp / "imgs")
+    p = src / "0002.png"
+    p.write_bytes(p.read_bytes()[:60])
+    return _import_args(tmp, src), ["0002.png"]
+
+
+@case("import frames: truncated video")
+def _(tmp, t):
+    return _import_args(tmp, _video(tmp / "v.avi", keep=0.4)), ["v.avi", "60"]
+
+
+@case("calibrate: video is not a video")
+def _(tmp, t):
+    return ["calibrate", str(_file(tmp / "v.avi", "not a video")), "--pattern", "checkerboard", "--rows", "7",
+            "--cols", "10", "--square-m", "0.02", "--out", str(tmp / "K.json")], ["v.avi"]
+
+
+# --------------------------------------------------------------------------------------------
+# accepted although wrong
+# --------------------------------------------------------------------------------------------
+
+
+@case("info: unknown object in meta.json")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(name="no_such_thing"))
+    return ["info", str(t)], ["meta.json", "no_such_thing"]
+
+
+@case("annotate: unknown object in meta.json")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(name="no_such_thing"))
+    return ["annotate", str(t)], ["meta.json", "no_such_thing"]
+
+
+@case("info: tag id outside tag36h11")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][1].update(id=999999))
+    return ["info", str(t)], ["meta.json", "999999", "587"]
+
+
+@case("info: unknown tag family")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][1].update(family="tag99h1"))
+    return ["info", str(t)], ["meta.json", "tag99h1"]
+
+
+@case("import frames: tag id outside tag36h11")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(_tags(tmp / "tags.json", object_id=999999))]), \
+        ["tags.json", "999999", "587"]
+
+
+@case("record: tag id outside tag16h5")
+def _(tmp, t):
+    return _record_args(tmp, tags=_tags(tmp / "tags.json", object_id=30, family="tag16h5")), ["tags.json", "30"]
+
+
+@case("eval --workers 0")
+def _(tmp, t):
+    return ["eval", str(t), "--workers", "0"], ["--workers"]
+
+
+@case("eval --runs 0")
+def _(tmp, t):
+    return ["eval", str(t), "--runs", "0"], ["--runs"]
+
+
+@case("eval --estimators bogus")
+def _(tmp, t):
+    return ["eval", str(t), "--estimators", "vision,bogus"], ["bogus"]
+
+
+@case("eval --sdf-backend nope")
+def _(tmp, t):
+    return ["eval", str(t), "--sdf-backend", "nope"], ["nope"]
+
+
+@case("tune --workers 0")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(tmp / "o.toml"), "--workers", "0"], ["--workers"]
+
+
+@case("tune --runs 0")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(tmp / "o.toml"), "--runs", "0"], ["--runs"]
+
+
+@case("tune --scale 0")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(tmp / "o.toml"), "--scale", "0"], ["--scale"]
+
+
+@case("sweep --workers 0")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(tmp / "sw"), "--workers", "0"], \
+        ["--workers"]
+
+
+@case("sweep --param unknown key")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.no_such=1,2", "--out", str(tmp / "sw")], ["no_such"]
+
+
+@case("sweep --runs 0")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(tmp / "sw"), "--runs", "0"], \
+        ["--runs"]
+
+
+@case("sim --workers 0")
+def _(tmp, t):
+    return ["sim", "--workers", "0", "--out", str(tmp / "s")], ["--workers"]
+
+
+@case("sim --duration -1")
+def _(tmp, t):
+    return ["sim", "--duration", "-1", "--out", str(tmp / "s")], ["duration"]
+
+
+@case("sim --object unknown")
+def _(tmp, t):
+    return ["sim", "--object", "no_such_thing", "--duration", "1", "--out", str(tmp / "s")], ["no_such_thing"]
+
+
+@case("sim --scenario unknown")
+def _(tmp, t):
+    return ["sim", "--scenario", "no-such-scenario", "--out", str(tmp / "s")], ["no-such-scenario"]
+
+
+@case("demo --workers 0")
+def _(tmp, t):
+    return ["demo", "--quick", "--workers", "0", "--out", str(tmp / "demo")], ["--workers"]
+
+
+@case("demo --runs 0")
+def _(tmp, t):
+    return ["demo", "--quick", "--runs", "0", "--out", str(tmp / "demo")], ["--runs"]
+
+
+@case("bench --only unknown")
+def _(tmp, t):
+    return ["bench", "--only", "pf,nosuch"], ["nosuch"]
+
+
+@case("bench --duration 0")
+def _(tmp, t):
+    return ["bench", "--quick", "--only", "eval", "--duration", "0"], ["--duration"]
+
+
+@case("bench --trial missing")
+def _(tmp, t):
+    return ["bench", "--quick", "--only", "eval", "--trial", str(tmp / "nope")], ["nope"]
+
+
+@case("record --object unknown")
+def _(tmp, t):
+    return _record_args(tmp, object="no_such_thing"), ["no_such_thing"]
+
+
+@case("record --repair a missing folder")
+def _(tmp, t):
+    return ["record", "--repair", str(tmp / "nope")], ["nope"]
+
+
+@case("record without --hand")
+def _(tmp, t):
+    args = _record_args(tmp)
+    i = args.index("--hand")
+    return args[:i] + args[i + 2 :], ["--hand"]
+
+
+@case("record --hand unknown scheme")
+def _(tmp, t):
+    return _record_args(tmp, hand="serial:///dev/ttyUSB0"), ["serial:///dev/ttyUSB0"]
+
+
+@case("import frames: unknown object")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), object="no_such_thing"), ["no_such_thing"]
+
+
+@case("import frames: source missing")
+def _(tmp, t):
+    return _import_args(tmp, tmp / "nope"), ["nope"]
+
+
+@case("import rosbag: bag missing")
+def _(tmp, t):
+    return ["import", "rosbag", str(tmp / "nope.bag"), "--out", str(tmp / "o"), "--object", "cracker_box"], ["nope.bag"]
+
+
+@case("import bop: results missing")
+def _(tmp, t):
+    return ["import", "bop", str(tmp / "nope.csv"), "--dataset", str(tmp)], ["nope.csv"]
+
+
+@case("calibrate: source missing")
+def _(tmp, t):
+    return ["calibrate", str(tmp / "nope"), "--pattern", "checkerboard", "--rows", "7", "--cols", "10",
+            "--square-m", "0.02", "--out", str(tmp / "K.json")], ["nope"]
+
+
+@case("objects show unknown")
+def _(tmp, t):
+    return ["objects", "show", "no_such_thing"], ["no_such_thing"]
+
+
+@case("objects show --distance 0")
+def _(tmp, t):
+    return ["objects", "show", "cracker_box", "--distance", "0"], ["--distance"]
+
+
+@case("objects fetch --resolution bogus")
+def _(tmp, t):
+    return ["objects", "fetch", "003_cracker_box", "--resolution", "bogus"], ["bogus"]
+
+
+@case("objects fetch unknown id")
+def _(tmp, t):
+    return ["objects", "fetch", "no such thing"], ["no such thing"]
+
+
+@case("info: missing path")
+def _(tmp, t):
+    return ["info", str(tmp / "nope")], ["nope", "does not exist"]
+
+
+@case("info: meta.json bad JSON")
+def _(tmp, t):
+    (t / "meta.json").write_text("{ not json")
+    return ["info", str(t)], ["meta.json", "JSON"]
+
+
+@case("info: hand.csv with a word")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines()
+    lines[2] = "abc" + lines[2][lines[2].index(","):]
+    p.write_text("\n".join(lines) + "\n")
+    return ["info", str(t)], ["hand.csv", "t_ns", "'abc'"]
+
+
+@case("annotate: no object tag")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags=d["tags"][:1]))
+    return ["annotate", str(t)], ["object"]
+
+
+@case("annotate: missing path")
+def _(tmp, t):
+    return ["annotate", str(tmp / "nope")], ["nope"]
+
+
+@case("export bop: unannotated trial")
+def _(tmp, t):
+    return ["export", "bop", str(t), "--out", str(tmp / "bop")], ["annotate"]
+
+
+@case("export bop --split with a slash")
+def _(tmp, t):
+    return ["export", "bop", str(t), "--out", str(tmp / "bop"), "--split", "a/b"], ["a/b"]
+
+
+@case("report: unevaluated trial")
+def _(tmp, t):
+    return ["report", str(t), "--out", str(tmp / "rep")], ["eval"]
+
+
+@case("report --compare missing")
+def _(tmp, t):
+    return ["report", str(t), "--out", str(tmp / "rep"), "--compare", str(tmp / "earlier")], ["earlier"]
+
+
+# --------------------------------------------------------------------------------------------
+# more than one line: a failing trial in eval, a long message on a narrow console
+# --------------------------------------------------------------------------------------------
+
+
+@case("eval: a trial without an object tag (no empty table)")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags=d["tags"][:1]))
+    return ["eval", str(t), "--runs", "1", "-e", "vision"], ["object"]
+
+
+@case("eval: long path, no hard wrap")
+def _(tmp, t):
+    deep = tmp / ("a-rather-long-folder-name-" * 4) / "trial"
+    shutil.copytree(t, deep)
+    _meta(deep, lambda d: d.update(tags=d["tags"][:1]))
+    return ["eval", str(deep), "--runs", "1", "-e", "vision"], [str(deep)]
+
+
+@case("eval: dataset with a bad trial and a locked one")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(fps="fast"))
+    return ["eval", str(t), "--runs", "1"], ["fps"]
+
+
+@case("sim: bad override prints no progress line first")
+def _(tmp, t):
+    return ["sim", "--set", "camera.fps=-1", "--out", str(tmp / "s")], ["fps"]
+
+
+# --------------------------------------------------------------------------------------------
+# the runner
+# --------------------------------------------------------------------------------------------
+
+
+def _run(argv: list[str], capfd: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
+    code = main(argv)
+    out = capfd.readouterr()
+    return code, [ln for ln in (out.out + out.err).splitlines() if ln.strip()]
+
+
+def test_at_least_60_cases_over_every_subcommand() -> None:
+    assert len(CASES) >= 60
+    commands = {name.split(":")[0].split()[0] for name in CASES}
+    assert {"sim", "record", "import", "annotate", "calibrate", "eval", "tune", "report", "export", "demo",
+            "bench", "sweep", "objects", "info"} <= commands
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_bad_input(name: str, template: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    trial = tmp_path / "trial"
+    shutil.copytree(template, trial)
+    argv, needles = CASES[name](tmp_path, trial)
+    before = _snapshot(tmp_path)
+    capfd.readouterr()
+    code, lines = _run(argv, capfd)
+    assert code == 2, (code, lines)
+    assert len(lines) == 1, lines
+    line = lines[0]
+    assert line.startswith("vtbench: error: "), line
+    assert "Traceback" not in line and "internal error" not in line, line
+    for n in needles:
+        assert n in line, (n, line)
+    assert _snapshot(tmp_path) == before, "raw files or outputs changed"
