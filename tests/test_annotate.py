@@ -166,15 +166,22 @@ def test_reprojection_outlier_is_rejected() -> None:
     assert [d.reason for d in dets] == ["", "", "", "reprojection_outlier", "", "", ""]  # 0.25 px: under the 0.3 px floor
 
 
-def test_unreadable_frame_is_flagged(scene_trial, tmp_path) -> None:
+def test_unreadable_frame_fails_the_trial(scene_trial, tmp_path) -> None:
+    """The one unreadable-frame rule (docs/trial-format.md): truncated -> the load fails; a
+    corrupt byte run (CRC mismatch) -> the read fails; both name the file."""
     src, _ = scene_trial
     root = tmp_path / "t"
     shutil.copytree(src, root)
     f = root / "camera/frames/000002.png"
-    f.write_bytes(f.read_bytes()[:200])  # truncated file
-    gt = annotate_trial(load_trial(root)).groundtruth
-    assert gt.quality[2] == "unreadable" and np.all(np.isnan(gt.T_wrist_object[2]))
-    assert gt.quality[3] == "ok"
+    good = f.read_bytes()
+    f.write_bytes(good[:200])  # truncated file
+    with pytest.raises(VtbenchError, match=r"000002.png: frame 2 is unreadable \(truncated.*1 of"):
+        load_trial(root)
+    bad = bytearray(good)
+    bad[len(bad) // 2] ^= 0xFF
+    f.write_bytes(bytes(bad))
+    with pytest.raises(VtbenchError, match=r"000002.png: frame 2 is unreadable \(chunk 'IDAT' fails its CRC"):
+        annotate_trial(load_trial(root))
 
 
 def test_wrong_tag_id_names_the_ids_seen(tmp_path) -> None:

@@ -443,7 +443,8 @@ def _(tmp, t):
 # one unreadable frame: the trial is invalid for every command (docs/trial-format.md)
 # --------------------------------------------------------------------------------------------
 
-FRAME_NEEDLES = ["000002.png", "1 of 5 frames"]
+FRAME_NEEDLES = ["000002.png", "frame 2 is unreadable", "1 of 5 frames"]  # truncated: found on loading
+CRC_NEEDLES = ["000002.png", "frame 2 is unreadable", "fails its CRC"]  # corrupt: found on reading
 
 
 @case("info: corrupt frame")
@@ -461,7 +462,7 @@ def _(tmp, t):
 @case("annotate: corrupt frame")
 def _(tmp, t):
     _corrupt_frame(t)
-    return ["annotate", str(t)], FRAME_NEEDLES
+    return ["annotate", str(t)], CRC_NEEDLES
 
 
 @case("annotate: truncated frame")
@@ -473,12 +474,12 @@ def _(tmp, t):
 @case("eval: corrupt frame")
 def _(tmp, t):
     _corrupt_frame(t)
-    return ["eval", str(t), "--runs", "1"], FRAME_NEEDLES
+    return ["eval", str(t), "--runs", "1"], CRC_NEEDLES
 
 
-@case("export bop: corrupt frame")
+@case("export bop: truncated frame")
 def _(tmp, t):
-    _corrupt_frame(t)
+    _truncate_frame(t)
     return ["export", "bop", str(t), "--out", str(tmp / "bop")], FRAME_NEEDLES
 
 
@@ -503,7 +504,7 @@ def _(tmp, t):
 @case("sim --contact-sheet: corrupt frame")
 def _(tmp, t):
     _corrupt_frame(t)
-    return ["sim", "--contact-sheet", str(tmp / "s.png"), str(t)], FRAME_NEEDLES
+    return ["sim", "--contact-sheet", str(tmp / "s.png"), str(t)], CRC_NEEDLES
 
 
 @case("bench --trial: truncated frame")
@@ -828,10 +829,27 @@ def _(tmp, t):
 # --------------------------------------------------------------------------------------------
 
 
-def _run(argv: list[str], capfd: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
-    code = main(argv)
-    out = capfd.readouterr()
-    return code, [ln for ln in (out.out + out.err).splitlines() if ln.strip()]
+# cases run as a real `vtbench` process: ffmpeg reads its log level when cv2 is imported, which
+# in this test process happened long before (the CLI sets it before any command imports cv2)
+IN_SUBPROCESS = {"import frames: truncated video"}
+
+
+def _run(argv: list[str], capfd: pytest.CaptureFixture[str], subprocess: bool = False) -> tuple[int, list[str]]:
+    if subprocess:
+        import subprocess as sp
+        import sys
+
+        code = "import sys; from vtbench.cli.main import main; sys.exit(main(sys.argv[1:]))"
+        env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+        r = sp.run([sys.executable, "-c", code, *argv], capture_output=True, text=True, env=env, timeout=120)
+        rc, text = r.returncode, r.stdout + r.stderr
+    else:
+        rc = main(argv)
+        out = capfd.readouterr()
+        text = out.out + out.err
+    lines = text.splitlines()
+    assert all(ln.strip() for ln in lines), f"blank line in {lines}"
+    return rc, lines
 
 
 def test_at_least_60_cases_over_every_subcommand() -> None:
@@ -848,7 +866,7 @@ def test_bad_input(name: str, template: Path, tmp_path: Path, capfd: pytest.Capt
     argv, needles = CASES[name](tmp_path, trial)
     before = _snapshot(tmp_path)
     capfd.readouterr()
-    code, lines = _run(argv, capfd)
+    code, lines = _run(argv, capfd, subprocess=name in IN_SUBPROCESS)
     assert code == 2, (code, lines)
     assert len(lines) == 1, lines
     line = lines[0]

@@ -54,9 +54,45 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.strip().split("."), parsed
 
 
+def _kind(v: Any) -> str | None:
+    """The TOML type a setting's default asks for (None: any)."""
+    if isinstance(v, bool):
+        return "true or false"
+    if isinstance(v, int):
+        return "an integer"
+    if isinstance(v, float):
+        return "a number"
+    if isinstance(v, str):
+        return "a string"
+    if isinstance(v, (list, tuple)):
+        return "a list"
+    return None
+
+
+def check_type(key: str, value: Any, default: Any, where: str | Path | None = None) -> None:
+    """``value`` for setting ``key`` must have the type of its ``default`` (an integer where a
+    number is asked is fine; a None default takes anything); a VtbenchError quoting it."""
+    want = _kind(default)
+    if want is None or (isinstance(value, dict) and isinstance(default, dict)):
+        return
+    got = _kind(value)
+    if got == want or (want == "a number" and got == "an integer"):
+        return
+    raise VtbenchError(f"{key} must be {want}, got {value!r}", where)
+
+
+def check_types(defaults: dict[str, Any], values: dict[str, Any], where: str | Path | None = None,
+                prefix: str = "") -> None:
+    """:func:`check_type` for every key of ``values`` present in ``defaults``."""
+    for k, v in values.items():
+        if k in defaults:
+            check_type(f"{prefix}{k}", v, defaults[k], where)
+
+
 def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Return a copy of the nested dict ``cfg`` with ``section.key=value`` overrides applied.
-    Unknown keys are an error (a typo must not pass silently)."""
+    Unknown keys are an error (a typo must not pass silently), and so is a value of another
+    type than the one it replaces."""
     import copy
 
     out = copy.deepcopy(cfg)
@@ -69,5 +105,6 @@ def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]
             node = node[k]
         if keys[-1] not in node:
             raise VtbenchError(f"override {text!r}: no key {keys[-1]!r}; known: {sorted(node)}")
+        check_type(".".join(keys), value, node[keys[-1]], f"--set {text}")
         node[keys[-1]] = value
     return out

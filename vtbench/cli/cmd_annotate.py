@@ -8,6 +8,8 @@ from typing import Any
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def _fmt_truth(te: dict[str, Any] | None) -> str:
     if not te or not te.get("frames"):
@@ -51,11 +53,9 @@ def register(app: typer.Typer) -> None:
         decimate: float = typer.Option(1.0, "--decimate", min=1.0, help="pupil-apriltags quad_decimate (speed vs range)."),
     ) -> None:
         """Annotate ground truth from the hand and object AprilTags."""
-        from rich.console import Console
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
-            Progress,
             TextColumn,
             TimeRemainingColumn,
         )
@@ -63,15 +63,16 @@ def register(app: typer.Typer) -> None:
         from vtbench.errors import VtbenchError
         from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
         from vtbench.groundtruth.overlay import write_overlay
-        from vtbench.io.trial import find_trials, is_trial_dir, load_trial
+        from vtbench.io.lock import derived_lock
+        from vtbench.io.trial import check_trial_object, find_trials, is_trial_dir, load_trial
 
         options = AnnotateOptions(interpolate_gaps=interpolate_gaps, quad_decimate=decimate)
         trials = find_trials(path)
-        err = Console(stderr=True)
+        err = make_console(stderr=True)
         summaries: list[dict[str, Any]] = []
         done: list[Path] = []
         failures: list[str] = []
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+        with progress_bar(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                       console=err, transient=True) as prog:
             for p in trials:
                 task = prog.add_task(f"annotate {p.name}", total=None)
@@ -81,10 +82,12 @@ def register(app: typer.Typer) -> None:
 
                 try:
                     trial = load_trial(p)
-                    summary, computed = annotate_and_save(trial, options, force=force, progress=tick)
-                    if overlay:
-                        prog.update(task, description=f"overlay {p.name}", completed=0)
-                        write_overlay(trial, progress=tick)
+                    check_trial_object(trial)
+                    with derived_lock(p, "annotate"):
+                        summary, computed = annotate_and_save(trial, options, force=force, progress=tick)
+                        if overlay:
+                            prog.update(task, description=f"overlay {p.name}", completed=0)
+                            write_overlay(trial, progress=tick)
                 except VtbenchError as e:
                     if len(trials) == 1:
                         raise

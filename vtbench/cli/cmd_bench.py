@@ -29,9 +29,17 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
 
         from vtbench.bench.run import parse_sections, run_bench
+        from vtbench.errors import VtbenchError
         from vtbench.io import atomic
+        from vtbench.io.trial import load_trial
 
         sections = parse_sections(only)
+        if not duration > 0:
+            raise VtbenchError(f"--duration must be > 0 seconds, got {duration}")
+        if json_path is not None:
+            atomic.check_writable_file(json_path, "--json")  # before measuring anything
+        if trial is not None:
+            load_trial(trial)  # a bad --trial is bad input, not an "unavailable" section
         err = Console(stderr=True)
         with err.status("bench") as status:
             res = run_bench(quick=quick, sections=sections, pin=not no_pin, seed=seed, duration_s=duration,

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def register(app: typer.Typer) -> None:
     @app.command("calibrate", help="Calibrate camera intrinsics from checkerboard or ChArUco views.")
@@ -26,8 +28,7 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the calibration JSON."),
     ) -> None:
         """Fit K and [k1, k2, p1, p2, k3] with cv2.calibrateCamera; report the RMS error."""
-        from rich.console import Console
-        from rich.progress import Progress, SpinnerColumn, TextColumn
+        from rich.progress import SpinnerColumn, TextColumn
 
         from vtbench.groundtruth.calibrate import (
             Pattern,
@@ -36,10 +37,12 @@ def register(app: typer.Typer) -> None:
             save_calibration,
             video_fps,
         )
+        from vtbench.io.atomic import check_writable_file
 
         pat = Pattern(pattern, rows, cols, square_m, marker_m, dictionary)
+        check_writable_file(out, "--out")  # before detecting anything
         rate = fps or video_fps(src) or 30.0
-        with Progress(SpinnerColumn(), TextColumn("{task.description}"), console=Console(stderr=True),
+        with progress_bar(SpinnerColumn(), TextColumn("{task.description}"), console=make_console(stderr=True),
                       transient=True) as prog:
             task = prog.add_task("detecting the board", total=None)
             res = calibrate(read_views(src, every=every, max_views=max_views or None), pat, fps=rate, fix_k3=fix_k3,

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def register(app: typer.Typer) -> None:
     @app.command("demo", help="Run the main job with no rig and no download: generate the paper-sim dataset "
@@ -13,26 +15,27 @@ def register(app: typer.Typer) -> None:
     def demo_cmd(
         out: Path = typer.Option(Path("reports/demo"), "--out", "-o", help="Report folder (the data goes to OUT/dataset)."),
         quick: bool = typer.Option(False, "--quick", help="One short trial per object, one run: a first look."),
-        workers: int = typer.Option(2, "--workers", help="Processes for rendering and evaluation."),
-        runs: int | None = typer.Option(None, "--runs", help="Runs per trial (default 5, quick 1)."),
+        workers: int = typer.Option(2, "--workers", min=1, help="Processes for rendering and evaluation."),
+        runs: int | None = typer.Option(None, "--runs", min=1, help="Runs per trial (default 5, quick 1)."),
         seed: int = typer.Option(0, "--seed"),
     ) -> None:
         import time
 
-        from rich.console import Console
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
-            Progress,
             TextColumn,
             TimeElapsedColumn,
         )
 
         from vtbench.demo import run_demo
+        from vtbench.io.atomic import check_writable_dir
 
-        console = Console(stderr=True)
+        check_writable_dir(out, "--out")
+
+        console = make_console(stderr=True)
         t0 = time.perf_counter()
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        with progress_bar(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       console=console, transient=True) as prog:
             res = run_demo(out, quick=quick, workers=workers, runs=runs, seed=seed,
                            say=lambda s: prog.console.print(s), sim_progress=prog)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def parse_estimators(text: str) -> list[str]:
     from vtbench.evaluation.config import ESTIMATORS
@@ -21,7 +23,7 @@ def register(app: typer.Typer) -> None:
         path: Path = typer.Argument(..., help="A trial folder or a dataset folder of trials."),
         estimators: str = typer.Option("all", "--estimators", "-e",
                                        help="Comma list of vision, tactile, fusion, fusion-adaptive (or all)."),
-        runs: int = typer.Option(5, "--runs", help="Repetitions of the stochastic parts (the paper: 5)."),
+        runs: int = typer.Option(5, "--runs", min=1, help="Repetitions of the stochastic parts (the paper: 5)."),
         seed: int = typer.Option(0, "--seed", help="Base seed; run k of a trial derives its own."),
         config: Path | None = typer.Option(None, "--config", help="TOML config (e.g. written by vtbench tune)."),
         overrides: list[str] = typer.Option([], "--set", help="Override a setting: section.key=value (repeatable)."),
@@ -29,15 +31,15 @@ def register(app: typer.Typer) -> None:
                                                help="Signed distances of the tactile filter: grid, open3d or fcl "
                                                "(= --set tactile.sdf_backend=...)."),
         force: bool = typer.Option(False, "--force", help="Re-evaluate trials already evaluated with these settings."),
-        workers: int = typer.Option(1, "--workers", help="Evaluate trials in N local processes."),
+        workers: int = typer.Option(1, "--workers", min=1, help="Evaluate trials in N local processes."),
         dask: str | None = typer.Option(None, "--dask", help="Run trials as tasks on the Dask scheduler at ADDRESS."),
         json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
     ) -> None:
         import json
 
-        from rich.console import Console
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+        from rich.progress import BarColumn, TextColumn, TimeElapsedColumn
 
+        from vtbench.errors import VtbenchError
         from vtbench.evaluation.config import load_config
         from vtbench.evaluation.pipeline import evaluate_many, needed_estimators
         from vtbench.io.trial import find_trials
@@ -48,9 +50,9 @@ def register(app: typer.Typer) -> None:
             overrides = [*overrides, f'tactile.sdf_backend="{sdf_backend}"']
         cfg = load_config(config, overrides)
         trials = find_trials(path)
-        console = Console(stderr=True)
+        console = make_console(stderr=True)
         failures: list[str] = []
-        with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=console,
+        with progress_bar(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=console,
                       transient=True, disable=json_out) as bar:
             overall = bar.add_task(f"eval {len(trials)} trial(s)", total=len(trials))
             stage_task = bar.add_task("", total=1.0)
@@ -67,14 +69,17 @@ def register(app: typer.Typer) -> None:
 
             results = evaluate_many(trials, cfg=cfg, estimators=names, runs=runs, seed=seed, force=force,
                                     workers=workers, dask_address=dask, on_done=on_done, progress=progress_for)
+        if failures and not results:  # nothing evaluated: the reason, in one line, and no empty table
+            raise VtbenchError(failures[0] if len(failures) == 1 else
+                               f"all {len(failures)} trials failed; first: {failures[0]}")
         if json_out:
             typer.echo(json.dumps({str(p): m for p, m in results.items()}, indent=2))
         else:
             _print_table(results)
         for f in failures:
-            console.print(f"[red]failed:[/red] {f}")
+            console.print(f"[red]failed:[/red] {f}", highlight=False)
         if failures:
-            raise typer.Exit(2)
+            raise VtbenchError(f"{len(failures)} of {len(trials)} trials failed to evaluate; first: {failures[0]}")
 
 
 def _print_table(results) -> None:

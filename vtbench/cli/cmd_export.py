@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def register(app: typer.Typer) -> None:
     sub = typer.Typer(help="Export trials to other formats (BOP).", no_args_is_help=True)
@@ -23,25 +25,25 @@ def register(app: typer.Typer) -> None:
                                    "(object silhouette, part not hidden by the hand model)."),
         force: bool = typer.Option(False, "--force", help="Replace an earlier BOP export in --out."),
     ) -> None:
-        from rich.console import Console
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
-            Progress,
             TextColumn,
             TimeElapsedColumn,
         )
 
+        from vtbench.io.atomic import check_writable_dir
         from vtbench.io.trial import find_trials
         from vtbench.report.bop import export_bop as run
 
         trials = find_trials(dataset)
-        with Progress(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        check_writable_dir(out, "--out")
+        with progress_bar(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       transient=True) as prog:
             task = prog.add_task("frames", total=None)
             res = run(trials, out, split=split, all_frames=all_frames, masks=masks, force=force,
                       progress=lambda i, n: prog.update(task, completed=i, total=n))
-        c = Console(stderr=True)
+        c = make_console(stderr=True)
         for sid, s in res.scenes.items():
             c.print(f"scene {sid:06d}: {s['trial_id']} ({s['object']}, obj {s['obj_id']}): {s['n_images']} images,"
                     f" {s['omitted_frames']['count']} omitted" + (", undistorted" if s["undistorted"] else ""),

@@ -6,11 +6,13 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def _progress(description: str):  # type: ignore[no-untyped-def]
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
-    return Progress(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True)
+    return progress_bar(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True)
 
 
 def register(app: typer.Typer) -> None:
@@ -32,9 +34,11 @@ def register(app: typer.Typer) -> None:
         msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Folder with PKG/msg/*.msg definitions (repeatable)."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Palm contact = pressure > this."),
     ) -> None:
-        from rich.console import Console
 
+        from vtbench.io.atomic import check_writable_dir
         from vtbench.record.rosbag import import_rosbag as run
+
+        check_writable_dir(out, "--out")
 
         with _progress("importing bag") as prog:
             task = prog.add_task("bag", total=None)
@@ -43,7 +47,7 @@ def register(app: typer.Typer) -> None:
                         msg_dirs=msg_dir, contact_threshold=contact_threshold,
                         progress=lambda i, n: prog.update(task, completed=i, total=n))
         topics = trial.meta.extra["import"]["topics"]
-        Console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {bag}"
+        make_console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {bag}"
                                    f" (topics: {', '.join(f'{k}={v}' for k, v in topics.items() if v)})", highlight=False)
 
     @sub.command("frames", help="Import an image folder or a video (+ intrinsics, optional hand CSV) as a trial folder.")
@@ -59,16 +63,18 @@ def register(app: typer.Typer) -> None:
         t0_ns: int = typer.Option(0, "--t0-ns", help="Time of the first frame when computed from --fps."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Contact = pressure > this when the CSV has no c_* columns."),
     ) -> None:
-        from rich.console import Console
 
+        from vtbench.io.atomic import check_writable_dir
         from vtbench.record.frames import import_frames as run
+
+        check_writable_dir(out, "--out")
 
         with _progress("importing frames") as prog:
             task = prog.add_task("frames", total=None)
             trial = run(src, out, intrinsics=intrinsics, object_name=object_name, tags=tags, hand_csv=hand,
                         timestamps=timestamps, fps=fps, t0_ns=t0_ns, contact_threshold=contact_threshold,
                         progress=lambda i, n: prog.update(task, completed=i, total=n))
-        Console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {src}", highlight=False)
+        make_console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {src}", highlight=False)
 
     @sub.command("bop", help="Import BOP-format pose results (scene_id,im_id,obj_id,score,R,t,time) for a "
                  "`vtbench export bop` folder as an extra estimator in Table 3.")
@@ -80,12 +86,14 @@ def register(app: typer.Typer) -> None:
         trials: Path | None = typer.Option(None, "--trials", help="Where the trials are now, if they moved since the export."),
         max_age_s: float = typer.Option(0.0, "--max-age-s", help="Hold a pose this long for frames without a result."),
     ) -> None:
-        from rich.console import Console
 
+        from vtbench.errors import VtbenchError
         from vtbench.report.bop import import_bop_results
 
+        if not results.is_file():
+            raise VtbenchError("results file is missing", results)
         res = import_bop_results(results, dataset, name=name, run=run, trials_root=trials, max_age_s=max_age_s)
-        c = Console(stderr=True)
+        c = make_console(stderr=True)
         for p, s in res.trials.items():
             c.print(f"{p}: {s['valid']}/{s['frames']} frames with a pose ({s['results']} result rows,"
                     f" {s['no_hand_pose']} without a hand pose)", highlight=False, soft_wrap=True)

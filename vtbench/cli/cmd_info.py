@@ -39,13 +39,15 @@ def _trials(path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from vtbench.io.trial import find_trials, load_trial
+    from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
     for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "truth", "derived"):
         table.add_column(col)
     for p in find_trials(path):
         t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
+        check_trial_object(t)
+        check_frames_readable(t, crc=True)  # every frame's every chunk: the validator reads it all
         dur = (max(t.frame_t_ns[-1], t.hand.t_ns[-1] if len(t.hand) else 0) - t.frame_t_ns[0]) / 1e9
         table.add_row(
             t.trial_id, t.meta.object.name, t.meta.source, str(t.n_frames), str(len(t.hand)), f"{dur:.1f}",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import typer
 
+from vtbench.cli.console import progress_bar
+
 
 def register(app: typer.Typer) -> None:
     sub = typer.Typer(help="Object models: the procedural stand-ins, YCB folders and downloads.", no_args_is_help=True)
@@ -65,6 +67,10 @@ def register(app: typer.Typer) -> None:
 
         if not distance > 0:
             raise VtbenchError(f"--distance must be > 0 m, got {distance}")
+        if render:
+            from vtbench.io.atomic import check_writable_file
+
+            check_writable_file(Path(render), "--render")  # before rendering
         m = get_object(name)
         info = m.info()
         try:
@@ -115,21 +121,26 @@ def register(app: typer.Typer) -> None:
         resolution: str = typer.Option("google_16k", "--resolution", help="google_16k, google_64k or google_512k."),
         force: bool = typer.Option(False, "--force", help="Download again even if cached."),
     ) -> None:
+        import re
+
         from rich.console import Console
         from rich.progress import (
             BarColumn,
             DownloadColumn,
-            Progress,
             TextColumn,
             TransferSpeedColumn,
         )
 
+        from vtbench.errors import VtbenchError
         from vtbench.objects.fetch import DEFAULT_YCB_BASE, fetch_object
+
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+            raise VtbenchError(f"bad object name {name!r}: give a YCB id such as 003_cracker_box")
         from vtbench.objects.model import YCB_CREDIT
         from vtbench.objects.ycb import load_model_dir
 
         console = Console()
-        with Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
+        with progress_bar(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
                       console=console, transient=False) as prog:
             tasks: dict[str, int] = {}
 

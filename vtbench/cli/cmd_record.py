@@ -53,6 +53,9 @@ def register(app: typer.Typer) -> None:
                                   ("--object", object_name), ("--tags", tags), ("--out", out)) if v is None]
         if missing:
             raise VtbenchError(f"vtbench record needs {', '.join(missing)} (or --repair TRIAL)")
+        from vtbench.io.atomic import check_writable_dir
+
+        check_writable_dir(Path(str(out)), "--out")
 
         from rich.live import Live
         from rich.table import Table

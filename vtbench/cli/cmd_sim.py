@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 DEFAULT_OUT = Path("datasets/_generated")
 
 
@@ -25,12 +27,14 @@ def register(app: typer.Typer) -> None:
         trial: Path = typer.Argument(None, help="With --contact-sheet only: an existing trial folder to make the sheet of."),
         list_: bool = typer.Option(False, "--list", help="List the built-in scenarios and exit."),
     ) -> None:
-        from rich.console import Console
 
         from vtbench.errors import VtbenchError
+        from vtbench.io.atomic import check_writable_dir, check_writable_file
         from vtbench.sim import scenario as scn
 
-        console = Console(stderr=True)
+        console = make_console(stderr=True)
+        if contact_sheet is not None:
+            check_writable_file(contact_sheet, "--contact-sheet")
         if list_:
             for name in scn.builtin_scenarios():
                 sc = scn.load_scenario(name)
@@ -39,8 +43,10 @@ def register(app: typer.Typer) -> None:
         if trial is not None:
             if contact_sheet is None:
                 raise VtbenchError("a positional TRIAL is only used with --contact-sheet OUT.png")
+            from vtbench.io.trial import load_trial
             from vtbench.sim.contact_sheet import save_contact_sheet
 
+            load_trial(trial)  # validates the trial, its frames included
             p = save_contact_sheet(trial, contact_sheet)
             typer.echo(str(p))
             return
@@ -50,12 +56,12 @@ def register(app: typer.Typer) -> None:
         from vtbench.sim.dataset import generate_dataset, resolve_dataset
 
         progress_cols = _progress_columns()
-        from rich.progress import Progress
 
         if dataset is not None:
             manifest = resolve_dataset(dataset)
             out_dir = out or DEFAULT_OUT / manifest.parent.name
-            with Progress(*progress_cols, console=console) as prog:
+            check_writable_dir(out_dir, "--out")
+            with progress_bar(*progress_cols, console=console, transient=True) as prog:
                 paths = generate_dataset(manifest, out_dir, workers=workers, extra_overrides=list(set_),
                                          duration=duration, progress=prog)
             for p in paths:
@@ -74,7 +80,12 @@ def register(app: typer.Typer) -> None:
             sc = scn.with_duration(sc, duration)
         name = object_name or (object_dir.name if object_dir else sc.object)
         out_dir = out or DEFAULT_OUT / f"{name}-{sc.name}-seed{seed}"
-        with Progress(*progress_cols, console=console) as prog:
+        check_writable_dir(out_dir, "--out")
+        if object_dir is None:
+            from vtbench.objects import get_object
+
+            get_object(name)  # an unknown object is bad input, before any progress line
+        with progress_bar(*progress_cols, console=console, transient=True) as prog:
             task = prog.add_task(f"{out_dir.name}", total=None)
             path = generate_trial(
                 sc, name, seed, out_dir, workers=workers, model_dir=object_dir,

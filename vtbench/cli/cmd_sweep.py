@@ -15,11 +15,11 @@ def register(app: typer.Typer) -> None:
         param: list[str] = typer.Option(..., "--param", "-p", help="section.key=v1,v2,... (repeatable: grid)."),
         out: Path = typer.Option(Path("reports/sweep"), "--out", "-o", help="Folder for sweep.csv, costs.csv, plot."),
         estimators: str = typer.Option("all", "--estimators", "-e"),
-        runs: int = typer.Option(1, "--runs"),
+        runs: int = typer.Option(1, "--runs", min=1),
         seed: int = typer.Option(0, "--seed"),
         config: Path | None = typer.Option(None, "--config"),
         overrides: list[str] = typer.Option([], "--set", help="Fixed override for every setting."),
-        workers: int = typer.Option(1, "--workers", help="Local worker processes."),
+        workers: int = typer.Option(1, "--workers", min=1, help="Local worker processes."),
         dask: str | None = typer.Option(None, "--dask", help="Dask scheduler address."),
     ) -> None:
         from rich.console import Console
@@ -28,11 +28,15 @@ def register(app: typer.Typer) -> None:
         from vtbench.cli.cmd_eval import parse_estimators
         from vtbench.evaluation.sweep import plot_error_vs_cost, sweep
         from vtbench.io import atomic
+        from vtbench.io.lock import derived_locks
         from vtbench.io.trial import find_trials
 
-        table, cost = sweep(find_trials(dataset), param, config_path=config, overrides=overrides,
-                            estimators=parse_estimators(estimators), runs=runs, seed=seed, workers=workers,
-                            dask_address=dask)
+        atomic.check_writable_dir(out, "--out")  # before computing anything
+        trials = find_trials(dataset)
+        with derived_locks(trials, "sweep"):  # sweep writes missing ground truth
+            table, cost = sweep(trials, param, config_path=config, overrides=overrides,
+                                estimators=parse_estimators(estimators), runs=runs, seed=seed, workers=workers,
+                                dask_address=dask)
         out.mkdir(parents=True, exist_ok=True)
         atomic.write_with(out / "sweep.csv", lambda p: table.to_csv(p, index=False, float_format="%.6f"))
         atomic.write_with(out / "costs.csv", lambda p: cost.to_csv(p, index=False, float_format="%.4f"))

@@ -13,30 +13,33 @@ def register(app: typer.Typer) -> None:
     def tune_cmd(
         dataset: Path = typer.Argument(..., help="Training trials (a dataset folder or a trial)."),
         out: Path = typer.Option(..., "--out", "-o", help="Config TOML to write."),
-        runs: int = typer.Option(1, "--runs", help="Runs of each estimator per trial."),
+        runs: int = typer.Option(1, "--runs", min=1, help="Runs of each estimator per trial."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (keep it apart from the evaluation seed)."),
         scale: float = typer.Option(0.01, "--scale", help="R sigma = scale x mean |error| per axis (paper: 1/100)."),
         config: Path | None = typer.Option(None, "--config", help="Start from this config."),
         overrides: list[str] = typer.Option([], "--set", help="Override a setting: section.key=value."),
-        workers: int = typer.Option(1, "--workers", help="Evaluate trials in N local processes."),
+        workers: int = typer.Option(1, "--workers", min=1, help="Evaluate trials in N local processes."),
     ) -> None:
         import numpy as np
         from rich.console import Console
         from rich.table import Table
 
+        from vtbench.errors import VtbenchError
         from vtbench.evaluation.config import load_config, write_config
         from vtbench.evaluation.pipeline import evaluate_many
         from vtbench.evaluation.tune import AXES, noise_study, tuned_config
+        from vtbench.io.atomic import check_writable_file
         from vtbench.io.trial import find_trials
 
+        if not scale > 0:
+            raise VtbenchError(f"--scale must be > 0, got {scale}")
+        check_writable_file(out, "--out")  # before computing anything
         cfg = load_config(config, overrides)
         trials = find_trials(dataset)
         errors: list[str] = []
         evaluate_many(trials, cfg=cfg, estimators=["vision", "tactile"], runs=runs, seed=seed, force=False,
                       workers=workers, on_done=lambda p, r, e: errors.append(e) if e else None)
         if errors:
-            from vtbench.errors import VtbenchError
-
             raise VtbenchError(errors[0])
         study = noise_study(trials)
         tuned = tuned_config(cfg, study, scale)

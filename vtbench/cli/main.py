@@ -27,6 +27,11 @@ from vtbench.cli import (
 )
 from vtbench.errors import VtbenchError
 
+# ffmpeg's own console lines (e.g. "[mjpeg @ 0x...] overread 8" on a truncated video) must not
+# reach the console: vtbench reports the problem itself, in one line. OpenCV reads this when cv2
+# is imported, which the commands do after this module is loaded.
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+
 app = typer.Typer(
     name="vtbench",
     help=(

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vtbench.config import apply_overrides, read_toml
+from vtbench.config import apply_overrides, check_types, read_toml
 from vtbench.errors import VtbenchError
 from vtbench.fusion.ekf import FusionParams
 
@@ -120,9 +120,12 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None) -> 
         if bad:
             raise VtbenchError(f"unknown config section(s) {bad}; known: {list(SECTIONS)}", path)
         for sec, vals in user.items():
+            if not isinstance(vals, dict):
+                raise VtbenchError(f"[{sec}] must be a table of settings, got {vals!r}", path)
             unknown = sorted(set(vals) - set(d[sec]))
             if unknown:
                 raise VtbenchError(f"[{sec}] has unknown key(s) {unknown}", path)
+            check_types(d[sec], vals, path, prefix=f"{sec}.")
             d[sec].update(vals)
         where = path
     if overrides:

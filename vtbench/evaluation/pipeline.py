@@ -27,6 +27,7 @@ from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
 from vtbench.evaluation.config import ESTIMATORS, EvalConfig
 from vtbench.io import atomic
+from vtbench.io.lock import derived_locks
 from vtbench.io.trial import Trial, load_trial, load_truth
 
 METRICS_FILE = "metrics.json"
@@ -376,7 +377,27 @@ def evaluate_many(
     wherever asked, reading trials by path, and their results come back to this process, which
     writes them. Results are identical whichever way (seeds derive from the trial id and run
     index). A trial that fails with a VtbenchError is reported through ``on_done`` and skipped.
+    Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
+    another run fails the call before anything is computed.
     """
+    with derived_locks(trial_dirs, "eval"):
+        return _evaluate_locked(trial_dirs, cfg=cfg, estimators=estimators, runs=runs, seed=seed, force=force,
+                                workers=workers, dask_address=dask_address, on_done=on_done, progress=progress)
+
+
+def _evaluate_locked(
+    trial_dirs: list[Path],
+    *,
+    cfg: EvalConfig,
+    estimators: list[str],
+    runs: int,
+    seed: int,
+    force: bool,
+    workers: int,
+    dask_address: str | None,
+    on_done: Callable[[Path, dict[str, Any] | None, str | None], None] | None,
+    progress: Callable[[Path], Progress] | None,
+) -> dict[Path, dict[str, Any]]:
     results: dict[Path, dict[str, Any]] = {}
 
     def done(p: Path, ev: TrialEvaluation | None, error: str | None) -> None:

@@ -2,7 +2,7 @@
 
 Pipeline per trial (see ``docs/groundtruth.md``):
 
-1. Every frame is read; a frame that cannot be decoded is flagged ``unreadable``.
+1. Every frame is read; a frame that cannot be decoded fails the trial (docs/trial-format.md).
 2. Undistortion: when the trial's distortion is non-zero the grey image is undistorted with
    ``cv2.remap`` (maps from ``cv2.initUndistortRectifyMap`` with the *same* K as new camera
    matrix), so tag edges are straight lines again, as AprilTag's quad fit assumes, and the
@@ -513,23 +513,13 @@ def annotate_trial(
     specs = {t.id: t for t in meta.tags}
     detector = TagDetector(cam, meta.tags, o)
     F = trial.n_frames
-    unreadable = np.zeros(F, bool)
-    first_read_error = ""
     dets: list[_Det] = []
     t0 = time.perf_counter()
     for i in range(F):
-        try:
-            img = trial.frame(i)
-        except VtbenchError as e:
-            unreadable[i] = True
-            first_read_error = first_read_error or str(e)
-        else:
-            dets.extend(detector.detect(i, img))
+        dets.extend(detector.detect(i, trial.frame(i)))  # an unreadable frame fails the trial (trial-format.md)
         if progress is not None:
             progress(i + 1, F)
     elapsed = time.perf_counter() - t0
-    if unreadable.all():
-        raise VtbenchError(f"none of the {F} frames could be read; first problem: {first_read_error}")
 
     seen = sorted({d.tag_id for d in dets})
     fams = ", ".join(detector.families)
@@ -580,9 +570,6 @@ def annotate_trial(
 
     quality = np.full(F, "ok", dtype=object)
     for i in range(F):
-        if unreadable[i]:
-            quality[i] = "unreadable"
-            continue
         for m in ("hand", "object"):
             if status[m][i] == "missing":
                 quality[i] = f"no_{m}_tag"

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
-from vtbench.io.trial import CameraInfo, read_json
+from vtbench.io.trial import CameraInfo, read_image, read_json
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 PATTERNS = ("checkerboard", "charuco")
@@ -123,8 +123,11 @@ def read_views(src: str | Path, *, every: int = 1, max_views: int | None = None)
         if not files:
             raise VtbenchError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in this folder", src)
         for p in files[::every]:
-            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-            yield (p.name, img if img is not None else np.zeros((0, 0, 3), np.uint8))
+            try:
+                img = read_image(p)  # a corrupt PNG: no libpng line on the console
+            except VtbenchError:
+                img = np.zeros((0, 0, 3), np.uint8)  # rejected as "(unreadable)" by calibrate()
+            yield (p.name, img)
             n += 1
             if max_views and n >= max_views:
                 return

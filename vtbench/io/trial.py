@@ -87,17 +87,20 @@ class CameraInfo:
 
     @staticmethod
     def from_json(d: dict[str, Any], where: str | Path = "camera") -> CameraInfo:
-        K = np.asarray(_req(d, "K", where), dtype=float)
-        dist = np.asarray(d.get("dist", [0, 0, 0, 0, 0]), dtype=float).ravel()
-        if K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+        if not isinstance(d, dict):
+            raise VtbenchError(f"camera must be an object with width, height, fps, K, dist; got {d!r}", where)
+        K = _matrix(_req(d, "K", where), "camera.K", (3, 3), where)
+        dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise VtbenchError(f"camera.K must be a 3x3 matrix with fx, fy > 0, got {K.tolist()}", where)
-        if dist.shape not in ((4,), (5,), (8,)) or not np.all(np.isfinite(dist)):
+        if dist.shape not in ((4,), (5,), (8,)):
             raise VtbenchError(f"camera.dist must have 4, 5 or 8 finite values, got {dist.tolist()}", where)
-        w, h = int(_req(d, "width", where)), int(_req(d, "height", where))
-        fps = float(d.get("fps", 30.0))
+        w = _number(_req(d, "width", where), "camera.width", where, integer=True)
+        h = _number(_req(d, "height", where), "camera.height", where, integer=True)
+        fps = _number(d.get("fps", 30.0), "camera.fps", where)
         if w <= 0 or h <= 0 or not fps > 0:
             raise VtbenchError(f"camera width/height/fps must be positive, got {w}x{h} at {fps}", where)
-        return CameraInfo(width=w, height=h, K=K, dist=dist, fps=fps)
+        return CameraInfo(width=int(w), height=int(h), K=K, dist=dist, fps=float(fps))
 
 
 @dataclass(frozen=True)
@@ -123,18 +126,30 @@ class TagSpec:
 
     @staticmethod
     def from_json(d: dict[str, Any], where: str | Path = "tags") -> TagSpec:
+        from vtbench.render.tags import FAMILIES
+
+        if not isinstance(d, dict):
+            raise VtbenchError(f"each tag must be an object with id, size_m, mount, T_mount_tag; got {d!r}", where)
         tag_id = _req(d, "id", where)
-        if not isinstance(tag_id, int) or tag_id < 0:
+        if not isinstance(tag_id, int) or isinstance(tag_id, bool) or tag_id < 0:
             raise VtbenchError(f"tag id must be a non-negative integer, got {tag_id!r}", where)
-        size = float(_req(d, "size_m", where))
+        family = d.get("family", "tag36h11")
+        if family not in FAMILIES:
+            raise VtbenchError(f"tag {tag_id}: family {family!r} is not supported; use one of {', '.join(FAMILIES)}",
+                               where)
+        n_codes = FAMILIES[family][2]
+        if tag_id >= n_codes:
+            raise VtbenchError(f"tag id {tag_id} is outside {family}, which has {n_codes} codes (ids 0..{n_codes - 1})",
+                               where)
+        size = _number(_req(d, "size_m", where), f"tag {tag_id}: size_m", where)
         if not size > 0 or not math.isfinite(size):
             raise VtbenchError(f"tag {tag_id}: size_m must be > 0 (metres), got {size}", where)
         mount = _req(d, "mount", where)
         if mount not in VALID_MOUNTS:
             raise VtbenchError(f"tag {tag_id}: mount must be one of {VALID_MOUNTS}, got {mount!r}", where)
-        T = np.asarray(_req(d, "T_mount_tag", where), dtype=float)
+        T = _matrix(_req(d, "T_mount_tag", where), f"tag {tag_id}: T_mount_tag", (4, 4), where)
         _check_rigid(T, f"tag {tag_id}: T_mount_tag", where)
-        return TagSpec(id=tag_id, size_m=size, mount=mount, T_mount_tag=T, family=d.get("family", "tag36h11"))
+        return TagSpec(id=tag_id, size_m=float(size), mount=mount, T_mount_tag=T, family=family)
 
 
 @dataclass(frozen=True)
@@ -203,12 +218,17 @@ class TrialMeta:
         if not isinstance(o, dict) or not o.get("name"):
             raise VtbenchError("object.name is missing", where)
         h = d.get("hand", {})
+        if not isinstance(h, dict):
+            raise VtbenchError(f"hand must be an object (model, contact_threshold, rate_hz), got {h!r}", where)
         hand = HandInfo(
-            model=h.get("model", "reflex_takktile"),
-            contact_threshold=float(h.get("contact_threshold", 20.0)),
-            rate_hz=float(h.get("rate_hz", 40.0)),
+            model=str(h.get("model", "reflex_takktile")),
+            contact_threshold=_number(h.get("contact_threshold", 20.0), "hand.contact_threshold", where),
+            rate_hz=_number(h.get("rate_hz", 40.0), "hand.rate_hz", where),
         )
-        tags = [TagSpec.from_json(t, where) for t in d.get("tags", [])]
+        raw_tags = d.get("tags", [])
+        if not isinstance(raw_tags, list):
+            raise VtbenchError(f"tags must be a list of tags, got {raw_tags!r}", where)
+        tags = [TagSpec.from_json(t, where) for t in raw_tags]
         ids = [t.id for t in tags]
         if len(set(ids)) != len(ids):
             raise VtbenchError(f"tag ids in the layout must be unique, got {ids}", where)
@@ -303,19 +323,13 @@ class Trial:
         return self.path / FRAMES_DIR / self.frame_files[i]
 
     def frame(self, i: int) -> NDArray[np.uint8]:
-        """Frame ``i`` as an (H, W, 3) BGR uint8 image; raises VtbenchError if unreadable."""
-        import cv2
+        """Frame ``i`` as an (H, W, 3) BGR uint8 image; raises VtbenchError if unreadable.
 
-        p = self.frame_path(i)
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if img is None:
-            raise VtbenchError(f"frame {i} cannot be decoded (truncated or not an image)", p)
+        The PNG's chunks are checked (CRCs included, ~5 % of the decoding cost) before it is
+        decoded, so a corrupt file is reported here, in one line, and libpng never prints.
+        """
         cam = self.meta.camera
-        if img.shape[:2] != (cam.height, cam.width):
-            raise VtbenchError(
-                f"frame {i} is {img.shape[1]}x{img.shape[0]}, metadata says {cam.width}x{cam.height}", p
-            )
-        return img
+        return read_image(self.frame_path(i), f"frame {i}", size=(cam.width, cam.height))
 
     def __repr__(self) -> str:
         return f"Trial({self.trial_id!r}, {self.n_frames} frames, {len(self.hand)} hand samples)"
@@ -330,6 +344,26 @@ def _req(d: dict[str, Any], key: str, where: str | Path) -> Any:
     if not isinstance(d, dict) or key not in d:
         raise VtbenchError(f"required field {key!r} is missing", where)
     return d[key]
+
+
+def _number(v: Any, what: str, where: str | Path, *, integer: bool = False) -> float:
+    """``v`` as a finite number (an integer if ``integer``); else a VtbenchError quoting it."""
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not ok or (integer and float(v) != int(v)):
+        raise VtbenchError(f"{what} must be {'an integer' if integer else 'a number'}, got {v!r}", where)
+    return float(v)
+
+
+def _matrix(v: Any, what: str, shape: tuple[int, ...] | None, where: str | Path) -> NDArray[np.float64]:
+    """``v`` (nested lists of numbers) as a finite float array of ``shape``; else a VtbenchError."""
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.ndim == 0 or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
+        want = "x".join(map(str, shape)) + " matrix" if shape else "list"
+        raise VtbenchError(f"{what} must be a {want} of finite numbers, got {v!r}"[:300], where)
+    return a
 
 
 def _check_rigid(T: NDArray[np.float64], what: str, where: str | Path) -> None:
@@ -433,6 +467,116 @@ def _check_increasing(t: NDArray[np.int64], path: Path, what: str = "t_ns") -> N
             )
 
 
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None = None,
+               flags: int | None = None) -> NDArray[np.uint8]:
+    """The image file ``path`` decoded with OpenCV (default: 8-bit BGR). A PNG is checked
+    first (:func:`png_problem`, CRCs included: ~5 % of the decoding cost), so a corrupt one
+    is a one-line VtbenchError naming the file and libpng never prints its own line."""
+    import cv2
+
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise VtbenchError(f"{what} is unreadable ({e.strerror})", path) from None
+    why = None
+    if data[:8] == PNG_SIGNATURE or size is not None:
+        why = png_problem(data, *(size or (None, None)))
+    img = None if why else cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if flags is None else flags)
+    if img is None:
+        raise VtbenchError(f"{what} is unreadable ({why or 'not an image OpenCV can decode'})", path)
+    return img
+
+
+def png_problem(data: bytes | Path, width: int | None, height: int | None, *, crc: bool = True) -> str | None:
+    """Why the PNG ``data`` (bytes, or a file read chunk header by chunk header) is not a
+    readable ``width x height`` frame, or None: signature, IHDR size, every chunk complete up
+    to an IEND at the end of the file and, with ``crc``, every chunk's CRC-32."""
+    import struct
+    import zlib
+
+    if isinstance(data, Path):
+        if crc:
+            return png_problem(data.read_bytes(), width, height)
+        with open(data, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+
+            def head(pos: int) -> bytes:
+                fh.seek(pos)
+                return fh.read(8 if pos else 24)
+
+            return _png_walk(head, size, width, height, None)
+    buf = data
+
+    def head_b(pos: int) -> bytes:
+        return buf[pos : pos + (8 if pos else 24)]
+
+    def check(pos: int, n: int) -> bool:
+        return zlib.crc32(buf[pos + 4 : pos + 8 + n]) == struct.unpack(">I", buf[pos + 8 + n : pos + 12 + n])[0]
+
+    return _png_walk(head_b, len(buf), width, height, check if crc else None)
+
+
+def _png_walk(head, size: int, width: int | None, height: int | None, check) -> str | None:  # noqa: ANN001
+    import struct
+
+    first = head(0)
+    if len(first) < 24 or first[:8] != PNG_SIGNATURE or first[12:16] != b"IHDR":
+        return "not a PNG file"
+    w, h = struct.unpack(">II", first[16:24])
+    if width is not None and (w, h) != (width, height):
+        return f"{w}x{h} pixels, metadata says {width}x{height}"
+    pos = 8
+    while pos + 12 <= size:
+        hdr = head(pos)
+        n = struct.unpack(">I", hdr[:4])[0]
+        kind = hdr[4:8]
+        if pos + 12 + n > size:
+            break
+        if check is not None and not check(pos, n):
+            return f"chunk {kind.decode('latin-1')!r} fails its CRC: the file is corrupt"
+        pos += 12 + n
+        if kind == b"IEND":
+            return None
+    return f"truncated at {size} bytes (no IEND chunk)"
+
+
+def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
+    """(index, why) of every frame of ``trial`` that is not a readable PNG of the metadata's
+    size (:func:`png_problem`; without ``crc`` only the structure, ~0.2 ms a frame)."""
+    cam = trial.meta.camera
+    out = []
+    for i in range(trial.n_frames):
+        why = png_problem(trial.frame_path(i), cam.width, cam.height, crc=crc)
+        if why:
+            out.append((i, why))
+    return out
+
+
+def check_frames_readable(trial: Trial, *, crc: bool = False) -> None:
+    """The one unreadable-frame rule (docs/trial-format.md): a trial with a frame that is not
+    a readable PNG is invalid; VtbenchError naming the first such file and the count."""
+    bad = frame_problems(trial, crc=crc)
+    if bad:
+        i, why = bad[0]
+        raise VtbenchError(f"frame {i} is unreadable ({why}); {len(bad)} of {trial.n_frames} frames unreadable"
+                           " (restore them from the recording, see docs/trial-format.md)", trial.frame_path(i))
+
+
+def check_trial_object(trial: Trial) -> None:
+    """The object of ``trial``'s metadata must be one the registry knows (``vtbench objects
+    list``) or have its ``model_dir``; a VtbenchError naming meta.json otherwise."""
+    from vtbench.objects.registry import is_known_name, list_objects
+
+    o = trial.meta.object
+    if not is_known_name(o.name, o.model_dir):
+        known = ", ".join(i.name for i in list_objects())
+        raise VtbenchError(f"object.name {o.name!r} is not in the object registry (known: {known});"
+                           " fix the name or add object.model_dir", trial.path / META_FILE)
+
+
 def load_meta(trial_dir: str | Path) -> TrialMeta:
     path = Path(trial_dir) / META_FILE
     return TrialMeta.from_json(read_json(path), path)
@@ -473,7 +617,9 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
 
 
 def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
-    """Load and validate a trial folder (see ``docs/trial-format.md``).
+    """Load and validate a trial folder (see ``docs/trial-format.md``). With ``check_frames``
+    every listed frame must exist and be a complete PNG of the metadata's size
+    (:func:`check_frames_readable`, structure only; CRCs are checked when a frame is read).
 
     A trial whose metadata says ``status: recording`` (a recorder that was killed) is read up
     to its last complete line; frames listed but missing on disk at the end are dropped.
@@ -515,7 +661,10 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     hand = load_hand(root / HAND_FILE, allow_partial_tail=partial)
     ev_path = root / EVENTS_FILE
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
-    return Trial(root, meta, t_frames, files, hand, events)
+    trial = Trial(root, meta, t_frames, files, hand, events)
+    if check_frames:
+        check_frames_readable(trial)
+    return trial
 
 
 def is_trial_dir(path: str | Path) -> bool:

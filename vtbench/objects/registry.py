@@ -98,6 +98,15 @@ def get_object(name: str, *, model_dir: str | Path | None = None) -> ObjectModel
     raise VtbenchError(f"unknown object {name!r}; known: {', '.join(known)} (or give a model folder path)")
 
 
+def is_known_name(name: str, model_dir: str | Path | None = None) -> bool:
+    """True if ``name`` names an object :func:`get_object` can resolve here, or a paper YCB id
+    (a known name even before its fetch), without loading any mesh."""
+    if model_dir is not None and Path(model_dir).expanduser().is_dir():
+        return True
+    return (name in STANDIN_NAMES or name in PAPER_OBJECTS or _cached_model_dir(name) is not None
+            or Path(name).expanduser().is_dir())
+
+
 def list_objects() -> list[ObjectInfo]:
     """Stand-ins, the paper's YCB objects (available once fetched), and every other fetched
     model in the cache, sorted by name within each group."""

@@ -265,9 +265,13 @@ def parse_command(line: bytes | str) -> str | None:
 def parse_url(url: str) -> tuple[str, str, int]:
     """``udp://HOST:PORT`` or ``tcp://HOST:PORT`` -> (scheme, host, port)."""
     u = urlparse(url)
-    if u.scheme not in ("udp", "tcp") or not u.hostname or u.port is None:
+    try:
+        port = u.port
+    except ValueError:  # out of range or not a number
+        raise VtbenchError(f"hand bridge address {url!r}: the port must be an integer 0..65535") from None
+    if u.scheme not in ("udp", "tcp") or not u.hostname or port is None:
         raise VtbenchError(f"hand bridge address {url!r} must look like udp://127.0.0.1:5005 or tcp://0.0.0.0:5005")
-    return u.scheme, u.hostname, u.port
+    return u.scheme, u.hostname, port
 
 
 # --------------------------------------------------------------------------------------------

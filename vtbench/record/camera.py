@@ -199,11 +199,10 @@ class FolderSource(FrameSource):
     def _load(self, i: int) -> NDArray[np.uint8]:
         import cv2
 
+        from vtbench.io.trial import read_image
+
         p = self.files[i]
-        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            raise VtbenchError(f"image {i} cannot be decoded (truncated or not an image)", p)
-        out = _to_bgr(img, str(p))
+        out = _to_bgr(read_image(p, f"image {i}", flags=cv2.IMREAD_UNCHANGED), str(p))
         if hasattr(self, "mode") and out.shape[:2] != (self.mode.height, self.mode.width):
             raise VtbenchError(
                 f"image is {out.shape[1]}x{out.shape[0]}, the first image is {self.mode.width}x{self.mode.height}", p

@@ -178,6 +178,9 @@ def import_frames(
                     progress(i, n_known)
             if i == 0:
                 raise VtbenchError("no frames could be read", src)
+            if getattr(source, "ended_early", False):  # the one unreadable-frame rule (trial-format.md)
+                raise VtbenchError(f"the video's header says {n_known} frames but only {i} could be decoded"
+                                   " (truncated or corrupt file); nothing imported", src)
             if times is not None and i != len(times):
                 raise VtbenchError(f"{len(times)} timestamps for {i} frames", timestamps)
             first_contact = None
