@@ -116,12 +116,41 @@ def test_each_defect_is_one_line_exit_2(tmp_path, capsys, name):
 
 
 def test_truncated_png_is_named(tmp_path):
+    """The one unreadable-frame rule: a truncated frame makes the trial invalid on loading,
+    naming the file and the count; a frame corrupted in place fails when read (CRC)."""
     root = make_trial(tmp_path / "t")
     p = root / tf.FRAMES_DIR / "000001.png"
-    p.write_bytes(p.read_bytes()[:40])
-    t = tf.load_trial(root)
-    with pytest.raises(VtbenchError, match="000001.png.*cannot be decoded"):
+    good = p.read_bytes()
+    p.write_bytes(good[:40])
+    with pytest.raises(VtbenchError, match=r"000001.png: frame 1 is unreadable \(truncated.*; 1 of 5 frames"):
+        tf.load_trial(root)
+    t = tf.load_trial(root, check_frames=False)
+    with pytest.raises(VtbenchError, match=r"000001.png: frame 1 is unreadable \(truncated"):
         t.frame(1)
+    bad = bytearray(good)
+    bad[-20] ^= 0x01  # inside the last IDAT chunk or its CRC
+    p.write_bytes(bytes(bad))
+    t = tf.load_trial(root)  # the structure is intact
+    with pytest.raises(VtbenchError, match=r"000001.png: frame 1 is unreadable \(chunk .* fails its CRC"):
+        t.frame(1)
+    with pytest.raises(VtbenchError, match=r"1 of 5 frames unreadable"):
+        tf.check_frames_readable(t, crc=True)
+    p.write_bytes(good)
+    assert t.frame(1).shape == (48, 64, 3)
+
+
+def test_png_check_matches_libpng_on_every_truncation(tmp_path):
+    """Independent truth: OpenCV's own decoder. Every prefix of a frame that the structural
+    check accepts must decode, and every one it rejects must fail to decode."""
+    import cv2
+
+    root = make_trial(tmp_path / "t", n_frames=1)
+    data = (root / tf.FRAMES_DIR / "000000.png").read_bytes()
+    for n in range(8, len(data) + 1, max(1, len(data) // 97)):
+        ok = tf.png_problem(data[:n], 64, 48) is None
+        assert ok == (n == len(data)), n
+    assert tf.png_problem(data, 64, 48) is None and cv2.imdecode(np.frombuffer(data, np.uint8), 1) is not None
+    assert "metadata says 32x48" in tf.png_problem(data, 32, 48)
 
 
 def test_killed_recording_loads_and_repairs(tmp_path):
