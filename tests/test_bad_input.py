@@ -477,6 +477,12 @@ def _(tmp, t):
     return ["eval", str(t), "--runs", "1"], CRC_NEEDLES
 
 
+@case("export bop: corrupt frame")
+def _(tmp, t):
+    _corrupt_frame(t)
+    return ["export", "bop", str(t), "--out", str(tmp / "bop")], FRAME_NEEDLES + ["fails its CRC"]
+
+
 @case("export bop: truncated frame")
 def _(tmp, t):
     _truncate_frame(t)

@@ -33,11 +33,13 @@ def register(app: typer.Typer) -> None:
         )
 
         from vtbench.io.atomic import check_writable_dir
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_frames_readable, find_trials, load_trial
         from vtbench.report.bop import export_bop as run
 
         trials = find_trials(dataset)
         check_writable_dir(out, "--out")
+        for p in trials:  # PNG frames are copied byte for byte: check every chunk's CRC first
+            check_frames_readable(load_trial(p), crc=True)
         with progress_bar(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       transient=True) as prog:
             task = prog.add_task("frames", total=None)

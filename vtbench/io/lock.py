@@ -40,15 +40,14 @@ def derived_lock(trial_dir: str | Path, command: str) -> Iterator[Path]:
     ``derived/`` cannot be created or written (a regular file in the way, a read-only disk).
     Not re-entrant: take it once, at the top of the command that writes.
     """
-    from vtbench.io.atomic import check_writable_dir
-
     d = _derived(trial_dir)
-    check_writable_dir(d)
-    try:
-        d.mkdir(parents=True, exist_ok=True)
+    if os.path.lexists(d) and not d.is_dir():
+        raise VtbenchError(f"cannot write here: {d} is a regular file, not a folder", d)
+    try:  # creating the lock file is also the check that derived/ can be written, before any work
+        d.mkdir(exist_ok=True)
         fd = os.open(d / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     except OSError as e:
-        raise VtbenchError(f"cannot create the lock file: {e.strerror}", d / LOCK_FILE) from None
+        raise VtbenchError(f"cannot write here: {e.strerror}", d) from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
