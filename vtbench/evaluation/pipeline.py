@@ -27,7 +27,7 @@ from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
 from vtbench.evaluation.config import ESTIMATORS, EvalConfig
 from vtbench.io import atomic
-from vtbench.io.lock import derived_locks
+from vtbench.io.lock import locks_trials
 from vtbench.io.trial import Trial, load_trial, load_truth
 
 METRICS_FILE = "metrics.json"
@@ -358,6 +358,7 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+@locks_trials("eval")
 def evaluate_many(
     trial_dirs: list[Path],
     *,
@@ -380,24 +381,6 @@ def evaluate_many(
     Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
     another run fails the call before anything is computed.
     """
-    with derived_locks(trial_dirs, "eval"):
-        return _evaluate_locked(trial_dirs, cfg=cfg, estimators=estimators, runs=runs, seed=seed, force=force,
-                                workers=workers, dask_address=dask_address, on_done=on_done, progress=progress)
-
-
-def _evaluate_locked(
-    trial_dirs: list[Path],
-    *,
-    cfg: EvalConfig,
-    estimators: list[str],
-    runs: int,
-    seed: int,
-    force: bool,
-    workers: int,
-    dask_address: str | None,
-    on_done: Callable[[Path, dict[str, Any] | None, str | None], None] | None,
-    progress: Callable[[Path], Progress] | None,
-) -> dict[Path, dict[str, Any]]:
     results: dict[Path, dict[str, Any]] = {}
 
     def done(p: Path, ev: TrialEvaluation | None, error: str | None) -> None:

@@ -17,13 +17,16 @@ import errno
 import fcntl
 import os
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import ExitStack, contextmanager
+from functools import wraps
 from pathlib import Path
+from typing import Any, TypeVar
 
 from vtbench.errors import VtbenchError
 
 LOCK_FILE = ".lock"
+F = TypeVar("F", bound=Callable[..., Any])
 
 
 def _derived(trial_dir: str | Path) -> Path:
@@ -76,3 +79,19 @@ def derived_locks(trial_dirs: Iterable[str | Path], command: str) -> Iterator[No
         for p in trial_dirs:
             stack.enter_context(derived_lock(p, command))
         yield
+
+
+def locks_trials(command: str) -> Callable[[F], F]:
+    """Decorate a function whose first argument is a list of trial folders so that it runs
+    holding :func:`derived_locks` on all of them."""
+
+    def deco(fn: F) -> F:
+        @wraps(fn)
+        def run(trial_dirs: Iterable[str | Path], *args: Any, **kw: Any) -> Any:
+            trial_dirs = list(trial_dirs)
+            with derived_locks(trial_dirs, command):
+                return fn(trial_dirs, *args, **kw)
+
+        return run  # type: ignore[return-value]
+
+    return deco
