@@ -240,6 +240,16 @@ def _(tmp, t):
     return ["objects", "show", "cracker_box", "--render", str(_file(tmp / "plain") / "v.png")], ["plain"]
 
 
+@case("report --out in a read-only folder")
+def _(tmp, t):
+    if os.geteuid() == 0:  # root ignores permission bits; sysfs refuses new files even to root
+        return ["report", str(t), "--out", "/sys/vtbench-bad"], ["/sys/vtbench-bad", "does not accept new files"]
+    ro = tmp / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    return ["report", str(t), "--out", str(ro / "rep")], ["ro", "does not accept new files"]
+
+
 @case("annotate with derived/ a regular file")
 def _(tmp, t):
     _file(t / "derived")
@@ -686,6 +696,22 @@ def _(tmp, t):
     return _record_args(tmp, object="no_such_thing"), ["no_such_thing"]
 
 
+@case("record --camera missing file")
+def _(tmp, t):
+    return _record_args(tmp, camera=tmp / "nope.avi"), ["nope.avi"]
+
+
+@case("calibrate --every 0")
+def _(tmp, t):
+    return ["calibrate", str(_image_folder(tmp / "views")), "--pattern", "checkerboard", "--rows", "7", "--cols", "10",
+            "--square-m", "0.02", "--out", str(tmp / "K.json"), "--every", "0"], ["--every"]
+
+
+@case("annotate --interpolate-gaps -1")
+def _(tmp, t):
+    return ["annotate", str(t), "--interpolate-gaps", "-1"], ["--interpolate-gaps"]
+
+
 @case("record --repair a missing folder")
 def _(tmp, t):
     return ["record", "--repair", str(tmp / "nope")], ["nope"]
@@ -819,7 +845,7 @@ def _(tmp, t):
     return ["eval", str(deep), "--runs", "1", "-e", "vision"], [str(deep)]
 
 
-@case("eval: dataset with a bad trial and a locked one")
+@case("eval: meta.json fps is a word")
 def _(tmp, t):
     _meta(t, lambda d: d["camera"].update(fps="fast"))
     return ["eval", str(t), "--runs", "1"], ["fps"]

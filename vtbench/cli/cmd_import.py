@@ -34,12 +34,10 @@ def register(app: typer.Typer) -> None:
         msg_dir: list[Path] = typer.Option([], "--msg-dir", help="Folder with PKG/msg/*.msg definitions (repeatable)."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Palm contact = pressure > this."),
     ) -> None:
-
         from vtbench.io.atomic import check_writable_dir
         from vtbench.record.rosbag import import_rosbag as run
 
         check_writable_dir(out, "--out")
-
         with _progress("importing bag") as prog:
             task = prog.add_task("bag", total=None)
             trial = run(bag, out, object_name=object_name, tags=tags, calibration=calibration, image_topic=image_topic,
@@ -63,12 +61,10 @@ def register(app: typer.Typer) -> None:
         t0_ns: int = typer.Option(0, "--t0-ns", help="Time of the first frame when computed from --fps."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Contact = pressure > this when the CSV has no c_* columns."),
     ) -> None:
-
         from vtbench.io.atomic import check_writable_dir
         from vtbench.record.frames import import_frames as run
 
         check_writable_dir(out, "--out")
-
         with _progress("importing frames") as prog:
             task = prog.add_task("frames", total=None)
             trial = run(src, out, intrinsics=intrinsics, object_name=object_name, tags=tags, hand_csv=hand,
@@ -86,7 +82,6 @@ def register(app: typer.Typer) -> None:
         trials: Path | None = typer.Option(None, "--trials", help="Where the trials are now, if they moved since the export."),
         max_age_s: float = typer.Option(0.0, "--max-age-s", help="Hold a pose this long for frames without a result."),
     ) -> None:
-
         from vtbench.errors import VtbenchError
         from vtbench.report.bop import import_bop_results
 
