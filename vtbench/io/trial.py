@@ -14,7 +14,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -471,8 +471,9 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None = None,
-               flags: int | None = None) -> NDArray[np.uint8]:
-    """The image file ``path`` decoded with OpenCV (default: 8-bit BGR). A PNG is checked
+               flags: int | None = None) -> NDArray[Any]:
+    """The image file ``path`` decoded with OpenCV (default: (H, W, 3) 8-bit BGR; ``flags`` as
+    for ``cv2.imdecode``). A PNG is checked
     first (:func:`png_problem`, CRCs included: ~5 % of the decoding cost), so a corrupt one
     is a one-line VtbenchError naming the file and libpng never prints its own line."""
     import cv2
@@ -519,7 +520,10 @@ def png_problem(data: bytes | Path, width: int | None, height: int | None, *, cr
     return _png_walk(head_b, len(buf), width, height, check if crc else None)
 
 
-def _png_walk(head, size: int, width: int | None, height: int | None, check) -> str | None:  # noqa: ANN001
+def _png_walk(head: Callable[[int], bytes], size: int, width: int | None, height: int | None,
+              check: Callable[[int, int], bool] | None) -> str | None:
+    """Walk the chunks: ``head(pos)`` gives the bytes at ``pos`` (24 at 0, else a chunk's 8-byte
+    header); ``check(pos, n)`` verifies the CRC of the chunk of data length ``n`` at ``pos``."""
     import struct
 
     first = head(0)
