@@ -454,7 +454,7 @@ def _(tmp, t):
 # --------------------------------------------------------------------------------------------
 
 FRAME_NEEDLES = ["000002.png", "frame 2 is unreadable", "1 of 5 frames"]  # truncated: found on loading
-CRC_NEEDLES = ["000002.png", "frame 2 is unreadable", "fails its CRC"]  # corrupt: found on reading
+CRC_NEEDLES = ["000002.png", "frame 2 is unreadable", "fails its CRC"]  # corrupt (sim: found on reading)
 
 
 @case("info: corrupt frame")
@@ -472,7 +472,7 @@ def _(tmp, t):
 @case("annotate: corrupt frame")
 def _(tmp, t):
     _corrupt_frame(t)
-    return ["annotate", str(t)], CRC_NEEDLES
+    return ["annotate", str(t)], FRAME_NEEDLES + ["fails its CRC"]
 
 
 @case("annotate: truncated frame")
@@ -484,7 +484,7 @@ def _(tmp, t):
 @case("eval: corrupt frame")
 def _(tmp, t):
     _corrupt_frame(t)
-    return ["eval", str(t), "--runs", "1"], CRC_NEEDLES
+    return ["eval", str(t), "--runs", "1"], FRAME_NEEDLES + ["fails its CRC"]
 
 
 @case("export bop: corrupt frame")

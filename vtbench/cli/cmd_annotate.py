@@ -64,7 +64,13 @@ def register(app: typer.Typer) -> None:
         from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
         from vtbench.groundtruth.overlay import write_overlay
         from vtbench.io.lock import derived_lock
-        from vtbench.io.trial import check_trial_object, find_trials, is_trial_dir, load_trial
+        from vtbench.io.trial import (
+            check_frames_readable,
+            check_trial_object,
+            find_trials,
+            is_trial_dir,
+            load_trial,
+        )
 
         options = AnnotateOptions(interpolate_gaps=interpolate_gaps, quad_decimate=decimate)
         trials = find_trials(path)
@@ -83,6 +89,7 @@ def register(app: typer.Typer) -> None:
                 try:
                     trial = load_trial(p)
                     check_trial_object(trial)
+                    check_frames_readable(trial, crc=True)  # every frame, before any work
                     with derived_lock(p, "annotate"):
                         summary, computed = annotate_and_save(trial, options, force=force, progress=tick)
                         if overlay:

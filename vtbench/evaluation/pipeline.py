@@ -28,7 +28,7 @@ from vtbench.evaluation import errors as err
 from vtbench.evaluation.config import ESTIMATORS, EvalConfig
 from vtbench.io import atomic
 from vtbench.io.lock import locks_trials
-from vtbench.io.trial import Trial, load_trial, load_truth
+from vtbench.io.trial import Trial, check_frames_readable, load_trial, load_truth
 
 METRICS_FILE = "metrics.json"
 ERRORS_FILE = "errors.csv"
@@ -399,7 +399,7 @@ def evaluate_many(
                 on_done(p, old, None)
             continue
         try:
-            ensure_groundtruth(load_trial(p), cfg)
+            ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfg)  # unreadable frame: before any work
             todo.append(p)
         except VtbenchError as e:
             if on_done:

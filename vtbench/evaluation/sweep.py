@@ -24,7 +24,7 @@ from vtbench.evaluation import errors as err
 from vtbench.evaluation.config import EvalConfig, load_config
 from vtbench.evaluation.distributed import map_tasks
 from vtbench.evaluation.pipeline import compute_trial, ensure_groundtruth
-from vtbench.io.trial import load_trial
+from vtbench.io.trial import check_frames_readable, load_trial
 
 SWEEP_COLUMNS = ["setting", "estimator", "pos_mean_cm", "pos_std_cm", "rot_mean_deg", "rot_std_deg", "n_frames",
                  "coverage"]
@@ -98,7 +98,7 @@ def sweep(
     base = list(overrides or [])
     cfgs: list[EvalConfig] = [load_config(config_path, base + _overrides(s)) for s in grid]  # validate all first
     for p in trial_dirs:
-        ensure_groundtruth(load_trial(p), cfgs[0])
+        ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfgs[0])
     tasks = [SweepTask(tuple(s.items()), Path(p), config_path, tuple(base), tuple(estimators), runs, seed)
              for s in grid for p in trial_dirs]
     results: dict[SweepTask, dict[str, Any]] = {}

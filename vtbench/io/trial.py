@@ -559,7 +559,7 @@ def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
     return out
 
 
-def check_frames_readable(trial: Trial, *, crc: bool = False) -> None:
+def check_frames_readable(trial: Trial, *, crc: bool = False) -> Trial:
     """The one unreadable-frame rule (docs/trial-format.md): a trial with a frame that is not
     a readable PNG is invalid; VtbenchError naming the first such file and the count."""
     bad = frame_problems(trial, crc=crc)
@@ -567,6 +567,7 @@ def check_frames_readable(trial: Trial, *, crc: bool = False) -> None:
         i, why = bad[0]
         raise VtbenchError(f"frame {i} is unreadable ({why}); {len(bad)} of {trial.n_frames} frames unreadable"
                            " (restore them from the recording, see docs/trial-format.md)", trial.frame_path(i))
+    return trial
 
 
 def check_trial_object(trial: Trial) -> None:
