@@ -476,12 +476,18 @@ def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None 
     for ``cv2.imdecode``). A PNG is checked
     first (:func:`png_problem`, CRCs included: ~5 % of the decoding cost), so a corrupt one
     is a one-line VtbenchError naming the file and libpng never prints its own line."""
-    import cv2
-
     try:
         data = path.read_bytes()
     except OSError as e:
         raise VtbenchError(f"{what} is unreadable ({e.strerror})", path) from None
+    return decode_image(data, what, path, size=size, flags=flags)
+
+
+def decode_image(data: bytes, what: str = "image", path: Path | None = None, *,
+                 size: tuple[int, int] | None = None, flags: int | None = None) -> NDArray[Any]:
+    """:func:`read_image` of bytes already in memory (``path``, if any, is named in errors)."""
+    import cv2
+
     why = None
     if data[:8] == PNG_SIGNATURE or size is not None:
         why = png_problem(data, *(size or (None, None)))

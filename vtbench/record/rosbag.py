@@ -40,6 +40,7 @@ from vtbench.io.trial import (
     Trial,
     TrialMeta,
     TrialWriter,
+    decode_image,
     load_trial,
 )
 from vtbench.record.inputs import (
@@ -114,10 +115,7 @@ def image_to_bgr(msg: Any, msgtype: str) -> NDArray[np.uint8]:
 
     data = np.frombuffer(bytes(msg.data), dtype=np.uint8) if not isinstance(msg.data, np.ndarray) else msg.data.view(np.uint8)
     if msgtype.endswith("CompressedImage"):
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR)
-        if img is None:
-            raise VtbenchError(f"compressed image (format {msg.format!r}) cannot be decoded")
-        return img
+        return decode_image(data.tobytes(), f"compressed image (format {msg.format!r})")  # no libpng line
     h, w, step, enc = int(msg.height), int(msg.width), int(msg.step), str(msg.encoding).lower()
     if len(data) < h * step:
         raise VtbenchError(f"image data has {len(data)} bytes, expected height*step = {h * step}")
