@@ -14,7 +14,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -467,9 +467,6 @@ def _check_increasing(t: NDArray[np.int64], path: Path, what: str = "t_ns") -> N
             )
 
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
 def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None = None,
                flags: int | None = None) -> NDArray[Any]:
     """The image file ``path`` decoded with OpenCV (default: (H, W, 3) 8-bit BGR; ``flags`` as
@@ -497,65 +494,61 @@ def decode_image(data: bytes, what: str = "image", path: Path | None = None, *,
     return img
 
 
-def png_problem(data: bytes | Path, width: int | None, height: int | None, *, crc: bool = True) -> str | None:
-    """Why the PNG ``data`` (bytes, or a file read chunk header by chunk header) is not a
-    readable ``width x height`` frame, or None: signature, IHDR size, every chunk complete up
-    to an IEND at the end of the file and, with ``crc``, every chunk's CRC-32."""
-    import struct
+PngChunk = tuple[bytes, int, int]  # (type, start, end) of a chunk's data in the file's bytes
+
+
+def png_chunks(data: bytes, *, crc: bool = True) -> tuple[list[PngChunk], str | None]:
+    """Walk a PNG's chunks: (the chunks read, None) if ``data`` is a whole PNG (signature,
+    IHDR first, an IDAT, every chunk complete, IEND last at the very end and, with ``crc``,
+    every CRC-32 right), else (the chunks read so far, why not). The one PNG check of vtbench
+    (frames on loading and reading, ``record --repair``)."""
     import zlib
 
-    if isinstance(data, Path):
-        if crc:
-            return png_problem(data.read_bytes(), width, height)
-        with open(data, "rb") as fh:
-            size = os.fstat(fh.fileno()).st_size
-
-            def head(pos: int) -> bytes:
-                fh.seek(pos)
-                return fh.read(8 if pos else 24)
-
-            return _png_walk(head, size, width, height, None)
-    buf = data
-
-    def head_b(pos: int) -> bytes:
-        return buf[pos : pos + (8 if pos else 24)]
-
-    def check(pos: int, n: int) -> bool:
-        return zlib.crc32(buf[pos + 4 : pos + 8 + n]) == struct.unpack(">I", buf[pos + 8 + n : pos + 12 + n])[0]
-
-    return _png_walk(head_b, len(buf), width, height, check if crc else None)
-
-
-def _png_walk(head: Callable[[int], bytes], size: int, width: int | None, height: int | None,
-              check: Callable[[int, int], bool] | None) -> str | None:
-    """Walk the chunks: ``head(pos)`` gives the bytes at ``pos`` (24 at 0, else a chunk's 8-byte
-    header); ``check(pos, n)`` verifies the CRC of the chunk of data length ``n`` at ``pos``."""
-    import struct
-
-    first = head(0)
-    if len(first) < 24 or first[:8] != PNG_SIGNATURE or first[12:16] != b"IHDR":
-        return "not a PNG file"
-    w, h = struct.unpack(">II", first[16:24])
-    if width is not None and (w, h) != (width, height):
-        return f"{w}x{h} pixels, metadata says {width}x{height}"
-    pos = 8
-    while pos + 12 <= size:
-        hdr = head(pos)
-        n = struct.unpack(">I", hdr[:4])[0]
-        kind = hdr[4:8]
-        if pos + 12 + n > size:
+    if not data.startswith(PNG_SIGNATURE):
+        return [], "not a PNG file"
+    view = memoryview(data)  # CRCs over slices without copying them
+    out: list[PngChunk] = []
+    i, n = len(PNG_SIGNATURE), len(data)
+    while i + 12 <= n:
+        end = i + 8 + int.from_bytes(data[i : i + 4], "big")
+        if end + 4 > n:
             break
-        if check is not None and not check(pos, n):
-            return f"chunk {kind.decode('latin-1')!r} fails its CRC: the file is corrupt"
-        pos += 12 + n
-        if kind == b"IEND":
-            return None
-    return f"truncated at {size} bytes (no IEND chunk)"
+        ctype = bytes(data[i + 4 : i + 8])
+        if crc and zlib.crc32(view[i + 4 : end]) != int.from_bytes(data[end : end + 4], "big"):
+            return out, f"chunk {ctype.decode('latin-1')!r} fails its CRC: the file is corrupt"
+        out.append((ctype, i + 8, end))
+        i = end + 4
+        if ctype == b"IEND":
+            break
+    types = [c for c, _, _ in out]
+    if not types or types[0] != b"IHDR":
+        return out, "not a PNG file (no IHDR chunk first)"
+    if types[-1] != b"IEND":
+        return out, f"truncated at {n} bytes (no IEND chunk)"
+    if b"IDAT" not in types:
+        return out, "no image data (no IDAT chunk)"
+    if i != n:
+        return out, f"{n - i} stray bytes after the IEND chunk"
+    return out, None
+
+
+def png_problem(data: bytes | Path, width: int | None, height: int | None, *, crc: bool = True) -> str | None:
+    """Why the PNG ``data`` (bytes or a file) is not a readable ``width x height`` image, or
+    None (:func:`png_chunks`; a None size is not checked)."""
+    if isinstance(data, Path):
+        data = data.read_bytes()
+    chunks, why = png_chunks(data, crc=crc)
+    if why is None and width is not None:
+        a = chunks[0][1]
+        w, h = int.from_bytes(data[a : a + 4], "big"), int.from_bytes(data[a + 4 : a + 8], "big")
+        if (w, h) != (width, height):
+            why = f"{w}x{h} pixels, metadata says {width}x{height}"
+    return why
 
 
 def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
     """(index, why) of every frame of ``trial`` that is not a readable PNG of the metadata's
-    size (:func:`png_problem`; without ``crc`` only the structure, ~0.2 ms a frame)."""
+    size (:func:`png_problem`; without ``crc`` only the structure)."""
     cam = trial.meta.camera
     out = []
     for i in range(trial.n_frames):

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -37,14 +36,15 @@ from vtbench.io.trial import (
     FRAMES_DIR,
     HAND_FILE,
     META_FILE,
-    PNG_SIGNATURE,
     PNG_TIME_KEY,
+    PngChunk,
     Trial,
     encode_png,
     load_events,
     load_hand,
     load_meta,
     load_trial,
+    png_chunks,
     read_csv_table,
     write_frame_file,
 )
@@ -76,29 +76,11 @@ class RepairReport:
         return d
 
 
-def _png_chunks(data: bytes) -> list[tuple[bytes, int, int]] | None:
-    """(type, start, end) of every chunk's data if ``data`` is a complete PNG (signature,
-    every CRC right, IHDR first, at least one IDAT, IEND last at the very end), else None."""
-    if not data.startswith(PNG_SIGNATURE):
-        return None
-    view = memoryview(data)  # CRCs over slices without copying them
-    out, i, n = [], len(PNG_SIGNATURE), len(data)
-    while i + 12 <= n:
-        length = int.from_bytes(data[i:i + 4], "big")
-        end = i + 8 + length
-        if end + 4 > n:
-            return None
-        ctype = data[i + 4:i + 8]
-        if zlib.crc32(view[i + 4:end]) != int.from_bytes(data[end:end + 4], "big"):
-            return None
-        out.append((ctype, i + 8, end))
-        i = end + 4
-        if ctype == b"IEND":
-            break
-    types = [c for c, _, _ in out]
-    if not types or types[0] != b"IHDR" or types[-1] != b"IEND" or b"IDAT" not in types or i != n:
-        return None
-    return out
+def _png_chunks(data: bytes) -> list[PngChunk] | None:
+    """(type, start, end) of every chunk's data if ``data`` is a complete PNG
+    (:func:`vtbench.io.trial.png_chunks`: every CRC right), else None."""
+    chunks, why = png_chunks(data)
+    return chunks if why is None else None
 
 
 def png_is_complete(data: bytes) -> bool:
