@@ -470,9 +470,9 @@ def _check_increasing(t: NDArray[np.int64], path: Path, what: str = "t_ns") -> N
 def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None = None,
                flags: int | None = None) -> NDArray[Any]:
     """The image file ``path`` decoded with OpenCV (default: (H, W, 3) 8-bit BGR; ``flags`` as
-    for ``cv2.imdecode``). A PNG is checked
-    first (:func:`png_problem`, CRCs included: ~5 % of the decoding cost), so a corrupt one
-    is a one-line VtbenchError naming the file and libpng never prints its own line."""
+    for ``cv2.imdecode``). A PNG is checked first (:func:`png_problem`, CRCs included: ~5 % of
+    the decoding cost), so a corrupt one is a one-line VtbenchError naming the file and libpng
+    never prints its own line."""
     try:
         data = path.read_bytes()
     except OSError as e:
