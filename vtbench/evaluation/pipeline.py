@@ -27,7 +27,8 @@ from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
 from vtbench.evaluation.config import ESTIMATORS, EvalConfig
 from vtbench.io import atomic
-from vtbench.io.trial import Trial, load_trial, load_truth
+from vtbench.io.lock import locks_trials
+from vtbench.io.trial import Trial, check_frames_readable, load_trial, load_truth
 
 METRICS_FILE = "metrics.json"
 ERRORS_FILE = "errors.csv"
@@ -357,6 +358,7 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+@locks_trials("eval")
 def evaluate_many(
     trial_dirs: list[Path],
     *,
@@ -376,6 +378,8 @@ def evaluate_many(
     wherever asked, reading trials by path, and their results come back to this process, which
     writes them. Results are identical whichever way (seeds derive from the trial id and run
     index). A trial that fails with a VtbenchError is reported through ``on_done`` and skipped.
+    Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
+    another run fails the call before anything is computed.
     """
     results: dict[Path, dict[str, Any]] = {}
 
@@ -395,7 +399,7 @@ def evaluate_many(
                 on_done(p, old, None)
             continue
         try:
-            ensure_groundtruth(load_trial(p), cfg)
+            ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfg)  # unreadable frame: before any work
             todo.append(p)
         except VtbenchError as e:
             if on_done:
