@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import make_console, progress_bar
+
 
 def register(app: typer.Typer) -> None:
     sub = typer.Typer(help="Export trials to other formats (BOP, TUM trajectories for evo).", no_args_is_help=True)
@@ -29,28 +31,30 @@ def register(app: typer.Typer) -> None:
         max_age_s: float = typer.Option(0.05, "--max-age-s", help="With --results: an estimate older than this at "
                                         "a frame gives no result line (vtbench eval's default)."),
     ) -> None:
-        from rich.console import Console
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
-            Progress,
             TextColumn,
             TimeElapsedColumn,
         )
 
+        from vtbench.io.atomic import check_writable_dir
         from vtbench.io.bop_results import check_dataset_name, write_estimator_results
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_frames_readable, find_trials, load_trial
         from vtbench.report.bop import export_bop as run
 
         if results:  # refuse a name the BOP toolkit cannot parse before writing anything
             check_dataset_name(bop_name if bop_name is not None else out.resolve().name)
         trials = find_trials(dataset)
-        with Progress(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        check_writable_dir(out, "--out")
+        for p in trials:  # PNG frames are copied byte for byte: check every chunk's CRC first
+            check_frames_readable(load_trial(p), crc=True)
+        with progress_bar(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       transient=True) as prog:
             task = prog.add_task("frames", total=None)
             res = run(trials, out, split=split, all_frames=all_frames, masks=masks, force=force,
                       progress=lambda i, n: prog.update(task, completed=i, total=n))
-        c = Console(stderr=True)
+        c = make_console(stderr=True)
         for sid, s in res.scenes.items():
             c.print(f"scene {sid:06d}: {s['trial_id']} ({s['object']}, obj {s['obj_id']}): {s['n_images']} images,"
                     f" {s['omitted_frames']['count']} omitted" + (", undistorted" if s["undistorted"] else ""),
@@ -73,10 +77,13 @@ def register(app: typer.Typer) -> None:
         max_age_s: float = typer.Option(0.05, "--max-age-s", help="With --sampling gt: an estimate older than "
                                         "this at a ground-truth frame is left out (vtbench eval's default)."),
     ) -> None:
+        from vtbench.io.atomic import check_writable_dir
         from vtbench.io.trial import find_trials
         from vtbench.io.tum import export_tum as run
 
-        res = run(find_trials(dataset), out, sampling=sampling, max_age_s=max_age_s)
+        trials = find_trials(dataset)
+        check_writable_dir(out, "--out")
+        res = run(trials, out, sampling=sampling, max_age_s=max_age_s)
         n = sum(len(f) for f in res.files.values())
         typer.echo(f"{out}: {n} TUM files for {len(res.files)} trial(s) (sampling {sampling}); "
                    f"e.g. evo_ape tum {out}/<trial>/groundtruth.tum {out}/<trial>/vision_run0.tum")

@@ -82,7 +82,7 @@ def _trials(path: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from vtbench.io.trial import find_trials, load_trial
+    from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
     for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "truth", "derived",
@@ -91,6 +91,8 @@ def _trials(path: Path) -> None:
     unclosed = []
     for p in find_trials(path):
         t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
+        check_trial_object(t)
+        check_frames_readable(t, crc=True)  # every frame's every chunk: the validator reads it all
         why = unclosed_reason(t)
         if why:
             unclosed.append(f"{t.path}: {why}")
