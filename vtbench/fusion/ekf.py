@@ -36,6 +36,7 @@ from vtbench import pose
 from vtbench.estimates import EstimateTrack
 
 VARIANTS = ("paper", "adaptive")
+TACTILE_COVS = ("posterior", "divided", "inflated")
 
 
 @dataclass
@@ -63,6 +64,20 @@ class FusionParams:
     adaptive_min_sigma: list[float] = field(default_factory=lambda: [0.002, 0.002, 0.002, 0.005, 0.005, 0.005])
     adaptive_max_sigma: list[float] = field(default_factory=lambda: [0.2, 0.2, 0.2, 1.0, 1.0, 1.0])
     adaptive_min_reliability: float = 0.05
+    # adaptive variant: how a tactile reading enters the filter: "kalman" (a Kalman update with
+    # the tactile covariance given to fuse(), see vtbench.fusion.inputs.tactile_covariances) or
+    # "ci" (covariance intersection with the particle filter's posterior: no assumption on its
+    # correlation with the state)
+    tactile_update: str = "kalman"
+    # ... and which tactile covariance the pipeline computes for it: "posterior" (the particle
+    # filter's), "divided" (its measurement information, the prior divided out), "inflated" (the
+    # posterior inflated by the measured autocorrelation time of the tactile error)
+    tactile_cov: str = "divided"
+    # adaptive variant: the depth-scale bias state (relative; the object's true size differs from
+    # its model by a few percent, which moves every vision pose along the camera ray): prior
+    # sigma (0 = no bias state) and random walk per sqrt(second)
+    depth_bias_sigma: float = 0.0
+    depth_bias_q_per_sqrt_s: float = 1e-4
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -71,75 +86,178 @@ class FusionParams:
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (6,) or np.any(v <= 0):
                 raise ValueError(f"{name} needs 6 positive values, got {v.tolist()}")
+        if self.tactile_update not in ("kalman", "ci"):
+            raise ValueError(f"tactile_update must be 'kalman' or 'ci', got {self.tactile_update!r}")
+        if self.tactile_cov not in TACTILE_COVS:
+            raise ValueError(f"tactile_cov must be one of {TACTILE_COVS}, got {self.tactile_cov!r}")
+        if self.depth_bias_sigma < 0 or self.depth_bias_q_per_sqrt_s < 0:
+            raise ValueError("depth_bias_sigma and depth_bias_q_per_sqrt_s must be >= 0")
         if not 0 <= self.max_coast_free_s <= self.max_coast_s:
             raise ValueError(f"max_coast_free_s must be in [0, max_coast_s = {self.max_coast_s}] s, got {self.max_coast_free_s}")
 
 
 class PoseEKF:
-    """Error-state EKF over a pose; covariance maths by ``filterpy.kalman.KalmanFilter``."""
+    """Error-state EKF over a pose, optionally with ``n_extra`` further scalar states after the
+    six pose axes (the adaptive fusion's depth-scale bias); covariance maths by
+    ``filterpy.kalman.KalmanFilter``. ``T`` is the nominal pose, ``extra`` (n_extra,) the
+    nominal values of the further states."""
 
-    def __init__(self) -> None:
+    def __init__(self, n_extra: int = 0) -> None:
         from filterpy.kalman import KalmanFilter
 
-        self.kf = KalmanFilter(dim_x=6, dim_z=6)
+        self.n = 6 + n_extra
+        self.kf = KalmanFilter(dim_x=self.n, dim_z=6)
         self.T = np.full((4, 4), np.nan)
+        self.extra = np.zeros(n_extra)
+        self.n_extra = n_extra
         self.initialized = False
 
     def init(self, T: NDArray[np.float64], P: NDArray[np.float64]) -> None:
+        """``P`` (6+n_extra, 6+n_extra), or (6, 6) with the extra states' block left as set."""
         self.T = np.asarray(T, dtype=float).copy()
-        self.kf.x = np.zeros((6, 1))
-        self.kf.P = np.asarray(P, dtype=float).copy()
+        self.kf.x = np.zeros((self.n, 1))
+        P = np.asarray(P, dtype=float)
+        if P.shape == (6, 6) and self.n > 6:
+            full = np.array(self.kf.P, dtype=float)
+            full[:6, :] = 0.0
+            full[:, :6] = 0.0
+            full[:6, :6] = P
+            P = full
+        self.kf.P = P.copy()
         self.initialized = True
 
     @property
     def P(self) -> NDArray[np.float64]:
         return self.kf.P
 
-    def predict(self, dT: NDArray[np.float64], Q: NDArray[np.float64]) -> None:
-        """Eq. 7: ``x <- x [+] U`` with ``U = dT`` (rotation applied on the left, translation
-        added) and ``P <- F P F^T + Q``; ``F = blockdiag(I, dR)`` for this parametrisation."""
+    def predict(self, dT: NDArray[np.float64], Q: NDArray[np.float64], *, rigid: bool = False,
+                dt: NDArray[np.float64] | None = None) -> None:
+        """Eq. 7 with ``U_t = (dq_t, dt_t)`` the fingers' motion (``dT`` (4, 4), wrist frame):
+        ``R <- R_(t-1) dq`` with ``dq`` the fingers' rotation expressed in the object frame
+        (``R_(t-1)^T dR R_(t-1)``, the same as ``dR R_(t-1)``), and ``t <- t_(t-1) + dt_t``
+        (``dt`` (3,), default ``dT``'s translation). ``rigid``: instead move the pose with the
+        fingers' rigid motion, ``T <- dT T`` (the rotation about the fingers' centroid moves the
+        object's origin too). ``F = blockdiag(I, dR)``, or ``blockdiag(dR, dR)`` when rigid;
+        ``Q`` (n, n) or (6, 6)."""
         dR = dT[:3, :3]
-        F = np.eye(6)
-        F[3:, 3:] = dR
-        self.T = pose.boxplus(self.T, pose.boxminus(dT, np.eye(4)))
-        self.kf.predict(F=F, Q=Q)
+        F = np.eye(self.n)
+        F[3:6, 3:6] = dR
+        if rigid:
+            F[:3, :3] = dR
+            self.T = dT @ self.T
+        else:
+            T = self.T.copy()
+            T[:3, :3] = dR @ T[:3, :3]
+            T[:3, 3] = T[:3, 3] + (dT[:3, 3] if dt is None else np.asarray(dt, float))
+            self.T = T
+        Qn = np.zeros((self.n, self.n))
+        Qn[: Q.shape[0], : Q.shape[1]] = Q
+        self.kf.predict(F=F, Q=Qn)
 
-    def update(self, measurements: list[tuple[NDArray[np.float64], NDArray[np.float64]]]) -> None:
-        """Eq. 8 with the stacked identity Jacobian: each measurement is ``(T_meas, R (6,6))``."""
+    def update(self, measurements: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
+               sensitivities: list[NDArray[np.float64] | None] | None = None) -> None:
+        """Eq. 8 with the stacked identity Jacobian: each measurement is ``(T_meas, R (6,6))``.
+        ``sensitivities[i]`` (6, n_extra): how measurement i moves with the extra states
+        (its Jacobian block beside the identity; None = independent of them)."""
         if not measurements:
             return
         m = len(measurements)
-        y = np.concatenate([pose.boxminus(Tm, self.T) for Tm, _ in measurements])[:, None]
-        H = np.tile(np.eye(6), (m, 1))
+        ne = self.n - 6
+        sens = sensitivities or [None] * m
+        H = np.zeros((6 * m, self.n))
+        ys = []
+        for i, ((Tm, _), hi) in enumerate(zip(measurements, sens)):
+            H[6 * i : 6 * i + 6, :6] = np.eye(6)
+            pred = self.T
+            if hi is not None and ne:
+                H[6 * i : 6 * i + 6, 6:] = hi
+                pred = pose.boxplus(self.T, hi @ self.extra)
+            ys.append(pose.boxminus(Tm, pred))
+        y = np.concatenate(ys)[:, None]
         R = np.zeros((6 * m, 6 * m))
         for i, (_, Ri) in enumerate(measurements):
             R[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] = Ri
-        self.kf.x = np.zeros((6, 1))
+        self.kf.x = np.zeros((self.n, 1))
         self.kf.update(y, R=R, H=H)
         delta = self.kf.x[:, 0].copy()
-        self.T = pose.boxplus(self.T, delta)
-        self.kf.x = np.zeros((6, 1))
+        self.T = pose.boxplus(self.T, delta[:6])
+        self.extra = self.extra + delta[6:]
+        self.kf.x = np.zeros((self.n, 1))
+
+    def update_ci(self, T_meas: NDArray[np.float64], R: NDArray[np.float64]) -> float:
+        """Covariance intersection (Julier & Uhlmann 1997) of the state with a pose measurement
+        whose correlation with the state is unknown: ``P+^-1 = w P^-1 + (1 - w) H^T R^-1 H``,
+        ``w`` minimising ``det P+`` (unit-free). Done as a Kalman update of the prior ``P / w``
+        with ``R / (1 - w)``. Returns ``w``."""
+        from scipy.optimize import minimize_scalar
+
+        P = np.asarray(self.kf.P, float)
+        Pi = np.linalg.inv(P)
+        Ri = np.zeros((self.n, self.n))
+        Ri[:6, :6] = np.linalg.inv(R)
+
+        def neg_logdet_info(w: float) -> float:
+            s, ld = np.linalg.slogdet(w * Pi + (1 - w) * Ri)
+            return -ld if s > 0 else np.inf
+
+        w = float(minimize_scalar(neg_logdet_info, bounds=(1e-3, 1 - 1e-3), method="bounded",
+                                  options={"xatol": 1e-3}).x)
+        self.kf.P = P / w
+        self.update([(T_meas, R / (1 - w))])
+        return w
 
 
 @dataclass(frozen=True)
 class FingerMotion:
-    """The prediction input ``U_t`` per hand sample (eq. 7): the average motion of the fingers
-    in contact between the previous sample and this one, as a transform in the wrist frame.
-    Shapes: N hand samples."""
+    """The prediction input ``U_t`` per hand sample (eq. 7): the motion of the fingers in
+    contact between the previous sample and this one (``vtbench.fusion.inputs``). Shapes: N
+    hand samples.
+
+    ``dT`` is the fingers' rigid motion in the wrist frame (a point ``p`` moves to ``dT p``:
+    the rotation ``dq_t`` about the fingers' centroid and their mean displacement); ``dt`` is
+    eq. 7's translation ``dt_t``, the mean displacement of the fingers (default: the
+    translation of ``dT``, the same when there is no rotation)."""
 
     t_ns: NDArray[np.int64]  # (N,)
     dT: NDArray[np.float64]  # (N, 4, 4); identity where no finger in contact moved
+    dt: NDArray[np.float64] | None = None  # (N, 3)
+
+    def __post_init__(self) -> None:
+        if self.dt is None:
+            object.__setattr__(self, "dt", np.asarray(self.dT)[:, :3, 3].copy())
 
 
-def _clip_cov(P: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Symmetrise and bound a covariance's per-axis standard deviations to [lo, hi]."""
+def bound_cov(P: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Bound a covariance (6, 6) between ``diag(lo^2)`` and ``diag(hi^2)`` in the Loewner order,
+    in whitened coordinates: ``W = D^-1 P D^-1`` with ``D = diag(lo)`` (then ``diag(hi)``) is
+    unit-free, and its eigenvalues are raised to >= 1 (lowered to <= 1). No direction ends up
+    surer than ``lo`` or vaguer than ``hi``, whatever mix of metres and radians it is."""
     P = 0.5 * (P + P.T)
-    w, V = np.linalg.eigh(P)
-    w = np.clip(w, (lo.min()) ** 2, (hi.max()) ** 2)
-    P = (V * w) @ V.T
-    s = np.sqrt(np.diag(P))
-    scale = np.clip(s, lo, hi) / np.maximum(s, 1e-12)
-    return P * np.outer(scale, scale)
+    for d, floor in ((hi, False), (lo, True)):
+        W = P / np.outer(d, d)
+        w, V = np.linalg.eigh(0.5 * (W + W.T))
+        w = np.maximum(w, 1.0) if floor else np.minimum(np.maximum(w, 0.0), 1.0)
+        P = ((V * w) @ V.T) * np.outer(d, d)
+    return 0.5 * (P + P.T)
+
+
+def _camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
+    """Per vision row (N, 3): the vector from the camera to the object, in the wrist frame
+    (``R_wrist_cam t_cam_object``; NaN where unknown): the direction and length along which a
+    wrong model scale moves the vision pose."""
+    from vtbench.vision.estimator import camera_poses
+
+    out = np.full((len(vision), 3), np.nan)
+    try:
+        T_co, ok = camera_poses(vision)
+    except (KeyError, ValueError):
+        return out
+    ok = ok & vision.valid
+    if ok.any():
+        R_wo = vision.T_wrist_object[ok, :3, :3]
+        R_co = T_co[ok, :3, :3]
+        out[ok] = np.einsum("nij,nkj,nk->ni", R_wo, R_co, T_co[ok, :3, 3])
+    return out
 
 
 def fuse(
@@ -151,11 +269,18 @@ def fuse(
     open_command_ns: int | None,
     params: FusionParams,
     estimator_name: str | None = None,
+    vision_cov: NDArray[np.float64] | None = None,
+    tactile_cov: NDArray[np.float64] | None = None,
 ) -> EstimateTrack:
     """Run the fusion over a trial; returns the fused track at every input time.
 
     Vision rows are fused in every phase; tactile rows only in the grasp phase
     ``[first_contact_ns, open_command_ns)``. The filter starts at the first valid reading.
+    Adaptive variant: ``vision_cov`` (Nv, 6, 6) and ``tactile_cov`` (Nt, 6, 6) replace the
+    tracks' own covariances as the measurement noise (``vtbench.fusion.inputs``: the vision
+    covariance through the hand-tag pose, the tactile measurement information); with
+    ``depth_bias_sigma > 0`` the state carries the depth-scale bias of vision (extra column
+    ``depth_bias`` of the result).
     """
     name = estimator_name or ("fusion" if params.variant == "paper" else "fusion-adaptive")
     adaptive = params.variant == "adaptive"
@@ -170,6 +295,10 @@ def fuse(
     coast_free_ns = int(params.max_coast_free_s * 1e9)
     in_grasp_lo = first_contact_ns if first_contact_ns is not None else np.iinfo(np.int64).max
     in_grasp_hi = open_command_ns if open_command_ns is not None else np.iinfo(np.int64).max
+    use_bias = adaptive and params.depth_bias_sigma > 0
+    rays = _camera_rays(vision) if use_bias else None
+    v_cov = vision.cov if vision_cov is None else np.asarray(vision_cov, float)
+    t_cov = tactile.cov if tactile_cov is None else np.asarray(tactile_cov, float)
 
     # one time-ordered event list: (t_ns, kind, index); kind 0 = hand motion, 1 = vision, 2 = tactile
     events: list[tuple[int, int, int]] = []
@@ -182,9 +311,9 @@ def fuse(
     def vision_R(i: int) -> NDArray[np.float64]:
         if not adaptive:
             return Rv
-        c = vision.cov[i]
+        c = v_cov[i]
         if np.all(np.isfinite(c)):
-            return _clip_cov(c, lo, hi)
+            return bound_cov(c, lo, hi)
         rel = float(vision.confidence[i]) if vision.confidence is not None else 1.0
         rel = max(rel, params.adaptive_min_reliability)
         return Rv / rel**2
@@ -192,10 +321,19 @@ def fuse(
     def tactile_R(i: int) -> NDArray[np.float64]:
         if not adaptive:
             return Rt
-        c = tactile.cov[i]
-        return _clip_cov(c, lo, hi) if np.all(np.isfinite(c)) else Rt
+        c = t_cov[i]
+        return bound_cov(c, lo, hi) if np.all(np.isfinite(c)) else Rt
 
-    ekf = PoseEKF()
+    def vision_sens(i: int) -> NDArray[np.float64] | None:
+        if rays is None or not np.all(np.isfinite(rays[i])):
+            return None
+        h = np.zeros((6, 1))
+        h[:3, 0] = rays[i]
+        return h
+
+    ekf = PoseEKF(1 if use_bias else 0)
+    if use_bias:
+        ekf.kf.P[6, 6] = params.depth_bias_sigma**2
     last_t: int | None = None
     last_meas_t: int | None = None
     last_vision: tuple[int, int] | None = None  # (t_ns, row)
@@ -205,6 +343,7 @@ def fuse(
     out_P: list[NDArray[np.float64]] = []
     out_valid: list[bool] = []
     out_mode: list[str] = []
+    out_bias: list[float] = []
 
     for t, kind, i in events:
         in_grasp = in_grasp_lo <= t < in_grasp_hi
@@ -213,47 +352,61 @@ def fuse(
         held = in_grasp and last_tactile is not None and t - last_tactile[0] <= stale_ns
         if ekf.initialized and last_t is not None and t > last_t:
             dt_s = (t - last_t) / 1e9
-            dT = np.eye(4)
+            dT, dt = np.eye(4), np.zeros(3)
             if kind == 0 and motion is not None and held:
-                dT = motion.dT[i]
-            ekf.predict(dT, np.diag((q2_held if held else q2_free) * dt_s))
+                dT, dt = motion.dT[i], motion.dt[i]
+            Q = np.diag(np.r_[(q2_held if held else q2_free), [params.depth_bias_q_per_sqrt_s**2] * ekf.n_extra] * dt_s)
+            ekf.predict(dT, Q, rigid=adaptive, dt=dt)
         if ekf.initialized or kind != 0:
             last_t = t if last_t is None else max(last_t, t)
 
         meas: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
+        sens: list[NDArray[np.float64] | None] = []
+        ci = False
         mode = ""
         if kind == 1 and vision.valid[i]:
             meas.append((vision.T_wrist_object[i], vision_R(i)))
+            sens.append(vision_sens(i))
             last_vision = (t, i)
             mode = "vision"
             if not adaptive and in_grasp and last_tactile is not None and t - last_tactile[0] <= stale_ns:
                 j = last_tactile[1]
                 meas.append((tactile.T_wrist_object[j], Rt))
+                sens.append(None)
                 mode = "vision+tactile"
         elif kind == 2 and tactile.valid[i] and in_grasp:
             meas.append((tactile.T_wrist_object[i], tactile_R(i)))
+            sens.append(None)
+            ci = adaptive and params.tactile_update == "ci"
             last_tactile = (t, i)
             mode = "tactile"
             if not adaptive and last_vision is not None and t - last_vision[0] <= stale_ns:
                 j = last_vision[1]
                 meas.append((vision.T_wrist_object[j], Rv))
+                sens.append(None)
                 mode = "tactile+vision"
 
         if meas:
-            if not ekf.initialized:
+            if not ekf.initialized and not adaptive:
                 T0, R0 = meas[0]
-                ekf.init(T0, R0)
-                meas = meas[1:]
-            ekf.update(meas)
+                ekf.init(T0, R0)  # the paper's filter starts at its first reading
+                meas, sens = meas[1:], sens[1:]
+            elif not ekf.initialized:
+                ekf.init(meas[0][0], np.diag(hi**2))  # a vague prior there, then the update
+            if ci and ekf.initialized:
+                ekf.update_ci(*meas[0])
+                meas, sens = [], []
+            ekf.update(meas, sens)
             last_meas_t = t
         if not ekf.initialized:
             continue
         fresh = last_meas_t is not None and t - last_meas_t <= (coast_ns if held else coast_free_ns)
         out_t.append(t)
         out_T.append(ekf.T.copy() if fresh else np.full((4, 4), np.nan))
-        out_P.append(ekf.P.copy() if fresh else np.full((6, 6), np.nan))
+        out_P.append(ekf.P[:6, :6].copy() if fresh else np.full((6, 6), np.nan))
         out_valid.append(bool(fresh))
         out_mode.append(mode or ("predicted" if fresh else "lost"))
+        out_bias.append(float(ekf.extra[0]) if use_bias else np.nan)
 
     if not out_t:
         return EstimateTrack.empty(name)
@@ -262,6 +415,7 @@ def fuse(
     keep = np.r_[t_arr[1:] != t_arr[:-1], True]
     idx = np.flatnonzero(keep)
     P = np.asarray(out_P)[idx]
+    extra = {"depth_bias": np.asarray(out_bias)[idx]} if use_bias else {}
     return EstimateTrack(
         estimator=name,
         t_ns=t_arr[idx],
@@ -270,4 +424,5 @@ def fuse(
         cov=P,
         confidence=np.where(np.asarray(out_valid)[idx], 1.0, 0.0),
         mode=[out_mode[k] for k in idx],
+        extra=extra,
     )

@@ -1,0 +1,84 @@
+"""The prediction input U_t (eq. 7) against hand-computed finger motions."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from vtbench.fusion.ekf import PoseEKF
+from vtbench.fusion.inputs import finger_points, motion_from_points
+from vtbench.io.trial import N_FINGER_SENSORS, N_SENSORS
+
+
+def _two_samples(moves: dict[int, tuple[np.ndarray, list[np.ndarray]]]) -> tuple[np.ndarray, np.ndarray]:
+    """positions (2, 38, 3) and contact (2, 38): finger f's sensors at the given points,
+    moved by the function ``moves[f][0]`` (a callable on (M, 3))."""
+    pos = np.zeros((2, N_SENSORS, 3))
+    con = np.zeros((2, N_SENSORS), bool)
+    for f, (move, pts) in moves.items():
+        for j, p in enumerate(pts):
+            s = f * N_FINGER_SENSORS + j
+            pos[0, s] = p
+            pos[1, s] = move(np.asarray(p)[None])[0]
+            con[:, s] = True
+    return pos, con
+
+
+def test_three_fingers_rotating_about_their_centroid():
+    R = Rotation.from_euler("z", 10, degrees=True).as_matrix()
+    d = np.array([0.001, 0.002, -0.0005])
+    c = np.array([0.10, 0.0, 0.05])
+    fingers = {0: c + [0.05, 0.0, 0.0], 1: c + [-0.05, 0.03, 0.0], 2: c + [0.0, -0.03, 0.0]}
+    # the centroid of the three finger points is c; finger 0 touches with three pads around its point
+    def move(p):
+        return (p - c) @ R.T + c + d
+    moves = {0: (move, [fingers[0] + [0.004, 0, 0], fingers[0] - [0.004, 0, 0], fingers[0]]),
+             1: (move, [fingers[1]]), 2: (move, [fingers[2]])}
+    pos, con = _two_samples(moves)
+    prev, cur, used = finger_points(pos, con)
+    assert used[1].all() and not used[0].any()
+    assert np.allclose(prev[1, 0], fingers[0])
+    m = motion_from_points(np.array([0, 25_000_000]), prev, cur, used)
+    assert np.allclose(m.dT[1, :3, :3], R, atol=1e-9)
+    assert np.allclose(m.dt[1], d, atol=1e-12)  # eq. 7's dt: the mean finger displacement
+    assert np.allclose(m.dT[1, :3, 3], c + d - R @ c, atol=1e-9)  # rigid motion about c
+    assert np.allclose(m.dT[0], np.eye(4))
+
+
+def test_average_is_per_finger_not_per_sensor():
+    a = np.array([0.003, 0.0, 0.0])
+    b = np.array([0.0, 0.001, 0.0])
+    p1 = [np.array([0.05, 0.02, 0.0]) + [k * 0.004, 0, 0] for k in (-1, 0, 1)]  # three pads of finger 0
+    p2 = [np.array([0.05, -0.02, 0.0])]  # one pad of finger 1
+    pos, con = _two_samples({0: (lambda p: p + a, p1), 1: (lambda p: p + b, p2)})
+    m = motion_from_points(np.array([0, 1]), *finger_points(pos, con))
+    assert np.allclose(m.dt[1], (a + b) / 2)  # not (3a + b) / 4
+    # two fingers: the smallest rotation turning the segment between them at k-1 into that at k
+    u0 = p2[0] - np.mean(p1, axis=0)
+    u1 = (p2[0] + b) - (np.mean(p1, axis=0) + a)
+    axis = np.cross(u0, u1)
+    angle = np.arctan2(np.linalg.norm(axis), u0 @ u1)
+    expect = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+    assert np.allclose(m.dT[1, :3, :3], expect, atol=1e-9)
+
+
+def test_one_finger_translates_only():
+    pos, con = _two_samples({2: (lambda p: p + [0, 0, 0.002], [np.array([0.0, 0.0, 0.1])])})
+    m = motion_from_points(np.array([0, 1]), *finger_points(pos, con))
+    assert np.allclose(m.dT[1, :3, :3], np.eye(3)) and np.allclose(m.dt[1], [0, 0, 0.002])
+
+
+def test_rigid_prediction_moves_the_object_with_the_fingers():
+    R = Rotation.from_euler("x", 5, degrees=True).as_matrix()
+    dT = np.eye(4)
+    dT[:3, :3] = R
+    dT[:3, 3] = [0.01, 0.0, 0.0]
+    T0 = np.eye(4)
+    T0[:3, 3] = [0.0, 0.05, 0.1]
+    ekf = PoseEKF()
+    ekf.init(T0, np.eye(6) * 1e-4)
+    ekf.predict(dT, np.zeros((6, 6)), rigid=True)
+    assert np.allclose(ekf.T, dT @ T0)
+    # eq. 7 as the paper writes it: q_(t-1) * dq, t_(t-1) + dt
+    ekf2 = PoseEKF()
+    ekf2.init(T0, np.eye(6) * 1e-4)
+    ekf2.predict(dT, np.zeros((6, 6)), dt=np.array([0.0, 0.0, 0.002]))
+    assert np.allclose(ekf2.T[:3, :3], R) and np.allclose(ekf2.T[:3, 3], T0[:3, 3] + [0, 0, 0.002])
