@@ -126,20 +126,26 @@ class EstimateTrack:
             extra=extra,
         )
 
-    def at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """Latest valid estimate at or before each query time (sample-and-hold, no
-        interpolation). Returns poses (M, 4, 4) (NaN where none) and a validity mask (M,);
-        with ``max_age_ns`` an estimate older than that is not used."""
+    def index_at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Row (M,) of the latest valid estimate at or before each query time and a validity
+        mask (M,) (rows where it is False are meaningless); with ``max_age_ns`` an estimate
+        older than that is not used."""
         q = np.asarray(query_t_ns, dtype=np.int64)
-        out = np.full((len(q), 4, 4), np.nan)
-        ok = np.zeros(len(q), bool)
-        vt = self.t_ns[self.valid]
-        if len(vt) == 0:
-            return out, ok
-        vT = self.T_wrist_object[self.valid]
+        rows = np.flatnonzero(self.valid)
+        if len(rows) == 0:
+            return np.zeros(len(q), np.int64), np.zeros(len(q), bool)
+        vt = self.t_ns[rows]
         idx = np.searchsorted(vt, q, side="right") - 1
         ok = idx >= 0
         if max_age_ns is not None:
             ok &= (q - vt[np.clip(idx, 0, None)]) <= max_age_ns
-        out[ok] = vT[idx[ok]]
+        return rows[np.clip(idx, 0, None)], ok
+
+    def at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Latest valid estimate at or before each query time (sample-and-hold, no
+        interpolation). Returns poses (M, 4, 4) (NaN where none) and a validity mask (M,);
+        with ``max_age_ns`` an estimate older than that is not used."""
+        idx, ok = self.index_at(query_t_ns, max_age_ns)
+        out = np.full((len(idx), 4, 4), np.nan)
+        out[ok] = self.T_wrist_object[idx[ok]]
         return out, ok

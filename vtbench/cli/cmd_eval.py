@@ -32,6 +32,9 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(1, "--workers", help="Evaluate trials in N local processes."),
         dask: str | None = typer.Option(None, "--dask", help="Run trials as tasks on the Dask scheduler at ADDRESS."),
         json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+        reuse_upstream: bool = typer.Option(False, "--reuse-upstream",
+                                            help="Take vision and tactile tracks from an earlier eval's "
+                                            "derived/estimates/ (same seed and runs); re-run only the fusions."),
     ) -> None:
         import json
 
@@ -66,7 +69,8 @@ def register(app: typer.Typer) -> None:
                     failures.append(error)
 
             results = evaluate_many(trials, cfg=cfg, estimators=names, runs=runs, seed=seed, force=force,
-                                    workers=workers, dask_address=dask, on_done=on_done, progress=progress_for)
+                                    workers=workers, dask_address=dask, on_done=on_done, progress=progress_for,
+                                    reuse_upstream=reuse_upstream)
         if json_out:
             typer.echo(json.dumps({str(p): m for p, m in results.items()}, indent=2))
         else:

@@ -19,7 +19,7 @@ from vtbench.estimates import EstimateTrack
 PHASES = ("pre-grasp", "grasp", "release")
 ERROR_COLUMNS = [
     "frame", "t_ns", "phase", "has_ref", "has_est", "pos_err_m", "rot_err_deg",
-    "ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad",
+    "ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad", "nees",
 ]
 
 
@@ -45,17 +45,21 @@ def frame_errors(
     phases: NDArray[np.str_],
 ) -> pd.DataFrame:
     """One row per reference frame (F rows): the estimate in force at the frame time (the last
-    valid one not older than ``max_age_ns``) and its error. Shapes: ``ref_T`` (F, 4, 4)."""
-    T_est, has_est = track.at(ref_t_ns, max_age_ns=max_age_ns)
+    valid one not older than ``max_age_ns``), its error and NEES (NaN without a covariance).
+    Shapes: ``ref_T`` (F, 4, 4)."""
+    idx, has_est = track.index_at(ref_t_ns, max_age_ns=max_age_ns)
+    T_est = track.T_wrist_object[idx]
     n = len(ref_t_ns)
     both = has_est & ref_ok
     e6 = np.full((n, 6), np.nan)
     pos = np.full(n, np.nan)
     rot = np.full(n, np.nan)
+    nees = np.full(n, np.nan)
     if both.any():
         e6[both] = metrics.per_axis_errors(T_est[both], ref_T[both])
         pos[both] = metrics.translation_error(T_est[both], ref_T[both])
         rot[both] = metrics.rotation_error_deg(T_est[both], ref_T[both])
+        nees[both] = metrics.nees(T_est[both], track.cov[idx[both]], ref_T[both])
     return pd.DataFrame(
         {
             "frame": np.arange(n),
@@ -71,6 +75,7 @@ def frame_errors(
             "rx_rad": e6[:, 3],
             "ry_rad": e6[:, 4],
             "rz_rad": e6[:, 5],
+            "nees": nees,
         }
     )
 

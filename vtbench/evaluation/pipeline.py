@@ -135,9 +135,12 @@ def compute_trial(
     runs: int = 5,
     seed: int = 0,
     progress: Progress | None = None,
+    reuse_upstream: bool = False,
 ) -> TrialEvaluation:
     """Run the estimators on one trial (whose ground truth exists) and compute the errors.
-    Reads only; see :func:`write_evaluation`."""
+    Reads only; see :func:`write_evaluation`. ``reuse_upstream``: take the vision and tactile
+    tracks of each run from ``derived/estimates/`` where an earlier evaluation left them
+    (the fusions are cheap; iterate on them without re-running the estimators)."""
     from vtbench.groundtruth.io import load_groundtruth
 
     trial = load_trial(trial_dir)
@@ -158,6 +161,12 @@ def compute_trial(
     n_steps = runs * len(wanted)
     step = 0
     initial: list[dict[str, Any]] = []
+    hand_cov = None
+
+    def stored(name: str, k: int) -> EstimateTrack | None:
+        path = estimate_path(trial, name, k)
+        return EstimateTrack.load(path, name) if reuse_upstream and path.is_file() else None
+
     for k in range(runs):
         s = run_seed(seed, trial.trial_id, k)
         if "vision" in wanted:
@@ -165,7 +174,14 @@ def compute_trial(
 
             report(f"vision run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
-            vis = run_vision(trial, obj, params=vp, seed=s, T_cam_wrist=gt.T_cam_wrist)
+            vis = stored("vision", k)
+            if vis is None:
+                vis = run_vision(trial, obj, params=vp, seed=s, T_cam_wrist=gt.T_cam_wrist)
+            from vtbench.fusion.inputs import hand_tag_covariance, with_hand_pose_covariance
+
+            if hand_cov is None:
+                hand_cov = hand_tag_covariance(trial, gt)
+            vis = with_hand_pose_covariance(vis, gt, hand_cov)
             times.add("vision", time.perf_counter() - t0)
             tracks["vision"].append(vis)
             initial.append(_initial_detection(vis, gt, k))
@@ -176,7 +192,10 @@ def compute_trial(
             report(f"tactile run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
             prior = prior_before_contact(tracks["vision"][k], t_contact) if t_contact is not None else None
-            if prior is None:
+            tac = stored("tactile", k)
+            if tac is not None:
+                pass
+            elif prior is None:
                 tac = EstimateTrack.empty("tactile")
             else:
                 tac = run_tactile(trial, obj, prior=prior, params=tp, seed=s)
@@ -193,8 +212,11 @@ def compute_trial(
             t0 = time.perf_counter()
             if motion is None:
                 motion = finger_motion(trial.hand)
+            from vtbench.fusion.inputs import adaptive_inputs
+
+            kw = adaptive_inputs(tracks["tactile"][k], fp, tp or cfg.tactile_params()) if fp.variant == "adaptive" else {}
             fused = fuse(tracks["vision"][k], tracks["tactile"][k], motion, first_contact_ns=t_contact,
-                         open_command_ns=t_open, params=fp, estimator_name=name)
+                         open_command_ns=t_open, params=fp, estimator_name=name, **kw)
             times.add(name, time.perf_counter() - t0)
             tracks[name].append(fused)
             step += 1
@@ -369,6 +391,7 @@ def evaluate_many(
     dask_address: str | None = None,
     on_done: Callable[[Path, dict[str, Any] | None, str | None], None] | None = None,
     progress: Callable[[Path], Progress] | None = None,
+    reuse_upstream: bool = False,
 ) -> dict[Path, dict[str, Any]]:
     """Evaluate trials serially, in ``workers`` local processes, or as tasks on a Dask cluster.
 
@@ -401,7 +424,7 @@ def evaluate_many(
             if on_done:
                 on_done(p, None, str(e))
 
-    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed)
+    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed, reuse_upstream=reuse_upstream)
     if dask_address or (workers > 1 and len(todo) > 1):
         from functools import partial
 

@@ -73,10 +73,14 @@ class FusionParams:
     # filter's), "divided" (its measurement information, the prior divided out), "inflated" (the
     # posterior inflated by the measured autocorrelation time of the tactile error)
     tactile_cov: str = "divided"
-    # adaptive variant: the depth-scale bias state (relative; the object's true size differs from
-    # its model by a few percent, which moves every vision pose along the camera ray): prior
-    # sigma (0 = no bias state) and random walk per sqrt(second)
-    depth_bias_sigma: float = 0.0
+    tactile_inflation: float = 1.0  # "inflated": the factor (the tactile error's autocorrelation time in samples)
+    # adaptive variant: the object's true size differs from its model by a few percent (scans
+    # and printed boxes do), which moves every vision pose along the camera ray by that share of
+    # the distance: relative sigma of that scale error (0 = ignored); with depth_bias_state it is
+    # a state of the filter (observed through touch in the grasp, kept after it), else it is
+    # added to each vision R along the ray
+    model_scale_sigma: float = 0.03
+    depth_bias_state: bool = True
     depth_bias_q_per_sqrt_s: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -90,8 +94,8 @@ class FusionParams:
             raise ValueError(f"tactile_update must be 'kalman' or 'ci', got {self.tactile_update!r}")
         if self.tactile_cov not in TACTILE_COVS:
             raise ValueError(f"tactile_cov must be one of {TACTILE_COVS}, got {self.tactile_cov!r}")
-        if self.depth_bias_sigma < 0 or self.depth_bias_q_per_sqrt_s < 0:
-            raise ValueError("depth_bias_sigma and depth_bias_q_per_sqrt_s must be >= 0")
+        if self.model_scale_sigma < 0 or self.depth_bias_q_per_sqrt_s < 0:
+            raise ValueError("model_scale_sigma and depth_bias_q_per_sqrt_s must be >= 0")
         if not 0 <= self.max_coast_free_s <= self.max_coast_s:
             raise ValueError(f"max_coast_free_s must be in [0, max_coast_s = {self.max_coast_s}] s, got {self.max_coast_free_s}")
 
@@ -279,7 +283,7 @@ def fuse(
     Adaptive variant: ``vision_cov`` (Nv, 6, 6) and ``tactile_cov`` (Nt, 6, 6) replace the
     tracks' own covariances as the measurement noise (``vtbench.fusion.inputs``: the vision
     covariance through the hand-tag pose, the tactile measurement information); with
-    ``depth_bias_sigma > 0`` the state carries the depth-scale bias of vision (extra column
+    ``model_scale_sigma > 0`` and ``depth_bias_state`` the state carries the depth-scale bias of vision (extra column
     ``depth_bias`` of the result).
     """
     name = estimator_name or ("fusion" if params.variant == "paper" else "fusion-adaptive")
@@ -295,8 +299,9 @@ def fuse(
     coast_free_ns = int(params.max_coast_free_s * 1e9)
     in_grasp_lo = first_contact_ns if first_contact_ns is not None else np.iinfo(np.int64).max
     in_grasp_hi = open_command_ns if open_command_ns is not None else np.iinfo(np.int64).max
-    use_bias = adaptive and params.depth_bias_sigma > 0
-    rays = _camera_rays(vision) if use_bias else None
+    use_scale = adaptive and params.model_scale_sigma > 0
+    use_bias = use_scale and params.depth_bias_state
+    rays = _camera_rays(vision) if use_scale else None
     v_cov = vision.cov if vision_cov is None else np.asarray(vision_cov, float)
     t_cov = tactile.cov if tactile_cov is None else np.asarray(tactile_cov, float)
 
@@ -313,6 +318,9 @@ def fuse(
             return Rv
         c = v_cov[i]
         if np.all(np.isfinite(c)):
+            if use_scale and not use_bias and np.all(np.isfinite(rays[i])):
+                c = c.copy()
+                c[:3, :3] += params.model_scale_sigma**2 * np.outer(rays[i], rays[i])
             return bound_cov(c, lo, hi)
         rel = float(vision.confidence[i]) if vision.confidence is not None else 1.0
         rel = max(rel, params.adaptive_min_reliability)
@@ -325,7 +333,7 @@ def fuse(
         return bound_cov(c, lo, hi) if np.all(np.isfinite(c)) else Rt
 
     def vision_sens(i: int) -> NDArray[np.float64] | None:
-        if rays is None or not np.all(np.isfinite(rays[i])):
+        if not use_bias or rays is None or not np.all(np.isfinite(rays[i])):
             return None
         h = np.zeros((6, 1))
         h[:3, 0] = rays[i]
@@ -333,7 +341,7 @@ def fuse(
 
     ekf = PoseEKF(1 if use_bias else 0)
     if use_bias:
-        ekf.kf.P[6, 6] = params.depth_bias_sigma**2
+        ekf.kf.P[6, 6] = params.model_scale_sigma**2
     last_t: int | None = None
     last_meas_t: int | None = None
     last_vision: tuple[int, int] | None = None  # (t_ns, row)

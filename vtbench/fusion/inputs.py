@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
+from vtbench import pose
 from vtbench.fusion.ekf import FingerMotion
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream
 
@@ -96,3 +97,158 @@ def finger_motion(hand_stream: HandStream, hand=None) -> FingerMotion:  # hand: 
     pos, _ = hand.sensors_batch(hand_stream.preshape, hand_stream.proximal, hand_stream.distal)
     prev, cur, used = finger_points(pos, np.asarray(hand_stream.contact, bool))
     return motion_from_points(hand_stream.t_ns, prev, cur, used)
+
+
+# -- the adaptive fusion's measurement covariances ----------------------------------------------
+
+
+def _sym(P: NDArray[np.float64]) -> NDArray[np.float64]:
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def hand_tag_covariance(trial, gt, *, min_sigma_px: float = 0.1) -> NDArray[np.float64]:  # Trial, GroundTruth
+    """Covariance (F, 6, 6) of the hand pose ``T_cam_wrist`` of every frame (camera-frame
+    tangent ``T [+] delta``; NaN where the hand tags were not used): the Gauss-Newton covariance
+    of one PnP over the corners of the frame's reliable hand tags (their layout in the wrist
+    frame), ``sigma^2 (J^T J)^-1``, with the corner noise ``sigma^2 = sum r^2 / (2M - 6)`` from
+    the M corners' reprojection residuals (at least ``min_sigma_px``)."""
+    from vtbench.groundtruth.io import load_detections
+    from vtbench.render.tags import tag_corners
+    from vtbench.vision.detector import pnp_covariance
+    from vtbench.vision.params import VisionParams
+
+    F = len(gt.frame_t_ns)
+    out = np.full((F, 6, 6), np.nan)
+    det = load_detections(trial)
+    specs = {t.id: t for t in trial.meta.tags if t.mount == "hand"}
+    rel = det["reliable"].astype(str).str.lower().isin(("true", "1"))
+    det = det[(det["mount"] == "hand") & rel & det["tag_id"].isin(list(specs))]
+    K = np.asarray(trial.meta.camera.K, float)
+    dist = np.asarray(trial.meta.camera.dist, float)
+    exact = VisionParams(cov_inflation=1.0, sigma_floor_m=0.0, sigma_floor_rad=0.0)
+    ok = np.all(np.isfinite(gt.T_cam_wrist.reshape(F, -1)), axis=1)
+    for frame, g in det.groupby("frame"):
+        f = int(frame)
+        if not (0 <= f < F and ok[f]):
+            continue
+        X = np.concatenate([pose.apply(specs[int(i)].T_mount_tag, tag_corners(specs[int(i)].size_m)) for i in g["tag_id"]])
+        m = len(X)
+        r = g["reproj_err_px"].to_numpy(float)
+        s2 = max(float(np.sum(4 * r**2)) / max(2 * m - 6, 1), min_sigma_px**2)
+        out[f] = pnp_covariance(gt.T_cam_wrist[f], X, K, dist, float(np.sqrt(s2)), exact)
+    return out
+
+
+def vision_wrist_covariance(vision, T_cam_wrist: NDArray[np.float64], cov_cam_wrist: NDArray[np.float64],
+                            *, scale_sigma: float = 0.0) -> NDArray[np.float64]:  # vision: EstimateTrack
+    """The covariance (N, 6, 6) of each vision pose in the wrist frame, ``T_wrist_object =
+    inv(T_cam_wrist) T_cam_object``, with both poses' errors propagated (first order, tangent
+    ``T [+] delta`` of ``vtbench.pose``): ``B C_obj B^T + J C_wrist J^T``, ``B = blockdiag(R_wc,
+    R_wc)``, ``J = [[-R_wc, R_wc [t_co - t_cw]x], [0, -R_wc]]`` (a hand-tag rotation error swings
+    the object by the lever arm between them). ``C_obj`` is the track's own covariance (stored in
+    the wrist frame, ``B C_obj B^T``); ``T_cam_wrist``/``cov_cam_wrist`` (N, ...) are the hand
+    poses and their camera-frame covariances at the vision rows. ``scale_sigma`` adds the
+    unknown model scale (relative sigma): the object moves along the camera ray,
+    ``scale_sigma^2 v v^T``, ``v = R_wc t_co``. NaN rows where a part is unknown."""
+    from vtbench.vision.estimator import camera_poses
+
+    n = len(vision)
+    out = np.array(vision.cov, dtype=float, copy=True)
+    T_co, cam_ok = camera_poses(vision)
+    for i in range(n):
+        if not (vision.valid[i] and cam_ok[i] and np.all(np.isfinite(out[i]))):
+            out[i] = np.nan
+            continue
+        R_wc = T_cam_wrist[i, :3, :3].T
+        C = out[i]
+        if np.all(np.isfinite(cov_cam_wrist[i])):
+            lever = T_co[i, :3, 3] - T_cam_wrist[i, :3, 3]
+            Lx = np.array([[0, -lever[2], lever[1]], [lever[2], 0, -lever[0]], [-lever[1], lever[0], 0]])
+            J = np.zeros((6, 6))
+            J[:3, :3] = -R_wc
+            J[:3, 3:] = R_wc @ Lx
+            J[3:, 3:] = -R_wc
+            C = C + J @ cov_cam_wrist[i] @ J.T
+        else:
+            C = np.full((6, 6), np.nan)
+        if scale_sigma > 0:
+            v = R_wc @ T_co[i, :3, 3]
+            C[:3, :3] = C[:3, :3] + scale_sigma**2 * np.outer(v, v)
+        out[i] = _sym(C)
+    return out
+
+
+def tactile_covariances(tactile, mode: str, *, init_sigma: tuple[float, float], process_sigma: tuple[float, float],
+                        inflation: float = 1.0) -> NDArray[np.float64]:  # tactile: EstimateTrack
+    """The tactile measurement covariance (N, 6, 6) for the adaptive fusion (NaN where none).
+
+    - ``posterior``: the particle filter's posterior covariance ``P_k`` as it is;
+    - ``divided``: the information the step's contacts added, the filter's prior divided out:
+      ``I_k = P_k^-1 - (P_(k-1) + Q)^-1`` (``Q`` its process noise, ``P_(k-1)`` at the first
+      step the initial spread around the vision prior ``init_sigma``), the negative part (Monte
+      Carlo noise) dropped in coordinates whitened by ``P_k``; returned as ``I_k^-1`` (a huge
+      variance along directions the contacts do not observe);
+    - ``inflated``: ``inflation * P_k`` (``inflation`` = the autocorrelation time of the
+      tactile error in samples: successive posteriors share their error).
+
+    ``init_sigma``/``process_sigma`` = (metres, radians) of the particle filter."""
+    P = np.asarray(tactile.cov, float)
+    n = len(P)
+    out = np.full((n, 6, 6), np.nan)
+    fin = np.array([np.all(np.isfinite(P[k])) for k in range(n)], bool)
+    if mode == "posterior":
+        out[fin] = P[fin]
+        return out
+    if mode == "inflated":
+        out[fin] = P[fin] * float(inflation)
+        return out
+    if mode != "divided":
+        raise ValueError(f"unknown tactile covariance mode {mode!r}")
+    Q = np.diag([process_sigma[0] ** 2] * 3 + [process_sigma[1] ** 2] * 3)
+    P0 = np.diag([init_sigma[0] ** 2] * 3 + [init_sigma[1] ** 2] * 3)
+    prev = None
+    for k in range(n):
+        if not fin[k]:
+            prev = None
+            continue
+        prior = P0 if prev is None else prev + Q
+        prev = P[k]
+        d = np.sqrt(np.clip(np.diag(P[k]), 1e-30, None))
+        Pk = P[k] / np.outer(d, d)
+        Pp = prior / np.outer(d, d)
+        try:
+            Iw = np.linalg.inv(Pk) - np.linalg.inv(Pp)
+        except np.linalg.LinAlgError:
+            continue
+        w, V = np.linalg.eigh(_sym(Iw))
+        w = np.maximum(w, 1e-12)
+        Rw = (V / w) @ V.T
+        out[k] = _sym(Rw * np.outer(d, d))
+    return out
+
+
+def with_hand_pose_covariance(vision, gt, hand_cov: NDArray[np.float64]):  # EstimateTrack, GroundTruth -> EstimateTrack
+    """The vision track with its wrist-frame covariance completed by the hand pose's
+    (:func:`vision_wrist_covariance`; ``hand_cov`` (F, 6, 6) from :func:`hand_tag_covariance`).
+    Marked with the extra column ``cov_hand`` = 1, so applying it twice changes nothing."""
+    from dataclasses import replace
+
+    if "cov_hand" in vision.extra or len(vision) == 0:
+        return vision
+    idx = np.searchsorted(gt.frame_t_ns, vision.t_ns)
+    idx = np.clip(idx, 0, len(gt.frame_t_ns) - 1)
+    same = gt.frame_t_ns[idx] == vision.t_ns
+    T_cw = np.where(same[:, None, None], gt.T_cam_wrist[idx], np.nan)
+    C_cw = np.where(same[:, None, None], hand_cov[idx], np.nan)
+    cov = vision_wrist_covariance(vision, T_cw, C_cw)
+    return replace(vision, cov=cov, extra={**vision.extra, "cov_hand": np.ones(len(vision))})
+
+
+def adaptive_inputs(tactile, fparams, tparams) -> dict[str, NDArray[np.float64]]:  # EstimateTrack, FusionParams, TactileParams
+    """Keyword arguments of :func:`vtbench.fusion.ekf.fuse` for the adaptive variant: the tactile
+    measurement covariance chosen by ``fparams.tactile_cov`` (see :func:`tactile_covariances`)."""
+    if fparams.tactile_update == "ci" or len(tactile) == 0:
+        return {}
+    return {"tactile_cov": tactile_covariances(
+        tactile, fparams.tactile_cov, init_sigma=(tparams.init_sigma_t, tparams.init_sigma_r),
+        process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation)}

@@ -13,6 +13,7 @@ import pandas as pd
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.report import consistency as cs
 from vtbench.report import tables as tb
 from vtbench.report.figures import fig5
 
@@ -25,6 +26,8 @@ class Report:
     phases: pd.DataFrame
     nees: pd.DataFrame
     truth_table3: pd.DataFrame | None
+    same_frames: pd.DataFrame | None = None
+    nees_phases: pd.DataFrame | None = None
     figures: list[Path] = field(default_factory=list)
     annotate_truth: list[dict] = field(default_factory=list)
 
@@ -42,6 +45,13 @@ def build_report(trial_dirs: list[Path], out_dir: Path, *, figures: bool = True,
     ne = tb.nees_table(trials)
     has_truth = any(et.trial.has_truth for et in trials)
     t3_truth = tb.table3([et for et in trials if et.trial.has_truth], reference="truth") if has_truth else None
+    ref = "truth" if has_truth else "gt"
+    same = cs.same_frames_table(trials, ref)
+    nees_ph = cs.nees_table(trials, ref)
+    _csv(out_dir / "same_frames.csv", same)
+    atomic.write_text(out_dir / "same_frames.md", tb.simple_markdown(same))
+    _csv(out_dir / "nees_phases.csv", nees_ph)
+    atomic.write_text(out_dir / "nees_phases.md", tb.simple_markdown(nees_ph))
 
     _csv(out_dir / "table3.csv", t3)
     atomic.write_text(out_dir / "table3.md", tb.table3_markdown(t3))
@@ -65,7 +75,7 @@ def build_report(trial_dirs: list[Path], out_dir: Path, *, figures: bool = True,
             if te:
                 annot.append({"trial": et.trial.trial_id, **te})
 
-    rep = Report(out_dir, t3, t2, ph, ne, t3_truth, annotate_truth=annot)
+    rep = Report(out_dir, t3, t2, ph, ne, t3_truth, same, nees_ph, annotate_truth=annot)
     if figures:
         for et in trials:
             rep.figures += [p for p in fig5(et, out_dir / "figures") if p.suffix == ".png"]
@@ -96,6 +106,12 @@ def _html(rep: Report, title: str) -> str:
         "<h2>Errors per grasp phase</h2>", _df_html(rep.phases),
         "<h2>Consistency of the covariances (NEES vs ground truth; 6 is consistent)</h2>", _df_html(rep.nees),
     ]
+    if rep.same_frames is not None:
+        parts += ["<h2>Estimators on the same frames (whole trial, each phase, and <i>common</i>: the frames "
+                  "where all have a pose)</h2>", _df_html(rep.same_frames)]
+    if rep.nees_phases is not None:
+        parts += ["<h2>NEES per phase with the 95 % band of the mean (chi2.ppf([.025, .975], 6n) / n)</h2>",
+                  _df_html(rep.nees_phases)]
     if rep.truth_table3 is not None:
         parts += ["<h2>Table 3 against the synthetic rig's exact truth</h2>", _df_html(rep.truth_table3)]
     if rep.annotate_truth:

@@ -1,0 +1,104 @@
+"""Estimators on the same frames, and the consistency of their covariances (NEES) per phase.
+
+Both tables come from the per-frame errors (``derived/errors.csv``, column ``nees`` = ``e^T P^-1 e``
+of the 6-D tangent error against the reference, with the estimate's own covariance).
+
+- :func:`same_frames_table`: per trial, window (``trial``, each grasp phase, and ``common``:
+  the frames where every estimator of the trial has a pose) and estimator, the mean errors over
+  the frames of the window where the estimator has a pose, and their coverage. In ``common``
+  every estimator is averaged over exactly the same frames (per run).
+- :func:`nees_table`: per trial, window and estimator, the mean NEES with the 95 % band of the
+  mean of ``n`` independent 6-DOF NEES values, ``chi2.ppf([0.025, 0.975], 6 n) / n``, and the
+  share of frames inside the per-frame two-sided 95 % interval ``chi2.ppf([0.025, 0.975], 6)``.
+  Frame errors are autocorrelated, so the band of the mean is a strict test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from vtbench.evaluation import errors as err
+
+WINDOWS = ("trial", *err.PHASES, "common")
+ORDER = ("vision", "tactile", "fusion", "fusion-adaptive")
+
+
+def _ordered(names) -> list[str]:
+    return [e for e in ORDER if e in names] + sorted(e for e in names if e not in ORDER)
+
+
+def _common_mask(df: pd.DataFrame, estimators: list[str]) -> pd.Series:
+    """Per (run, frame): True where every estimator has a pose and the reference exists."""
+    ok = df["has_ref"].astype(bool) & df["has_est"].astype(bool)
+    piv = pd.DataFrame({"run": df["run"], "frame": df["frame"], "estimator": df["estimator"], "ok": ok})
+    wide = piv.pivot_table(index=["run", "frame"], columns="estimator", values="ok", aggfunc="max")
+    wide = wide.reindex(columns=estimators).fillna(False).astype(bool)
+    return wide.all(axis=1)
+
+
+def _windows(df: pd.DataFrame, estimators: list[str]) -> dict[str, pd.DataFrame]:
+    common = _common_mask(df, estimators)
+    keys = pd.MultiIndex.from_arrays([df["run"], df["frame"]])
+    in_common = common.reindex(keys).fillna(False).to_numpy(bool)
+    out = {"trial": df}
+    for ph in err.PHASES:
+        out[ph] = df[df["phase"] == ph]
+    out["common"] = df[in_common]
+    return out
+
+
+def same_frames_table(trials, reference: str = "gt") -> pd.DataFrame:  # trials: list[EvaluatedTrial]
+    """Mean position (cm) / orientation (deg) error per trial, window and estimator."""
+    rows = []
+    for et in trials:
+        df = et.errors[et.errors["reference"] == reference]
+        if df.empty:
+            continue
+        ests = _ordered(df["estimator"].unique())
+        for win, sub in _windows(df, ests).items():
+            for est in ests:
+                s = err.summarize(sub[sub["estimator"] == est])
+                rows.append({"object": et.trial.meta.object.name, "trial": et.trial.trial_id, "window": win,
+                             "estimator": est, "pos_mean_cm": s["pos_mean_cm"], "rot_mean_deg": s["rot_mean_deg"],
+                             "n_frames": s["n_frames"], "coverage": s["coverage"]})
+    return pd.DataFrame(rows, columns=["object", "trial", "window", "estimator", "pos_mean_cm", "rot_mean_deg",
+                                       "n_frames", "coverage"])
+
+
+def nees_band(n: int, dof: int = 6) -> tuple[float, float]:
+    """The two-sided 95 % band of the mean of ``n`` independent chi-square(dof) values."""
+    from scipy.stats import chi2
+
+    if n < 1:
+        return float("nan"), float("nan")
+    lo, hi = chi2.ppf([0.025, 0.975], dof * n) / n
+    return float(lo), float(hi)
+
+
+def nees_table(trials, reference: str = "gt") -> pd.DataFrame:  # trials: list[EvaluatedTrial]
+    """Mean NEES per trial, window and estimator, against its 95 % band; share of frames in
+    the per-frame 95 % interval."""
+    from scipy.stats import chi2
+
+    f_lo, f_hi = chi2.ppf([0.025, 0.975], 6)
+    rows = []
+    for et in trials:
+        df = et.errors[et.errors["reference"] == reference]
+        if df.empty or "nees" not in df:
+            continue
+        ests = _ordered(df["estimator"].unique())
+        for win, sub in _windows(df, ests).items():
+            for est in ests:
+                v = sub.loc[sub["estimator"] == est, "nees"].to_numpy(float)
+                v = v[np.isfinite(v)]
+                if len(v) == 0:
+                    continue
+                lo, hi = nees_band(len(v))
+                m = float(v.mean())
+                rows.append({"object": et.trial.meta.object.name, "trial": et.trial.trial_id, "window": win,
+                             "estimator": est, "mean_nees": m, "band_lo": lo, "band_hi": hi,
+                             "in_band": bool(lo <= m <= hi), "median_nees": float(np.median(v)),
+                             "frames_in_95pct": float(((v >= f_lo) & (v <= f_hi)).mean()), "n_frames": int(len(v))})
+    return pd.DataFrame(rows, columns=["object", "trial", "window", "estimator", "mean_nees", "band_lo", "band_hi",
+                                       "in_band", "median_nees", "frames_in_95pct", "n_frames"])
