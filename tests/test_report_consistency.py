@@ -10,7 +10,6 @@ from vtbench.report import consistency as cs
 
 
 def _rows(est, frames, pos_cm, nees, phase="grasp"):
-    n = len(frames)
     return pd.DataFrame({"estimator": est, "run": 0, "reference": "truth", "frame": frames, "t_ns": frames,
                          "phase": phase, "has_ref": True, "has_est": ~np.isnan(pos_cm), "pos_err_m": np.asarray(pos_cm) / 100,
                          "rot_err_deg": 1.0, "ex_m": 0.0, "ey_m": 0.0, "ez_m": 0.0, "rx_rad": 0.0, "ry_rad": 0.0,
