@@ -61,7 +61,9 @@ class FusionParams:
     # moves the hand as they like, so an old relative pose says nothing; three camera frames)
     max_coast_free_s: float = 0.1
     # adaptive variant: bounds on the estimators' own covariances
-    adaptive_min_sigma: list[float] = field(default_factory=lambda: [0.002, 0.002, 0.002, 0.005, 0.005, 0.005])
+    # (whitened, see bound_cov); the floor is half a pixel at the camera's working distance
+    # (0.7 m at f = 615 px: 1 px = 1.1 mm), a guard against degenerate covariances, not a noise model
+    adaptive_min_sigma: list[float] = field(default_factory=lambda: [0.0005, 0.0005, 0.0005, 0.001, 0.001, 0.001])
     adaptive_max_sigma: list[float] = field(default_factory=lambda: [0.2, 0.2, 0.2, 1.0, 1.0, 1.0])
     adaptive_min_reliability: float = 0.05
     # adaptive variant: how a tactile reading enters the filter: "kalman" (a Kalman update with

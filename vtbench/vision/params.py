@@ -135,8 +135,11 @@ class VisionParams:
     # -- uncertainty reported with each pose --------------------------------------------------
     pixel_sigma_px: float = 1.0
     """Floor of the image-noise standard deviation used for the PnP covariance (px)."""
-    cov_inflation: float = 4.0
-    """Variance inflation of the PnP covariance (correlated errors make it optimistic)."""
+    cov_inflation: float = 1.0
+    """Variance inflation of the PnP covariance. 1: the Gauss-Newton covariance with the measured
+    residual as it is (measured on paper-sim against the exact truth, it is consistent off the
+    camera ray without a factor, see docs/fusion.md; the error along the ray is the model's scale,
+    which the adaptive fusion models itself). Was a hand-set 4."""
     sigma_floor_m: float = 0.002
     sigma_floor_rad: float = 0.003
     """Standard-deviation floors added to the covariance diagonal (m, rad)."""
