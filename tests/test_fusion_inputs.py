@@ -82,3 +82,49 @@ def test_rigid_prediction_moves_the_object_with_the_fingers():
     ekf2.init(T0, np.eye(6) * 1e-4)
     ekf2.predict(dT, np.zeros((6, 6)), dt=np.array([0.0, 0.0, 0.002]))
     assert np.allclose(ekf2.T[:3, :3], R) and np.allclose(ekf2.T[:3, 3], T0[:3, 3] + [0, 0, 0.002])
+
+
+def test_vision_covariance_through_the_hand_pose_matches_finite_differences():
+    from vtbench import pose
+    from vtbench.estimates import EstimateTrack
+    from vtbench.fusion.inputs import vision_wrist_covariance
+    from vtbench.vision.estimator import CAM_COLS
+
+    T_cw = pose.make(Rotation.from_euler("xyz", [20, -30, 10], degrees=True), [0.05, -0.02, 0.6])
+    T_co = pose.make(Rotation.from_euler("xyz", [-5, 40, 70], degrees=True), [-0.03, 0.04, 0.7])
+    T_wo = pose.invert(T_cw) @ T_co
+    extra = {c: np.array([v]) for c, v in zip(CAM_COLS, pose.to_vec7(T_co))}
+    extra["cam_valid"] = np.array([1.0])
+    track = EstimateTrack("vision", np.array([0]), T_wo[None], np.array([True]), cov=np.zeros((1, 6, 6)), extra=extra)
+    # numeric Jacobian of T_wrist_object [-] T_wo w.r.t. a camera-frame perturbation of T_cam_wrist
+    J = np.zeros((6, 6))
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = 1e-6
+        J[:, k] = pose.boxminus(pose.invert(pose.boxplus(T_cw, d)) @ T_co, T_wo) / 1e-6
+    C_w = np.diag([1e-6, 4e-6, 9e-6, 1e-5, 2e-5, 3e-5])
+    got = vision_wrist_covariance(track, T_cw[None], C_w[None])[0]
+    assert np.allclose(got, J @ C_w @ J.T, rtol=1e-4, atol=1e-12)
+    # the model-scale term lies along the camera-to-object ray, in the wrist frame
+    s = vision_wrist_covariance(track, T_cw[None], np.zeros((1, 6, 6)), scale_sigma=0.03)[0]
+    v = T_cw[:3, :3].T @ T_co[:3, 3]
+    assert np.allclose(s[:3, :3], 0.03**2 * np.outer(v, v))
+
+
+def test_tactile_information_divides_the_prior_out():
+    from vtbench.estimates import EstimateTrack
+    from vtbench.fusion.inputs import tactile_covariances
+
+    a = np.array([4e-6, 1e-4, 4e-6, 1e-3, 1e-3, 1e-3])  # posterior at k-1
+    b = np.array([3e-6, 1e-4, 2e-6, 5e-4, 1e-3, 1e-3])  # posterior at k
+    q = np.array([1e-6] * 3 + [4e-6] * 3)
+    cov = np.stack([np.diag(a), np.diag(b)])
+    tr = EstimateTrack("tactile", np.array([0, 1]), np.repeat(np.eye(4)[None], 2, 0), np.ones(2, bool), cov=cov)
+    R = tactile_covariances(tr, "divided", init_sigma=(0.01, 0.05), process_sigma=(1e-3, 2e-3))
+    info = 1 / b - 1 / (a + q)
+    obs = info > 0
+    assert np.allclose(np.diag(R[1])[obs], 1 / info[obs], rtol=1e-6)
+    assert np.all(np.diag(R[1])[~obs] > 1e6)  # nothing learnt there: no information, huge variance
+    first = 1 / a - 1 / np.array([1e-4] * 3 + [2.5e-3] * 3)  # the initial spread around the vision prior
+    seen = first > 0
+    assert np.allclose(np.diag(R[0])[seen], 1 / first[seen], rtol=1e-6) and np.diag(R[0])[1] > 1e6
