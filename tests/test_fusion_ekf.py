@@ -122,3 +122,20 @@ def test_coasting_is_short_in_free_motion_and_long_while_held():
     tac = EstimateTrack("tactile", tt, np.repeat(T[None], len(tt), 0), np.ones(len(tt), bool))
     held = fuse(vis, tac, motion, first_contact_ns=int(0.5e9), open_command_ns=None, params=p)
     assert held.valid[held.t_ns > tv[-1]].all()
+
+
+def test_smoother_gives_every_step_the_batch_estimate():
+    """Two equal readings of a still object, 0 and 2 cm apart in x: the filter starts at the
+    first, the smoother puts both steps at their mean (the batch least-squares estimate)."""
+    t = np.array([0, int(1e9)], dtype=np.int64)
+    T = np.repeat(np.eye(4)[None], 2, 0)
+    T[1, 0, 3] = 0.02
+    vis = EstimateTrack("vision", t, T, np.ones(2, bool))
+    p = FusionParams(variant="adaptive", r_vision_sigma=[0.01] * 6, q_free_sigma_per_sqrt_s=[1e-6] * 6,
+                     max_coast_free_s=2.0, model_scale_sigma=0.0)
+    kw = dict(first_contact_ns=None, open_command_ns=None, params=p)
+    fwd = fuse(vis, EstimateTrack.empty("tactile"), None, **kw)
+    sm = fuse(vis, EstimateTrack.empty("tactile"), None, smooth=True, **kw)
+    assert abs(fwd.T_wrist_object[0, 0, 3]) < 1e-4 and np.isclose(fwd.T_wrist_object[1, 0, 3], 0.01, atol=1e-4)
+    assert np.allclose(sm.T_wrist_object[:, 0, 3], 0.01, atol=1e-4)
+    assert np.isclose(sm.cov[0][0, 0], 0.5e-4, rtol=0.02)  # both readings' information at step 0

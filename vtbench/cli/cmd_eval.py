@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
     def eval_cmd(
         path: Path = typer.Argument(..., help="A trial folder or a dataset folder of trials."),
         estimators: str = typer.Option("all", "--estimators", "-e",
-                                       help="Comma list of vision, tactile, fusion, fusion-adaptive (or all)."),
+                                       help="Comma list of vision, tactile, fusion, fusion-adaptive, fusion-smoothed (or all)."),
         runs: int = typer.Option(5, "--runs", help="Repetitions of the stochastic parts (the paper: 5)."),
         seed: int = typer.Option(0, "--seed", help="Base seed; run k of a trial derives its own."),
         config: Path | None = typer.Option(None, "--config", help="TOML config (e.g. written by vtbench tune)."),

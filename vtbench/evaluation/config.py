@@ -25,7 +25,7 @@ from vtbench.config import apply_overrides, read_toml
 from vtbench.errors import VtbenchError
 from vtbench.fusion.ekf import FusionParams
 
-ESTIMATORS = ("vision", "tactile", "fusion", "fusion-adaptive")
+ESTIMATORS = ("vision", "tactile", "fusion", "fusion-adaptive", "fusion-smoothed")
 SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval")
 
 

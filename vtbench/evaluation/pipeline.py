@@ -60,7 +60,7 @@ def needed_estimators(requested: list[str]) -> list[str]:
     if bad:
         raise VtbenchError(f"unknown estimator(s) {bad}; choose from {', '.join(ESTIMATORS)}")
     need = set(requested)
-    if need & {"fusion", "fusion-adaptive"}:
+    if need & {"fusion", "fusion-adaptive", "fusion-smoothed"}:
         need |= {"vision", "tactile"}
     if "tactile" in need:
         need.add("vision")  # the tactile prior is the last vision pose before contact
@@ -202,7 +202,9 @@ def compute_trial(
             times.add("tactile", time.perf_counter() - t0)
             tracks["tactile"].append(tac)
             step += 1
-        for name, fp in (("fusion", cfg.fusion), ("fusion-adaptive", cfg.fusion_adaptive)):
+        # fusion-smoothed: the adaptive fusion's settings, smoothed back over the trial (offline)
+        for name, fp in (("fusion", cfg.fusion), ("fusion-adaptive", cfg.fusion_adaptive),
+                         ("fusion-smoothed", cfg.fusion_adaptive)):
             if name not in wanted:
                 continue
             from vtbench.fusion.ekf import fuse
@@ -216,7 +218,8 @@ def compute_trial(
 
             kw = adaptive_inputs(tracks["tactile"][k], fp, tp or cfg.tactile_params()) if fp.variant == "adaptive" else {}
             fused = fuse(tracks["vision"][k], tracks["tactile"][k], motion, first_contact_ns=t_contact,
-                         open_command_ns=t_open, params=fp, estimator_name=name, **kw)
+                         open_command_ns=t_open, params=fp, estimator_name=name,
+                         smooth=name == "fusion-smoothed", **kw)
             times.add(name, time.perf_counter() - t0)
             tracks[name].append(fused)
             step += 1
@@ -334,6 +337,7 @@ def _error_frames(tracks, gt, truth, cfg: EvalConfig, t_contact, t_open) -> pd.D
         "tactile": cfg.eval.tactile_max_age_s,
         "fusion": cfg.eval.fusion_max_age_s,
         "fusion-adaptive": cfg.eval.fusion_max_age_s,
+        "fusion-smoothed": cfg.eval.fusion_max_age_s,
     }
     refs = [("gt", gt.frame_t_ns, gt.T_wrist_object, gt.ok)]
     if truth is not None:

@@ -159,6 +159,7 @@ class PoseEKF:
         Qn = np.zeros((self.n, self.n))
         Qn[: Q.shape[0], : Q.shape[1]] = Q
         self.kf.predict(F=F, Q=Qn)
+        self.last_F = F
 
     def update(self, measurements: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
                sensitivities: list[NDArray[np.float64] | None] | None = None) -> None:
@@ -266,6 +267,26 @@ def _camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
     return out
 
 
+def _rts(hist: list[tuple]) -> list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
+    """Rauch-Tung-Striebel smoothing of an error-state filter's history: ``hist[k] = ((T, extra,
+    P) predicted at step k, F of that prediction, (T, extra, P) after its update)``. Backwards,
+    ``G = P_k F_(k+1)^T P_(k+1|k)^-1``, ``x_k^s = x_k [+] G (x_(k+1)^s [-] x_(k+1|k))``,
+    ``P_k^s = P_k + G (P_(k+1)^s - P_(k+1|k)) G^T``. Returns (T, extra, P) per step."""
+    K = len(hist)
+    out: list = [None] * K
+    out[-1] = hist[-1][2]
+    for k in range(K - 2, -1, -1):
+        T_k, b_k, P_k = hist[k][2]
+        (T_p, b_p, P_p), F, _ = hist[k + 1]
+        T_n, b_n, P_n = out[k + 1]
+        G = np.linalg.solve(P_p.T, (P_k @ F.T).T).T
+        d = np.concatenate([pose.boxminus(T_n, T_p), b_n - b_p])
+        g = G @ d
+        P_s = P_k + G @ (P_n - P_p) @ G.T
+        out[k] = (pose.boxplus(T_k, g[:6]), b_k + g[6:], 0.5 * (P_s + P_s.T))
+    return out
+
+
 def fuse(
     vision: EstimateTrack,
     tactile: EstimateTrack,
@@ -277,6 +298,7 @@ def fuse(
     estimator_name: str | None = None,
     vision_cov: NDArray[np.float64] | None = None,
     tactile_cov: NDArray[np.float64] | None = None,
+    smooth: bool = False,
 ) -> EstimateTrack:
     """Run the fusion over a trial; returns the fused track at every input time.
 
@@ -286,7 +308,9 @@ def fuse(
     tracks' own covariances as the measurement noise (``vtbench.fusion.inputs``: the vision
     covariance through the hand-tag pose, the tactile measurement information); with
     ``model_scale_sigma > 0`` and ``depth_bias_state`` the state carries the depth-scale bias of vision (extra column
-    ``depth_bias`` of the result).
+    ``depth_bias`` of the result). ``smooth``: an offline estimate, the Rauch-Tung-Striebel
+    smoother run back over the filter (:func:`_rts`): every pose uses every reading, so the
+    depth bias that touch reveals in the grasp corrects the pre-grasp too.
     """
     name = estimator_name or ("fusion" if params.variant == "paper" else "fusion-adaptive")
     adaptive = params.variant == "adaptive"
@@ -354,6 +378,7 @@ def fuse(
     out_valid: list[bool] = []
     out_mode: list[str] = []
     out_bias: list[float] = []
+    hist: list[tuple] = []  # per output event: (T, extra, P) before and after the update, F of its prediction
 
     for t, kind, i in events:
         in_grasp = in_grasp_lo <= t < in_grasp_hi
@@ -367,6 +392,10 @@ def fuse(
                 dT, dt = motion.dT[i], motion.dt[i]
             Q = np.diag(np.r_[(q2_held if held else q2_free), [params.depth_bias_q_per_sqrt_s**2] * ekf.n_extra] * dt_s)
             ekf.predict(dT, Q, rigid=adaptive, dt=dt)
+            F_k = ekf.last_F
+        else:
+            F_k = np.eye(ekf.n)
+        before = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True)) if ekf.initialized else None
         if ekf.initialized or kind != 0:
             last_t = t if last_t is None else max(last_t, t)
 
@@ -417,7 +446,16 @@ def fuse(
         out_valid.append(bool(fresh))
         out_mode.append(mode or ("predicted" if fresh else "lost"))
         out_bias.append(float(ekf.extra[0]) if use_bias else np.nan)
+        after = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True))
+        hist.append((before or after, F_k, after))
 
+    if smooth and hist:
+        sm = _rts(hist)
+        for k, (T_s, b_s, P_s) in enumerate(sm):
+            if out_valid[k]:
+                out_T[k], out_P[k] = T_s, P_s[:6, :6]
+                if use_bias:
+                    out_bias[k] = float(b_s[0])
     if not out_t:
         return EstimateTrack.empty(name)
     # several events can share a timestamp: keep the last state at each time

@@ -60,7 +60,7 @@ MAPPING_VERSION = 1
 SCENE_INFO_FILE = "scene_info_vtbench.json"
 RESULTS_HEADER = ("scene_id", "im_id", "obj_id", "score", "R", "t", "time")
 DEPTH_SCALE = 1.0  # no depth images are exported; BOP still requires the field
-BUILTIN_ESTIMATORS = ("vision", "tactile", "fusion", "fusion-adaptive")
+BUILTIN_ESTIMATORS = ("vision", "tactile", "fusion", "fusion-adaptive", "fusion-smoothed")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 Progress = Callable[[int, int], None]  # (frames done, frames total)

@@ -21,7 +21,7 @@ import pandas as pd
 from vtbench.evaluation import errors as err
 
 WINDOWS = ("trial", *err.PHASES, "common")
-ORDER = ("vision", "tactile", "fusion", "fusion-adaptive")
+ORDER = ("vision", "tactile", "fusion", "fusion-adaptive", "fusion-smoothed")
 
 
 def _ordered(names) -> list[str]:

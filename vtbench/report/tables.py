@@ -18,7 +18,7 @@ from vtbench.evaluation import errors as err
 from vtbench.evaluation.pipeline import ERRORS_FILE, METRICS_FILE
 from vtbench.io.trial import Trial, load_trial, read_json
 
-ESTIMATOR_ORDER = ("vision", "tactile", "fusion", "fusion-adaptive")
+ESTIMATOR_ORDER = ("vision", "tactile", "fusion", "fusion-adaptive", "fusion-smoothed")
 TABLE3_COLUMNS = ["object", "trial", "estimator", "pos_mean_cm", "pos_std_cm", "rot_mean_deg", "rot_std_deg",
                   "n_frames", "n_runs"]
 TABLE2_COLUMNS = ["object", "trial", "pos_cm", "rot_deg"]
