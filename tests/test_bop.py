@@ -282,7 +282,7 @@ def test_round_trip_errors_equal_injected_offset(dataset, exported, tmp_path):
             assert len(vt) == ok.sum()
             np.testing.assert_allclose(vt["pos_err_m"], np.linalg.norm(d), atol=1e-7)
             v = errs[errs["estimator"] == "vision"].reset_index(drop=True)
-            pd.testing.assert_frame_equal(v, vis_rows, check_dtype=False)
+            pd.testing.assert_frame_equal(v[vis_rows.columns], vis_rows, check_dtype=False)  # (+ the nees column)
             t3 = table3([EvaluatedTrial(trial, {}, errs)])
             row = t3[t3["estimator"] == "mymethod"].iloc[0]
             assert row["pos_mean_cm"] == pytest.approx(np.linalg.norm(d) * 100, abs=1e-5)
