@@ -194,12 +194,9 @@ def compute_trial(
             t0 = time.perf_counter()
             prior = prior_before_contact(tracks["vision"][k], t_contact) if t_contact is not None else None
             tac = stored("tactile", k)
-            if tac is not None:
-                pass
-            elif prior is None:
-                tac = EstimateTrack.empty("tactile")
-            else:
-                tac = run_tactile(trial, obj, prior=prior, params=tp, seed=s)
+            if tac is None:
+                tac = EstimateTrack.empty("tactile") if prior is None else run_tactile(trial, obj, prior=prior,
+                                                                                        params=tp, seed=s)
             times.add("tactile", time.perf_counter() - t0)
             tracks["tactile"].append(tac)
             step += 1
