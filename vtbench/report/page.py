@@ -90,17 +90,18 @@ def table3_pivot_html(t3: pd.DataFrame, fig_links: dict[str, str] | None = None)
     return "<table class='t table3'>" + head1 + head2 + "".join(rows) + "</table>"
 
 
-def phase_pivot_html(ph: pd.DataFrame) -> str:
-    """Per-phase mean errors: one row per trial and phase, per estimator ``pos cm / rot °`` and
-    the share of ground-truth frames it had a pose for; the smallest position error marked."""
+def phase_pivot_html(ph: pd.DataFrame, by: str = "phase") -> str:
+    """Per-phase (or per-``by`` window) mean errors: one row per trial and phase, per estimator
+    ``pos cm / rot °`` and the share of ground-truth frames it had a pose for; the smallest
+    position error marked."""
     if ph.empty:
-        return "<p>no phases</p>"
+        return f"<p>no {by}s</p>"
     ests = _ordered(ph["estimator"].unique())
-    head = _head(("object", "trial", "phase"), ests)
+    head = _head(("object", "trial", by), ests)
     rows = []
     for (obj, trial), g in ph.groupby(["object", "trial"], sort=False):
         first = True
-        for phase, gp in g.groupby("phase", sort=False):
+        for phase, gp in g.groupby(by, sort=False):
             by = {r.estimator: r for r in gp.itertuples()}
             bp = _best({e: by[e].pos_mean_cm for e in by})
             cells = []
@@ -116,7 +117,7 @@ def phase_pivot_html(ph: pd.DataFrame) -> str:
                         f"<td class='k'>{html.escape(str(trial)) if first else ''}</td>"
                         f"<td class='k'>{html.escape(str(phase))}</td>" + "".join(cells) + "</tr>")
             first = False
-    return "<table class='t phases'>" + head + "".join(rows) + "</table>"
+    return f"<table class='t {'phases' if by == 'phase' else by + 's'}'>" + head + "".join(rows) + "</table>"
 
 
 def nees_pivot_html(ne: pd.DataFrame) -> str:
@@ -136,6 +137,28 @@ def nees_pivot_html(ne: pd.DataFrame) -> str:
         rows.append(f"<tr><td class='k'>{html.escape(str(obj))}</td><td class='k'>{html.escape(str(trial))}</td>"
                     + "".join(cells) + "</tr>")
     return "<table class='t nees'>" + head + "".join(rows) + "</table>"
+
+
+def nees_window_pivot_html(nw: pd.DataFrame) -> str:
+    """Mean NEES per trial and window (rows) and estimator (columns) with the 95 % band of the
+    mean; a mean inside its band is marked."""
+    if nw.empty:
+        return "<p>no covariances to check</p>"
+    ests = _ordered(nw["estimator"].unique())
+    rows = []
+    for (obj, trial), g in nw.groupby(["object", "trial"], sort=False):
+        first = True
+        for win, gw in g.groupby("window", sort=False):
+            by = {r.estimator: r for r in gw.itertuples()}
+            cells = [("<td>-</td>" if e not in by else
+                      _cell(f"{_num(by[e].mean_nees, 1)} <small>[{_num(by[e].band_lo, 1)}, {_num(by[e].band_hi, 1)}]"
+                            "</small>", bool(by[e].in_band))) for e in ests]
+            cls = " class='sep'" if first else ""
+            rows.append(f"<tr{cls}><td class='k'>{html.escape(str(obj)) if first else ''}</td>"
+                        f"<td class='k'>{html.escape(str(trial)) if first else ''}</td>"
+                        f"<td class='k'>{html.escape(str(win))}</td>" + "".join(cells) + "</tr>")
+            first = False
+    return "<table class='t nees_windows'>" + _head(("object", "trial", "window"), ests) + "".join(rows) + "</table>"
 
 
 def _plain_html(df: pd.DataFrame) -> str:
@@ -217,6 +240,18 @@ def render_page(rep: Any, title: str) -> str:  # rep: vtbench.report.build.Repor
         "<h2 id='nees'>Consistency of the covariances (mean NEES against the ground truth; 6 is consistent)</h2>",
         nees_pivot_html(rep.nees), "<p class='note'><a href='nees.csv'>nees.csv</a>.</p>",
     ]
+    same = getattr(rep, "same_frames", None)
+    if same is not None and not same.empty:
+        parts += ["<h2 id='same'>Estimators on the same frames (mean position / orientation error)</h2>",
+                  phase_pivot_html(same, by="window"),
+                  "<p class='note'>Windows: the whole trial, each phase, and <i>common</i>: the frames where every "
+                  "estimator has a pose. <a href='same_frames.csv'>same_frames.csv</a>.</p>"]
+    nees_ph = getattr(rep, "nees_phases", None)
+    if nees_ph is not None and not nees_ph.empty:
+        parts += ["<h2 id='nees-windows'>NEES per window, with the 95 % band of the mean "
+                  "(chi2.ppf([.025, .975], 6n) / n)</h2>", nees_window_pivot_html(nees_ph),
+                  "<p class='note'>Marked: the mean lies inside its band. <a href='nees_phases.csv'>nees_phases.csv"
+                  "</a>.</p>"]
     if rep.truth_table3 is not None:
         parts += ["<h2 id='truth'>Table 3 against the synthetic rig's exact truth</h2>",
                   table3_pivot_html(rep.truth_table3),
