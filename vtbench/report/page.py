@@ -98,15 +98,16 @@ def phase_pivot_html(ph: pd.DataFrame, by: str = "phase") -> str:
         return f"<p>no {by}s</p>"
     ests = _ordered(ph["estimator"].unique())
     head = _head(("object", "trial", by), ests)
+    table_cls = "phases" if by == "phase" else f"{by}s"
     rows = []
     for (obj, trial), g in ph.groupby(["object", "trial"], sort=False):
         first = True
         for phase, gp in g.groupby(by, sort=False):
-            by = {r.estimator: r for r in gp.itertuples()}
-            bp = _best({e: by[e].pos_mean_cm for e in by})
+            cell_of = {r.estimator: r for r in gp.itertuples()}
+            bp = _best({e: cell_of[e].pos_mean_cm for e in cell_of})
             cells = []
             for e in ests:
-                r = by.get(e)
+                r = cell_of.get(e)
                 if r is None or not r.n_frames:
                     cells.append("<td>-</td>")
                     continue
@@ -117,7 +118,7 @@ def phase_pivot_html(ph: pd.DataFrame, by: str = "phase") -> str:
                         f"<td class='k'>{html.escape(str(trial)) if first else ''}</td>"
                         f"<td class='k'>{html.escape(str(phase))}</td>" + "".join(cells) + "</tr>")
             first = False
-    return f"<table class='t {'phases' if by == 'phase' else by + 's'}'>" + head + "".join(rows) + "</table>"
+    return f"<table class='t {table_cls}'>" + head + "".join(rows) + "</table>"
 
 
 def nees_pivot_html(ne: pd.DataFrame) -> str:
