@@ -22,7 +22,8 @@ CSS = (
     "h1{margin-bottom:.2em}h2{margin-top:1.6em;border-bottom:1px solid #ccc;padding-bottom:.2em}"
     "p.note{color:#555;font-size:13px;margin-top:.3em}"
     "table.t{border-collapse:collapse;font-size:13px;margin:.5em 0 .3em}"
-    "table.t td,table.t th{padding:3px 9px;border-bottom:1px solid #ddd;text-align:right;white-space:nowrap}"
+    "table.t td,table.t th{padding:3px 6px;border-bottom:1px solid #ddd;text-align:right;white-space:nowrap}"
+    "div.w{overflow-x:auto;max-width:100%}"
     "table.t th{background:#f4f4f4}table.t td.k,table.t th.k{text-align:left}"
     "table.t tr.sep td{border-top:2px solid #999}"
     "td.best{font-weight:bold;background:#e3f2e3}"
@@ -67,7 +68,7 @@ def table3_pivot_html(t3: pd.DataFrame, fig_links: dict[str, str] | None = None)
     ests = _ordered(t3["estimator"].unique())
     head1 = "<tr><th class='k' rowspan='2'>object</th><th class='k' rowspan='2'>trial</th>" + "".join(
         f"<th colspan='2'>{html.escape(e)}</th>" for e in ests) + ("<th rowspan='2'>plot</th>" if fig_links else "") + "</tr>"
-    head2 = "<tr>" + "<th>position cm</th><th>orientation °</th>" * len(ests) + "</tr>"
+    head2 = "<tr>" + "<th>pos. cm</th><th>orient. °</th>" * len(ests) + "</tr>"
     rows = []
     for (obj, trial), g in t3.groupby(["object", "trial"], sort=False):
         by = {r.estimator: r for r in g.itertuples()}
@@ -87,7 +88,7 @@ def table3_pivot_html(t3: pd.DataFrame, fig_links: dict[str, str] | None = None)
             link = f"<td><a href='{html.escape(href)}'>Fig. 5</a></td>" if href else "<td>-</td>"
         rows.append(f"<tr><td class='k'>{html.escape(str(obj))}</td><td class='k'>{html.escape(str(trial))}</td>"
                     + "".join(cells) + link + "</tr>")
-    return "<table class='t table3'>" + head1 + head2 + "".join(rows) + "</table>"
+    return "<div class='w'><table class='t table3'>" + head1 + head2 + "".join(rows) + "</table></div>"
 
 
 def phase_pivot_html(ph: pd.DataFrame, by: str = "phase") -> str:
