@@ -158,7 +158,7 @@ def test_load_berkeley_and_plain_layouts(tmp_path):
     m = load_model_dir(obj)
     assert m.model_dir == obj / "poisson"  # poisson preferred over tsdf
     assert m.symmetric is True and m.symmetry_axis == (0.0, 0.0, 1.0)
-    with pytest.raises(VtbenchError, match="not watertight.*poisson"):
+    with pytest.raises(VtbenchError, match="no repair closes.*poisson"):
         load_model_dir(obj / "tsdf")
     plain = of.write_cube_folder(tmp_path / "mug", image_name="wood.png", obj_name="mug.obj")
     m2 = load_model_dir(plain)
@@ -171,7 +171,7 @@ def test_load_berkeley_and_plain_layouts(tmp_path):
     [
         ({"with_vt": False}, "untextured"),
         ({"with_image": False}, "untextured"),
-        ({"drop_face": "+x"}, "not watertight"),
+        ({"drop_face": "+x"}, "open edges that no repair closes"),
         ({"size": 50.0}, "millimetres"),
     ],
 )

@@ -107,7 +107,7 @@ def test_grid_outside_is_an_upper_bound(shapes: dict) -> None:
 def test_bad_inputs() -> None:
     open_mesh = trimesh.creation.box([0.05, 0.05, 0.05])
     open_mesh = trimesh.Trimesh(open_mesh.vertices, open_mesh.faces[:-2], process=False)
-    with pytest.raises(VtbenchError, match="watertight"):
+    with pytest.raises(VtbenchError, match="not closed"):
         make_sdf("open3d", open_mesh)
     with pytest.raises(VtbenchError, match="unknown signed-distance backend"):
         make_sdf("bvh", trimesh.creation.box([0.05, 0.05, 0.05]))

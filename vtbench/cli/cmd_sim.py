@@ -72,7 +72,12 @@ def register(app: typer.Typer) -> None:
         sc = scn.load_scenario(scenario, overrides)
         if duration is not None:
             sc = scn.with_duration(sc, duration)
-        name = object_name or (object_dir.name if object_dir else sc.object)
+        name = object_name or sc.object
+        if object_dir is not None and not object_name:
+            from vtbench.objects import get_object
+
+            # the loader's name: the YCB id for a YCB folder (004_sugar_box/google_16k -> 004_sugar_box)
+            name = get_object("", model_dir=object_dir).name
         out_dir = out or DEFAULT_OUT / f"{name}-{sc.name}-seed{seed}"
         with Progress(*progress_cols, console=console) as prog:
             task = prog.add_task(f"{out_dir.name}", total=None)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -111,24 +112,28 @@ class ObjectModel:
         return int(w), int(h)
 
     def trimesh(self):  # -> trimesh.Trimesh
-        """Watertight ``trimesh.Trimesh`` (geometry only, vertices merged by position), cached.
+        """Closed ``trimesh.Trimesh`` (geometry only, vertices merged by position), cached.
 
+        Closed means every edge is used by an even number of faces (``repair.is_closed``): a
+        scan's pinched vertices and edges shared by four faces are allowed, signed distances
+        take their sign by ray parity. Loaders repair meshes (``vtbench.objects.repair``), so
+        this repairs only what a mesh built in code left (with a one-line warning).
         The same object is returned on every call: do not modify it in place (``.copy()`` first).
-        Raises :class:`VtbenchError` if the merged mesh is not watertight.
+        Raises :class:`VtbenchError` if no repair closes the mesh.
         """
         tm = self._cache.get("trimesh")
         if tm is None:
             import trimesh
 
+            from vtbench.objects.repair import is_closed, repair_mesh
+
             v, f = weld_vertices(self.mesh.vertices, self.mesh.faces)
-            tm = trimesh.Trimesh(vertices=v, faces=f, process=True, validate=False)
-            if not tm.is_watertight:
+            if not is_closed(f):
                 where = self.model_dir if self.model_dir is not None else self.name
-                raise VtbenchError(
-                    "mesh is not watertight after merging vertices by position; "
-                    "use a closed mesh (for YCB berkeley scans: the poisson layout)",
-                    where,
-                )
+                rep = repair_mesh(v, f, where=where)
+                logging.getLogger(__name__).warning("%s: mesh repaired: %s", where, rep.summary())
+                v, f = rep.vertices, rep.faces
+            tm = trimesh.Trimesh(vertices=v, faces=f, process=True, validate=False)
             self._cache["trimesh"] = tm
         return tm
 

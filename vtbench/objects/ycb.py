@@ -15,6 +15,7 @@ OBJ file itself.
 
 from __future__ import annotations
 
+import logging
 import re
 from pathlib import Path
 
@@ -22,11 +23,13 @@ import numpy as np
 
 from vtbench.errors import VtbenchError
 from vtbench.objects.model import YCB_CREDIT, ObjectModel, weld_vertices
+from vtbench.objects.repair import repair_mesh
 from vtbench.render.mesh import TexturedMesh
 
 LAYOUTS = ("google_16k", "google_64k", "google_512k", "poisson", "tsdf")
 YCB_LAYOUTS = frozenset(LAYOUTS)
 MAX_EXTENT_M = 2.0
+log = logging.getLogger(__name__)
 
 #: YCB ids scored with ADD-S: the BOP/PoseCNN symmetric objects, plus the chips can
 #: (rotationally symmetric shape, see docs/objects.md), with their symmetry axis if continuous.
@@ -129,10 +132,10 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     return TexturedMesh(v, f, corner_uv.astype(np.float32), texture)
 
 
-def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> None:
-    """Units and watertightness checks shared by every loader (raise VtbenchError)."""
-    import trimesh
-
+def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh:
+    """Units checks shared by every loader, then :func:`vtbench.objects.repair.repair_mesh`
+    (degenerate/duplicated faces, winding, small holes; a one-line warning says what was done).
+    Returns the (repaired) mesh; raises VtbenchError for what no repair makes usable."""
     ext = mesh.extents
     if float(ext.max()) > MAX_EXTENT_M:
         raise VtbenchError(
@@ -142,13 +145,19 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> None:
         )
     if not float(ext.min()) > 0:
         raise VtbenchError(f"model is flat or empty (extents {ext.tolist()} m)", where)
-    tm = trimesh.Trimesh(vertices=mesh.vertices, faces=mesh.faces, process=True, validate=False)
-    if not tm.is_watertight:
+    try:
+        rep = repair_mesh(mesh.vertices, mesh.faces, mesh.uv, where=where)
+    except VtbenchError as e:
         hint = {
-            "tsdf": "try the poisson layout of the YCB berkeley meshes (watertight)",
-            "poisson": "try the google_16k scan",
-        }.get(layout, "try the YCB poisson or google_16k layout, or close the mesh (e.g. Poisson reconstruction)")
-        raise VtbenchError(f"mesh is not watertight after merging vertices by position ({layout} layout); {hint}", where)
+            "tsdf": "; try the poisson layout of the YCB berkeley meshes (watertight)",
+            "poisson": "; try the google_16k scan",
+        }.get(layout, "")
+        raise VtbenchError(f"{e.args[0]} ({layout} layout){hint}", where) from None
+    if rep.changed or rep.non_manifold_edges or rep.pinched_vertices:
+        log.warning("%s: mesh repaired: %s", where, rep.summary())
+    if not rep.changed:
+        return mesh
+    return TexturedMesh(rep.vertices, rep.faces, rep.uv, mesh.texture)
 
 
 def load_model_dir(
@@ -160,8 +169,7 @@ def load_model_dir(
     for the YCB ids in :data:`YCB_SYMMETRIC`.
     """
     mesh_file, layout = find_mesh_file(path)
-    mesh = load_mesh_file(mesh_file)
-    check_geometry(mesh, mesh_file, layout)
+    mesh = check_geometry(load_mesh_file(mesh_file), mesh_file, layout)
     obj_name = name or object_name_for(mesh_file, layout)
     is_ycb = layout in YCB_LAYOUTS or bool(_YCB_ID.match(obj_name))
     axis = YCB_SYMMETRIC.get(obj_name)

@@ -36,8 +36,11 @@ GRID_FORMAT_VERSION = 2
 
 
 def as_trimesh(object_model: Any) -> Any:
-    """A watertight ``trimesh.Trimesh`` from an ``ObjectModel`` (``.trimesh()``) or a Trimesh."""
+    """A closed ``trimesh.Trimesh`` (every edge used by an even number of faces, see
+    ``vtbench.objects.repair``) from an ``ObjectModel`` (``.trimesh()``) or a Trimesh."""
     import trimesh
+
+    from vtbench.objects.repair import is_closed
 
     if isinstance(object_model, trimesh.Trimesh):
         mesh = object_model
@@ -47,10 +50,10 @@ def as_trimesh(object_model: Any) -> Any:
         raise VtbenchError(f"cannot build a signed distance from {type(object_model).__name__}: need an ObjectModel or trimesh.Trimesh")
     if len(mesh.faces) == 0:
         raise VtbenchError("object mesh has no triangles")
-    if not mesh.is_watertight:
+    if not is_closed(mesh.faces):
         raise VtbenchError(
-            f"object mesh {getattr(object_model, 'name', '')!r} is not watertight; signed distances need a closed"
-            " surface (repair it, e.g. with trimesh.repair or a Poisson reconstruction)"
+            f"object mesh {getattr(object_model, 'name', '')!r} is not closed; signed distances need a closed"
+            " surface (load it through vtbench.objects, which repairs small holes and windings)"
         )
     if mesh.volume < 0:  # inward winding: flip so that normals point out
         mesh = mesh.copy()
