@@ -143,26 +143,133 @@ def resting_pose(vertices: Array, xy: Array, rpy_deg: Array) -> Array:
     return pose.make(R, t)
 
 
-def object_top_tag(trimesh_obj, T_world_object: Array, size_m: float) -> Array:
-    """``T_object_tag`` for a tag stuck on the object's top surface (the face that is up when
-    it rests at ``T_world_object``): centred above the bounding-box centre, z into the object."""
+TAG_BORDER_CELLS = 10  # tag36h11 printed square incl. the white border is size * 10 / 8
+TAG_MAX_TILT_DEG = 25.0  # a surface turning more than this under the tag is an edge or a rim
+TAG_GRID_M = 0.001  # ray spacing of the flat-region search
+
+
+def tag_outline_m(size_m: float) -> float:
+    """Side of the printed square of a tag of ``size_m`` (black square), white border included."""
+    return size_m * TAG_BORDER_CELLS / (TAG_BORDER_CELLS - 2)
+
+
+def _flat_windows(trimesh_obj, d: Array, a: Array, side_m: float) -> tuple[Array, Array, Array, float, Array]:
+    """Flat-region search on the face of the object seen along ``-d`` (object frame, unit):
+    rays on a ``TAG_GRID_M`` grid spanned by ``a`` and ``d x a``. A grid point is flat when its
+    ray hits the mesh, the surface normal there is within ``TAG_MAX_TILT_DEG`` of ``d`` and the
+    height map's slope too (a step's wall is never hit from above). Returns the surface points
+    (n, m, 3), the validity (n, m) of a ``side_m`` square window centred at each grid point
+    (every grid point under it flat, heights within 10 % of the side), the clearance (n, m) (m)
+    of each point from the nearest non-flat one, the side of the largest flat square anywhere on
+    the face (m) and the height map (n, m) (m along ``d``, NaN where the ray missed)."""
+    from scipy import ndimage
+
+    b = np.cross(d, a)
+    V = np.asarray(trimesh_obj.vertices, float)
+    pa, pb, pd = V @ a, V @ b, V @ d
+    h = min(TAG_GRID_M, side_m / 20)
+    ca, cb = 0.5 * (pa.min() + pa.max()), 0.5 * (pb.min() + pb.max())  # a grid point at the centre
+    ua = ca + h * np.arange(-np.ceil((ca - pa.min()) / h) - 2, np.ceil((pa.max() - ca) / h) + 3)
+    ub = cb + h * np.arange(-np.ceil((cb - pb.min()) / h) - 2, np.ceil((pb.max() - cb) / h) + 3)
+    A, B = np.meshgrid(ua, ub, indexing="ij")
+    top = pd.max() + 0.05
+    origins = A[..., None] * a + B[..., None] * b + top * d
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene(nthreads=1)
+    scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)),
+                        o3d.core.Tensor(np.asarray(trimesh_obj.faces, np.uint32)))
+    rays = np.concatenate([origins.reshape(-1, 3), np.broadcast_to(-d, (origins.size // 3, 3))], axis=1)
+    ans = scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))
+    t = ans["t_hit"].numpy().astype(float).reshape(A.shape)
+    n = ans["primitive_normals"].numpy().astype(float).reshape(*A.shape, 3)
+    hit = np.isfinite(t)
+    S = np.where(hit, top - t, np.nan)  # height along d
+    cos_n = np.abs(n @ d)  # winding-independent
+    gy, gx = np.gradient(np.where(hit, S, -1.0), h)
+    slope = np.hypot(gx, gy)
+    tilt = np.tan(np.radians(TAG_MAX_TILT_DEG))
+    flat = hit & (cos_n >= np.cos(np.radians(TAG_MAX_TILT_DEG))) & (slope <= tilt)
+    k = int(np.ceil(side_m / h)) | 1
+    rng_h = ndimage.maximum_filter(np.where(flat, S, -np.inf), k) - ndimage.minimum_filter(np.where(flat, S, np.inf), k)
+    valid = ndimage.minimum_filter(flat.astype(np.uint8), k, mode="constant", cval=0).astype(bool)
+    valid &= rng_h <= 0.1 * side_m
+    clearance = ndimage.distance_transform_cdt(flat, metric="chessboard").astype(float) * h
+    largest = 2.0 * float(clearance.max())
+    P = origins - (np.where(hit, t, 0.0))[..., None] * d
+    return P, valid, clearance, largest, S
+
+
+def object_top_tag(trimesh_obj, T_world_object: Array, size_m: float,
+                   cam_world: Array | None = None) -> Array:
+    """``T_object_tag`` for the object tag where a person would glue it: on the largest flat
+    region of a face the camera sees, never across a rim or an edge (``_flat_windows``). The
+    top face (up when the object rests at ``T_world_object``) is used when it holds the tag's
+    printed square (white border included), else the camera-facing side with the most room. The
+    tag centre is the face's centre if it has (nearly) the most clearance from non-flat
+    surface, else the middle of the region of valid centres holding the point of most
+    clearance (that point itself if the middle is not valid); tag z points into the object, tag x along the object axis most perpendicular to
+    it; the tag sits ``TAG_LIFT_M`` above the highest surface point under it. ``cam_world``
+    (3,): camera position (world) deciding which faces it sees (default: any face but the
+    bottom). Raises VtbenchError when no visible face is flat enough."""
+    from scipy import ndimage
+
     R = T_world_object[:3, :3]
-    up = R.T @ np.array([0.0, 0.0, 1.0])  # world up in the object frame
-    b = np.asarray(trimesh_obj.bounds)
-    c = 0.5 * (b[0] + b[1])
-    far = float(np.linalg.norm(b[1] - b[0])) + 0.1
-    d = _raycast(trimesh_obj, (c + far * up)[None], (-up)[None])[0]
-    if not np.isfinite(d):
-        raise VtbenchError("cannot find the object's top surface for its tag (the ray missed the mesh)")
-    p = c + (far - d) * up
-    z = -up
-    # tag x: the object axis most perpendicular to the tag normal, made orthogonal
-    axes = np.eye(3)
-    a = axes[int(np.argmin(np.abs(axes @ z)))]
-    x = a - z * np.dot(a, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return pose.make(np.stack([x, y, z], axis=1), p - TAG_LIFT_M * z)
+    c_obj = 0.5 * np.sum(np.asarray(trimesh_obj.bounds), axis=0)
+    up = R.T @ np.array([0.0, 0.0, 1.0])
+    cands = [up] + [s * e for e in np.eye(3) for s in (1.0, -1.0)]
+    to_cam = None
+    if cam_world is not None:
+        to_cam = R.T @ (np.asarray(cam_world, float) - pose.apply(T_world_object, c_obj[None])[0])
+        to_cam /= np.linalg.norm(to_cam)
+    seen = []
+    for d in cands:
+        if to_cam is not None and float(d @ to_cam) < 0.1:
+            continue  # the camera does not see this face (or only edge-on)
+        if float((R @ d)[2]) < -0.5:
+            continue  # faces the table
+        if any(float(d @ e) > 0.999 for e in seen):
+            continue
+        seen.append(d)
+    side = tag_outline_m(size_m)
+    best = None
+    largest = []
+    for i, d in enumerate(seen):
+        axes = np.eye(3)
+        a = axes[int(np.argmin(np.abs(axes @ d)))]
+        a = a - d * np.dot(a, d)
+        a /= np.linalg.norm(a)
+        P, valid, clear, big, S = _flat_windows(trimesh_obj, d, a, side)
+        largest.append(big)
+        if not valid.any():
+            continue
+        score = np.where(valid, clear, -1.0)
+        ij = tuple(int(x) for x in np.unravel_index(int(np.argmax(score)), score.shape))
+        mid = tuple(int(x) // 2 for x in score.shape)  # the grid point at the face's centre
+        if score[mid] >= score[ij] - 2 * TAG_GRID_M:
+            ij = mid  # the centre of the face, as a person would glue it, when it has the room
+        lab, _ = ndimage.label(valid)
+        cen = np.rint(np.argwhere(lab == lab[ij]).mean(axis=0)).astype(int)  # middle of its region
+        if valid[tuple(cen)] and ij != mid:
+            ij = tuple(int(x) for x in cen)
+        cand = (float(score[ij]), d, a, P[ij], S, ij)
+        if i == 0 and seen[0] is cands[0]:
+            best = cand
+            break  # the top holds it
+        if best is None or cand[0] > best[0]:
+            best = cand
+    if best is None:
+        raise VtbenchError(
+            f"no face of the object that the camera sees is flat enough for the {size_m * 100:.1f} cm object tag "
+            f"(printed square {tag_outline_m(size_m) * 100:.1f} cm); the largest flat square is "
+            f"{max(largest, default=0.0) * 100:.1f} cm (without rims or edges): use a smaller tags.object_size_m")
+    _, d, a, p, S, (i, j) = best
+    k = int(np.ceil(side / min(TAG_GRID_M, side / 20))) // 2
+    win = S[max(0, i - k): i + k + 1, max(0, j - k): j + k + 1]
+    p = p + (float(np.nanmax(win)) - float(p @ d)) * d  # above the highest point under the tag
+    z = -d
+    y = np.cross(z, a)
+    return pose.make(np.stack([a, y, z], axis=1), p - TAG_LIFT_M * z)
 
 
 def hand_top_tag(hand, T_world_wrist: Array, surface: str, size_m: float) -> tuple[Array, str]:
@@ -180,8 +287,7 @@ def hand_top_tag(hand, T_world_wrist: Array, surface: str, size_m: float) -> tup
             return out[2]
         name = max(surfs.items(), key=upness)[0]
     T_ws, (w, h) = surfs[name]
-    nb = 10  # tag36h11 printed square incl. white border is size * 10 / 8
-    if size_m * nb / (nb - 2) > min(w, h) + 1e-9:
+    if tag_outline_m(size_m) > min(w, h) + 1e-9:
         raise VtbenchError(f"hand tag of {size_m} m does not fit on surface {name!r} ({w:.3f} x {h:.3f} m);"
                            " use a smaller tags.hand_size_m")
     return T_ws @ pose.make(np.eye(3), [0.0, 0.0, -TAG_LIFT_M]), name
@@ -425,7 +531,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     events.sort(key=lambda e: e[0])
 
     # ---- tags
-    T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m)
+    T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m, cam_world=T_world_cam[:3, 3])
     T_wrist_tag, surf = hand_top_tag(hand, T_grasp, sc.tags.hand_surface, sc.tags.hand_size_m)
     tags = [TagSpec(sc.tags.hand_id, sc.tags.hand_size_m, "hand", T_wrist_tag, sc.tags.family),
             TagSpec(sc.tags.object_id, sc.tags.object_size_m, "object", T_object_tag, sc.tags.family)]
