@@ -6,6 +6,15 @@ region of interest) are matched to the model descriptors with FLANN and Lowe's r
 and Levenberg-Marquardt refinement on the inliers polishes it. The inlier count and the
 reprojection error give the confidence; a frame where the evidence is too weak gives ``None``
 ("no pose"), never a guess.
+
+"Too weak" is decided by an a-contrario test (Moisan & Stival, "A probabilistic criterion to
+detect rigid point matches between two images", IJCV 2004: ORSA) rather than by an inlier
+count tuned on one object: under the null hypothesis that the matches are unrelated to the
+object, a match lands within the RANSAC threshold ``r`` of its model point's projection with
+probability ``p0 = pi r^2 / A`` (A: the searched image area), and the number of false alarms
+``NFA(k) = n_cand (M - 4) C(M, k) C(k, 4) p0^(k - 4)`` bounds the expected number of poses
+that ``k`` of the ``M`` matches would support by chance. A detection needs
+``NFA <= max_false_detections``; :func:`inliers_needed` gives the smallest such ``k``.
 """
 
 from __future__ import annotations
@@ -34,6 +43,38 @@ class Detection:
     confidence: float
     cov: NDArray[np.float64]
     inlier_uv: NDArray[np.float64]
+
+
+N_SAMPLE = 4  # AP3P's minimal sample (3 points + 1 to pick the solution)
+
+
+def log10_nfa(n_matches: int, k: int, p0: float, n_candidates: int = 1) -> float:
+    """log10 of the number of false alarms of a pose supported by ``k`` of ``n_matches`` matches
+    (module docstring), ``p0`` the chance that a random match is an inlier of a given pose."""
+    from scipy.special import gammaln
+
+    M, k = int(n_matches), int(k)
+    if k <= N_SAMPLE or M <= N_SAMPLE or k > M:
+        return float("inf")
+
+    def log_c(n: int, r: int) -> float:
+        return float(gammaln(n + 1) - gammaln(r + 1) - gammaln(n - r + 1))
+
+    ln = (np.log(max(1, n_candidates) * (M - N_SAMPLE)) + log_c(M, k) + log_c(k, N_SAMPLE)
+          + (k - N_SAMPLE) * np.log(min(1.0, max(p0, 1e-300))))
+    return float(ln / np.log(10.0))
+
+
+def inliers_needed(n_matches: int, area_px: float, params: VisionParams, n_candidates: int = 4) -> int:
+    """Fewest distinct inliers for which a pose from ``n_matches`` ratio-test matches searched
+    in ``area_px`` pixels passes the a-contrario test (at least ``params.min_inliers``);
+    ``n_matches + 1`` if no count can."""
+    p0 = np.pi * float(params.ransac_reproj_px) ** 2 / max(float(area_px), 1.0)
+    limit = np.log10(float(params.max_false_detections))
+    for k in range(max(int(params.min_inliers), N_SAMPLE + 1), int(n_matches) + 1):
+        if log10_nfa(n_matches, k, p0, n_candidates) <= limit:
+            return k
+    return int(n_matches) + 1
 
 
 def project(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.float64], K: NDArray[np.float64],
@@ -86,8 +127,18 @@ class Detector:
         self.dist = np.asarray(camera.dist, float)
         self._sift = make_sift(self.params, self.params.frame_max_features)
         self._index = features.index(self.params)
+        per_view = np.bincount(features.view) if len(features) else np.zeros(1)
+        per_view = per_view[per_view > 0]
+        #: distinct inliers at which the detection confidence saturates (see VisionParams)
+        self.full_inliers = max(int(self.params.min_inliers),
+                                int(round(self.params.full_inliers_share * float(np.median(per_view))))
+                                if len(per_view) else 1)
         self.last_reason = ""
         """Why the last :meth:`detect` gave no pose ("" after a detection)."""
+        self.last_inliers = 0
+        """Distinct inliers of the last call's best candidate pose (0 if none was found)."""
+        self.last_needed = 0
+        """Distinct inliers the last call's acceptance test needed (0 if it never got there)."""
 
     def _fail(self, reason: str) -> None:
         self.last_reason = reason
@@ -114,8 +165,56 @@ class Detector:
         kps, desc = self._sift.detectAndCompute(gray, m8)
         if desc is None or len(kps) == 0:
             return np.zeros((0, 2)), None
-        uv = np.array([kp.pt for kp in kps], dtype=float) + (x0, y0)
-        return uv, desc
+        uv = np.array([kp.pt for kp in kps], dtype=float)
+        if m8 is not None and not m8.all():
+            # a descriptor sees kp.size px around its keypoint: near the mask's edge it
+            # describes what the mask hides (the hand, or an object that must not be matched)
+            free = cv2.distanceTransform((m8 > 0).astype(np.uint8), cv2.DIST_L2, 3)
+            px = np.clip(np.rint(uv).astype(int), 0, [gray.shape[1] - 1, gray.shape[0] - 1])
+            keep = free[px[:, 1], px[:, 0]] >= 0.5 * np.array([kp.size for kp in kps])
+            uv, desc = uv[keep], desc[keep]
+            if len(uv) == 0:
+                return np.zeros((0, 2)), None
+        return uv + (x0, y0), desc
+
+    def _predicted_spread(self, T: NDArray[np.float64], shape: tuple[int, int], mask: NDArray[np.bool_] | None,
+                          roi: tuple[int, int, int, int] | None) -> float:
+        """RMS spread (px) of the model features that pose ``T`` shows facing the camera
+        (within ``max_view_angle_deg``) inside the searched pixels: where a true detection's
+        inliers would lie. Text or a logo repeated in the clutter can match a small patch of
+        the model consistently; its inliers then cover a small part of that spread."""
+        P, N = self.features.points, self.features.normals
+        if len(P) > 3000:
+            sel = np.linspace(0, len(P) - 1, 3000).astype(int)
+            P, N = P[sel], N[sel]
+        c_obj = pose.invert(T)[:3, 3]
+        v = c_obj - P
+        cosang = np.einsum("ij,ij->i", v, N) / (np.linalg.norm(v, axis=1) + 1e-12)
+        P = P[cosang > np.cos(np.radians(self.params.max_view_angle_deg))]
+        if len(P) < 4:
+            return 0.0
+        uv = project(T, P, self.K, self.dist)
+        H, W = shape
+        x0, y0, x1, y1 = (0, 0, W, H) if roi is None else roi
+        ok = (uv[:, 0] >= max(0, x0)) & (uv[:, 1] >= max(0, y0)) & (uv[:, 0] < min(W, x1)) & (uv[:, 1] < min(H, y1))
+        uv = uv[ok]
+        if mask is not None and len(uv):
+            px = np.clip(np.rint(uv).astype(int), 0, [W - 1, H - 1])
+            uv = uv[np.asarray(mask, bool)[px[:, 1], px[:, 0]]]
+        if len(uv) < 4:
+            return 0.0
+        return float(np.sqrt(np.mean(np.sum((uv - uv.mean(axis=0)) ** 2, axis=1))))
+
+    @staticmethod
+    def _search_area(shape: tuple[int, int], mask: NDArray[np.bool_] | None,
+                     roi: tuple[int, int, int, int] | None) -> float:
+        """Pixels searched for keypoints (the frame, its ROI, the mask's True pixels in it)."""
+        H, W = shape
+        x0, y0, x1, y1 = (0, 0, W, H) if roi is None else (max(0, int(roi[0])), max(0, int(roi[1])),
+                                                          min(W, int(roi[2])), min(H, int(roi[3])))
+        if mask is not None:
+            return float(np.count_nonzero(np.asarray(mask, bool)[y0:y1, x0:x1]))
+        return float(max(0, x1 - x0) * max(0, y1 - y0))
 
     def match(self, desc: NDArray[np.float32]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """Ratio-test matches: (query indices (M,), model indices (M,)). The second neighbour
@@ -173,7 +272,9 @@ class Detector:
         import cv2
 
         p = self.params
+        self.last_inliers = self.last_needed = 0
         uv, desc = self.keypoints(frame, mask, roi)
+        area = self._search_area(frame.shape[:2], mask, roi)
         if desc is None or len(uv) < p.min_inliers:
             return self._fail("too few keypoints")
         qi, mi = self.match(desc)
@@ -190,7 +291,7 @@ class Detector:
             iterationsCount=int(p.ransac_iterations), reprojectionError=float(p.ransac_reproj_px),
             confidence=float(p.ransac_confidence), flags=cv2.SOLVEPNP_AP3P,
         )
-        if not ok or inl is None or len(inl) < max(6, p.min_inliers // 2):
+        if not ok or inl is None or len(inl) < p.min_inliers:
             return self._fail(f"RANSAC found no consensus among {n_matches} matches")
         inl = inl.ravel()
         # Candidates: the RANSAC pose, SQPnP on its inliers and both IPPE solutions (the two
@@ -232,11 +333,15 @@ class Detector:
         spread = float(np.sqrt(np.mean(np.sum((img[inl] - img[inl].mean(axis=0)) ** 2, axis=1))))
         # distinct model points among the inliers (several keypoints may hit one point)
         distinct = len(np.unique(np.round(obj[inl] / max(p.same_point_m, 1e-6)).astype(np.int64), axis=0))
-        if (distinct < p.min_inliers or n_inl < p.min_inlier_ratio * n_matches or rmse > p.max_rmse_px
-                or spread < p.min_spread_px):
+        needed = inliers_needed(n_matches, area, p, n_candidates=len(cands))
+        self.last_inliers, self.last_needed = distinct, needed
+        min_spread = max(p.min_spread_px, p.min_spread_fraction * self._predicted_spread(T, frame.shape[:2], mask, roi))
+        if distinct < needed or n_inl < p.min_inlier_ratio * n_matches:
+            return self._fail(f"best candidate {distinct} distinct inliers of {n_matches} matches, needed {needed}")
+        if rmse > p.max_rmse_px or spread < min_spread:
             return self._fail(f"weak evidence: {distinct} distinct inliers of {n_matches} matches, "
-                              f"rmse {rmse:.2f} px, spread {spread:.0f} px")
-        conf = min(1.0, distinct / p.full_inliers) * (1.0 - 0.5 * (rmse / p.max_rmse_px) ** 2)
+                              f"rmse {rmse:.2f} px (max {p.max_rmse_px}), spread {spread:.0f} px (min {min_spread:.0f})")
+        conf = min(1.0, distinct / self.full_inliers) * (1.0 - 0.5 * (rmse / p.max_rmse_px) ** 2)
         cov = pnp_covariance(T, obj[inl], self.K, self.dist, max(rmse, p.pixel_sigma_px), p)
         self.last_reason = ""
         return Detection(

@@ -65,7 +65,7 @@ class VisionPipeline:
 
         self.params = params or VisionParams()
         self.camera = camera
-        self.features = get_feature_model(obj, self.params, use_cache=use_cache)
+        self.features = get_feature_model(obj, self.params, use_cache=use_cache, camera=camera)
         self.detector = Detector(self.features, camera, self.params)
         self.tracker = Tracker(obj.mesh, camera, self.params)
         self.hand = hand_occluder

@@ -140,8 +140,24 @@ def look_at(eye: NDArray[np.float64], target: NDArray[np.float64], roll: float =
     return pose.make(R, eye)
 
 
-def view_poses(mesh_bounds: NDArray[np.float64], params: VisionParams) -> tuple[NDArray[np.float64], CameraInfo]:
-    """Poses ``T_view_object`` (V, 4, 4) of the feature views and their square camera."""
+def view_focal(camera: CameraInfo | None) -> float | None:
+    """The camera's focal length (px) the feature views are scaled for, on a 5 % log grid so
+    that recordings of one camera (whose calibrations differ by a percent) share one model."""
+    if camera is None:
+        return None
+    K = np.asarray(camera.K, float)
+    f = 0.5 * (K[0, 0] + K[1, 1])
+    return float(1.05 ** np.round(np.log(f) / np.log(1.05)))
+
+
+def view_poses(mesh_bounds: NDArray[np.float64], params: VisionParams,
+               f_cam: float | None = None) -> tuple[NDArray[np.float64], CameraInfo]:
+    """Poses ``T_view_object`` (V, 4, 4) of the feature views and their square camera.
+
+    With ``f_cam`` (the recording camera's focal length, px) the views are at the distance
+    where the object has the pixel size that camera gives it at ``params.view_distance_m``
+    (``d = view_distance_m * f_view / f_cam``), moved back only as far as needed for the
+    bounding sphere to fit 90 % of the view; without it the sphere fills ``view_fill``."""
     size = int(params.view_size_px)
     f = float(size)  # 53 deg field of view
     K = np.array([[f, 0.0, (size - 1) / 2.0], [0.0, f, (size - 1) / 2.0], [0.0, 0.0, 1.0]])
@@ -149,7 +165,10 @@ def view_poses(mesh_bounds: NDArray[np.float64], params: VisionParams) -> tuple[
     lo, hi = mesh_bounds
     centre = 0.5 * (lo + hi)
     diameter = float(np.linalg.norm(hi - lo))
-    dist = f * diameter / (params.view_fill * size)
+    if f_cam is not None and f_cam > 0:
+        dist = max(float(params.view_distance_m) * f / float(f_cam), f * diameter / (0.9 * size))
+    else:
+        dist = f * diameter / (params.view_fill * size)
     golden = np.pi * (3.0 - np.sqrt(5.0))
     Ts = []
     for k, d in enumerate(fibonacci_sphere(params.n_views)):
@@ -157,6 +176,12 @@ def view_poses(mesh_bounds: NDArray[np.float64], params: VisionParams) -> tuple[
         T_obj_view = look_at(centre + dist * d, centre, roll)
         Ts.append(pose.invert(T_obj_view))
     return np.stack(Ts), cam
+
+
+def feature_params_key(params: VisionParams, f_cam: float | None) -> str:
+    """What a feature model's content depends on besides the object: the feature parameters
+    and, when the views are scaled for a camera, its (gridded) focal length."""
+    return params.feature_key() + ("" if f_cam is None else f"_f{f_cam:.0f}")
 
 
 # ------------------------------------------------------------------------------------------
@@ -197,15 +222,18 @@ def backproject(
     return np.stack([x, y, z], axis=1), ok
 
 
-def build_feature_model(obj: Any, params: VisionParams | None = None) -> FeatureModel:
+def build_feature_model(obj: Any, params: VisionParams | None = None,
+                        camera: CameraInfo | None = None) -> FeatureModel:
     """Render ``obj`` (an ``ObjectModel``) from ``params.n_views`` viewpoints and collect its
-    SIFT features with their 3D model points. Deterministic (no random choices)."""
+    SIFT features with their 3D model points; ``camera``: the recording camera the views are
+    scaled for (:func:`view_poses`). Deterministic (no random choices)."""
     import cv2
 
     from vtbench.render.raycast import Renderer
 
     params = params or VisionParams()
-    T_views, cam = view_poses(obj.mesh.bounds, params)
+    f_cam = view_focal(camera)
+    T_views, cam = view_poses(obj.mesh.bounds, params, f_cam)
     renderer = Renderer(cam, background=(128, 128, 128), nthreads=int(params.render_threads))
     body = renderer.add_body(obj.mesh, "object")
     sift = make_sift(params, params.features_per_view)
@@ -238,7 +266,7 @@ def build_feature_model(obj: Any, params: VisionParams | None = None) -> Feature
         )
     return FeatureModel(
         object_hash=obj.content_hash,
-        params_key=params.feature_key(),
+        params_key=feature_params_key(params, f_cam),
         descriptors=np.ascontiguousarray(np.concatenate(descs)),
         points=np.concatenate(pts),
         view=np.concatenate(views),
@@ -253,31 +281,35 @@ def build_feature_model(obj: Any, params: VisionParams | None = None) -> Feature
 FEATURE_MODEL_VERSION = 1
 
 
-def feature_cache_path(obj: Any, params: VisionParams) -> Path:
-    """Cache file of a feature model: keyed by the object's content, the feature parameters,
-    this code's format version and the OpenCV version (whose SIFT builds the descriptors)."""
+def feature_cache_path(obj: Any, params: VisionParams, camera: CameraInfo | None = None) -> Path:
+    """Cache file of a feature model: keyed by the object's content, the feature parameters
+    (and the camera's gridded focal length), this code's format version and the OpenCV
+    version (whose SIFT builds the descriptors)."""
     import cv2
 
     from vtbench.config import cache_dir
 
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in str(obj.name))[:40]
     code = f"v{FEATURE_MODEL_VERSION}_cv{cv2.__version__.replace('.', '')}"
-    return cache_dir("features") / f"{safe}_{obj.content_hash[:20]}_{params.feature_key()}_{code}.npz"
+    key = feature_params_key(params, view_focal(camera))
+    return cache_dir("features") / f"{safe}_{obj.content_hash[:20]}_{key}_{code}.npz"
 
 
-def get_feature_model(obj: Any, params: VisionParams | None = None, *, use_cache: bool = True) -> FeatureModel:
-    """The cached feature model of ``obj``, built (and stored) on first use."""
+def get_feature_model(obj: Any, params: VisionParams | None = None, *, use_cache: bool = True,
+                      camera: CameraInfo | None = None) -> FeatureModel:
+    """The cached feature model of ``obj`` (views scaled for ``camera`` if given), built (and
+    stored) on first use."""
     params = params or VisionParams()
     if not use_cache:
-        return build_feature_model(obj, params)
-    path = feature_cache_path(obj, params)
+        return build_feature_model(obj, params, camera)
+    path = feature_cache_path(obj, params, camera)
     if path.is_file():
         try:
             fm = FeatureModel.load(path)
-            if fm.object_hash == obj.content_hash and fm.params_key == params.feature_key():
+            if fm.object_hash == obj.content_hash and fm.params_key == feature_params_key(params, view_focal(camera)):
                 return fm
         except VtbenchError:
             pass  # stale or broken cache: rebuild below
-    fm = build_feature_model(obj, params)
+    fm = build_feature_model(obj, params, camera)
     fm.save(path)
     return fm

@@ -28,7 +28,13 @@ class VisionParams:
     view_size_px: int = 640
     """Width and height of the square virtual camera the model views are rendered with."""
     view_fill: float = 0.6
-    """The model's bounding-sphere diameter covers this share of the view image."""
+    """Without a camera: the model's bounding-sphere diameter covers this share of the view
+    image. With the recording's camera (the estimator's case) the views show the object at
+    the scale that camera sees it at ``view_distance_m`` instead (``features.view_poses``)."""
+    view_distance_m: float = 0.6
+    """Typical camera-object distance of the recordings (the paper's camera looked at the hand
+    from 0.5-0.75 m): the feature views render the object at the pixel scale the camera gives
+    it there, so small and large objects are both described at the scale they are seen."""
     view_in_plane_deg: float = 0.0
     """Extra in-plane rotation of the view camera per view, golden-angle stepped (SIFT is
     rotation invariant, so 0 is fine; a non-zero value decorrelates the views)."""
@@ -63,22 +69,35 @@ class VisionParams:
     """RANSAC inlier threshold on the reprojection error (px)."""
     ransac_iterations: int = 2000
     ransac_confidence: float = 0.999
-    min_inliers: int = 15
-    """Fewest RANSAC inliers for a detection ("no pose" below)."""
-    min_inlier_ratio: float = 0.08
-    """Fewest inliers as a share of the ratio-test matches."""
+    max_false_detections: float = 0.01
+    """Acceptance by an a-contrario test (Moisan & Stival's ORSA): a pose is accepted only if
+    the expected number of poses as well supported by *random* matches, the NFA, is at most
+    this (per detector call). The inliers needed thus follow from the matches, the search
+    area and the RANSAC threshold (``Detector.inliers_needed``), not from one object."""
+    min_inliers: int = 6
+    """Absolute floor on the distinct inlier model points (the LM refinement and the
+    covariance need a few more than the minimal sample of 4)."""
+    min_inlier_ratio: float = 0.0
+    """Optional floor on the inliers as a share of the ratio-test matches (0: the a-contrario
+    test already weighs the inliers against the matches)."""
     max_rmse_px: float = 2.5
     """Largest inlier RMS reprojection error after refinement for a detection."""
-    min_spread_px: float = 12.0
-    """Inliers must spread at least this much (RMS distance from their centroid, px):
-    a handful of chance matches in one spot is not an object."""
+    min_spread_fraction: float = 0.5
+    """Inliers must spread (RMS distance from their centroid) at least this share of the spread
+    of the model features the detected pose shows facing the camera inside the searched
+    pixels: a true detection's inliers are scattered over the visible object, matches of a
+    word or logo repeated in the clutter sit on a small patch of it."""
+    min_spread_px: float = 8.0
+    """Floor of the spread (px), twice the RANSAC threshold: below it the spread is noise."""
     max_view_angle_deg: float = 80.0
     min_view_consistent: float = 0.8
     """At least ``min_view_consistent`` of the inliers must be seen at less than
     ``max_view_angle_deg`` from their surface normal (a pose that would see its matched
     points from behind or edge-on is wrong)."""
-    full_inliers: int = 80
-    """Inlier count at which the inlier part of the detection confidence saturates at 1."""
+    full_inliers_share: float = 0.2
+    """The inlier part of the detection confidence saturates at 1 when the distinct inliers
+    reach this share of the feature model's features per view (its median over the views):
+    the confidence is relative to what the object's own texture can give."""
 
     # -- tracker ------------------------------------------------------------------------------
     flow_preset: str = "fast"
@@ -172,7 +191,7 @@ class VisionParams:
 
     def feature_key(self) -> str:
         """Short hash of the fields that shape the feature model (part of its cache key)."""
-        keys = ("n_views", "view_size_px", "view_fill", "view_in_plane_deg", "features_per_view",
+        keys = ("n_views", "view_size_px", "view_fill", "view_distance_m", "view_in_plane_deg", "features_per_view",
                 "silhouette_margin_px", "max_depth_step", "sift_contrast_threshold")
         blob = json.dumps({k: getattr(self, k) for k in keys}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:12]
