@@ -63,3 +63,15 @@ def test_eval_twice_gives_identical_numbers(tmp_path):
     assert errors1 == (trial / "derived" / "errors.csv").read_text()
     # raw data untouched, derived data present
     assert sorted(p.name for p in trial.iterdir()) == ["camera", "derived", "events.csv", "hand", "meta.json", "truth"]
+
+
+@pytest.mark.slow
+def test_no_pose_from_any_estimator_fails_the_trial_and_says_why(tmp_path, capsys):
+    """Issue 15: an estimator without a pose says why; a trial without any pose fails (exit 2)."""
+    trial = _sim(tmp_path / "t", [])
+    # an acceptance no detection can pass: vision never detects, so nothing else can start
+    code = main(["eval", str(trial), "--runs", "1", *EVAL_FAST, "--set", "vision.max_false_detections=1e-300"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "no pose from any estimator" in err and "vision: no detection in" in err and "needed" in err
+    assert "tactile: not run" in err

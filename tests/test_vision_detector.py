@@ -139,3 +139,51 @@ def test_bad_settings_are_rejected():
     with pytest.raises(VtbenchError, match="unknown vision setting"):
         VisionParams.from_dict({"n_veiws": 3})
     assert VisionParams.from_dict({"ratio": 0.7}).ratio == 0.7
+
+
+def test_stated_false_detection_rate(setup):
+    """The acceptance test promises at most ``max_false_detections`` (0.01) false poses per call
+    under random matches: 40 frames of clutter and of another textured box give none (the
+    binomial chance of >= 1 in 40 at the promised rate is 33 %, so 0 does not prove the rate,
+    but a detector tuned loosely would fail here)."""
+    from vtbench.render.raycast import Renderer
+
+    other = _obj(seed=21)
+    r = Renderer(CAM)
+    b = r.add_body(other.mesh, "other")
+    rng = np.random.default_rng(5)
+    found = []
+    for i in range(40):
+        bg = clutter_image(480, 640, seed=300 + i)
+        if i % 2:
+            T = pose.make(Rotation.from_rotvec(rng.normal(0, 1.5, 3)), [rng.uniform(-0.05, 0.05), rng.uniform(-0.04, 0.04), rng.uniform(0.4, 0.7)])
+            bg = r.render({b: T}, background=bg).color
+        if setup.det.detect(bg, seed=i) is not None:
+            found.append(i)
+    assert found == []
+
+
+def test_no_detection_says_why(setup, monkeypatch):
+    """A track without any pose carries one line saying why (best candidate vs needed)."""
+    from vtbench.vision import estimator as est
+
+    monkeypatch.setattr("vtbench.vision.features.get_feature_model", lambda obj, params, **kw: setup.fm)
+    frames = [clutter_image(480, 640, seed=400 + i) for i in range(3)]
+    tr = est.run_frames(frames, np.arange(3) * 33_000_000, setup.obj, CAM, params=PARAMS,
+                        T_cam_wrist=np.repeat(np.eye(4)[None], 3, 0), use_cache=False)
+    assert not tr.valid.any()
+    w = tr.diagnostics["warning"]
+    assert w.startswith("vision: no detection in 3 frames; ") and "\n" not in w
+    assert ("needed" in w) or ("most often" in w)
+
+
+def test_nfa_needs_more_inliers_for_more_matches_and_larger_areas():
+    from vtbench.vision.detector import inliers_needed, log10_nfa
+
+    p = VisionParams()
+    ks = [inliers_needed(m, 640 * 480, p) for m in (20, 100, 400, 1500)]
+    assert ks == sorted(ks) and ks[0] >= p.min_inliers and ks[-1] > ks[0]
+    assert inliers_needed(200, 640 * 480, p) < inliers_needed(200, 200 * 200, p)
+    # hand-computed: M = 10, k = 6, p0 = 0.01, one candidate:
+    # 6 * C(10, 6) * C(6, 4) * 0.01^2 = 6 * 210 * 15 * 1e-4 = 1.89
+    assert log10_nfa(10, 6, 0.01) == pytest.approx(np.log10(1.89), abs=1e-9)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -32,6 +33,9 @@ class EstimateTrack:
     says so and never repeats a stale pose as fresh. ``cov`` is the 6x6 covariance in the
     tangent space ``[tx, ty, tz, rx, ry, rz]`` of ``docs/conventions.md`` (NaN if unknown).
     ``extra`` holds further per-sample float columns (e.g. ``ess``, ``reliability``).
+    ``diagnostics``: what the estimator reports about the run as a whole (JSON-ready; e.g.
+    ``warning``: one line saying why it gave no pose); not stored in the CSV, the evaluation
+    writes it to ``metrics.json``.
     """
 
     estimator: str
@@ -42,6 +46,7 @@ class EstimateTrack:
     confidence: NDArray[np.float64] | None = None  # (N,)
     mode: list[str] | None = None  # (N,) e.g. "detected", "tracked", "lost", "contact", "fused"
     extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.t_ns)
@@ -64,8 +69,10 @@ class EstimateTrack:
         return len(self.t_ns)
 
     @staticmethod
-    def empty(estimator: str) -> EstimateTrack:
-        return EstimateTrack(estimator, np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros(0, bool))
+    def empty(estimator: str, warning: str = "") -> EstimateTrack:
+        """A track without samples; ``warning``: why (kept in ``diagnostics``)."""
+        return EstimateTrack(estimator, np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros(0, bool),
+                             diagnostics={"warning": warning} if warning else {})
 
     def to_frame(self) -> pd.DataFrame:
         n = len(self)

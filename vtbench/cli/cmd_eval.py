@@ -71,6 +71,11 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps({str(p): m for p, m in results.items()}, indent=2))
         else:
             _print_table(results)
+        from rich.markup import escape
+
+        for _, m in sorted(results.items(), key=lambda kv: str(kv[0])):
+            for w in m.get("warnings") or []:
+                console.print(f"[yellow]warning:[/yellow] {escape(m['trial_id'])}: {escape(w)}", highlight=False)
         for f in failures:
             console.print(f"[red]failed:[/red] {f}")
         if failures:

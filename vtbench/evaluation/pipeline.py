@@ -177,7 +177,9 @@ def compute_trial(
             t0 = time.perf_counter()
             prior = prior_before_contact(tracks["vision"][k], t_contact) if t_contact is not None else None
             if prior is None:
-                tac = EstimateTrack.empty("tactile")
+                why = ("no contact in the hand stream" if t_contact is None
+                       else "no vision pose to start from (the prior is the last vision pose before contact)")
+                tac = EstimateTrack.empty("tactile", f"tactile: not run: {why}")
             else:
                 tac = run_tactile(trial, obj, prior=prior, params=tp, seed=s)
             times.add("tactile", time.perf_counter() - t0)
@@ -200,6 +202,9 @@ def compute_trial(
             step += 1
 
     report("errors", 1.0)
+    warnings = no_pose_warnings(tracks)
+    if all(not any(tr.valid.any() for tr in runs_) for runs_ in tracks.values()):
+        raise VtbenchError("no pose from any estimator: " + "; ".join(warnings), trial.path)
     ev = evaluation_from_tracks(trial, tracks, gt, cfg, runs=runs, seed=seed, initial=initial,
                                 stage_seconds=times.seconds)
     return ev
@@ -238,6 +243,8 @@ def evaluation_from_tracks(
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
         "estimators": _summaries(frames, wanted, runs),
+        "warnings": no_pose_warnings(tracks),
+        "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
     }
     return TrialEvaluation(trial.path, tracks, frames, _finite(metrics))
 
@@ -285,6 +292,22 @@ def evaluate_trial(
     ev.metrics["stage_seconds"]["annotate"] = t_gt
     write_evaluation(ev)
     return ev.metrics
+
+
+def no_pose_warnings(tracks: dict[str, list[EstimateTrack]]) -> list[str]:
+    """One line per estimator that gave no pose in some run: its own reason
+    (``diagnostics["warning"]``) or "no pose in N samples", with the runs it applies to."""
+    out = []
+    for name, runs_ in tracks.items():
+        lines: dict[str, list[int]] = {}
+        for k, tr in enumerate(runs_):
+            if tr.valid.any():
+                continue
+            line = tr.diagnostics.get("warning") or f"{name}: no pose in {len(tr)} samples"
+            lines.setdefault(str(line), []).append(k)
+        for line, ks in lines.items():
+            out.append(line if len(runs_) == 1 else f"{line} (runs {', '.join(map(str, ks))})")
+    return out
 
 
 def _initial_detection(vis: EstimateTrack, gt, run: int) -> dict[str, Any]:

@@ -21,6 +21,7 @@ the detected pose), which keeps its raw pose in the ``det_*`` columns.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -73,6 +74,9 @@ class VisionPipeline:
         self.T: NDArray[np.float64] | None = None
         self.k = 0
         self._last_detect = -10**9
+        self.n_detect = 0
+        self.reasons: Counter[str] = Counter()
+        self.best_fail: tuple[int, int, str] | None = None  # (inliers, needed, reason) of the best failure
 
     def reset(self) -> None:
         self.T = None
@@ -89,7 +93,26 @@ class VisionPipeline:
             free = ~np.isfinite(hand_depth)
             mask = cv2.resize(free.astype(np.uint8), (int(self.camera.width), int(self.camera.height)),
                               interpolation=cv2.INTER_NEAREST).astype(bool)
-        return self.detector.detect(frame, mask=mask, seed=self.seed + self.k)
+        det = self.detector.detect(frame, mask=mask, seed=self.seed + self.k)
+        self.n_detect += 1
+        if det is None:
+            d = self.detector
+            self.reasons[d.last_reason.split(" (")[0].split(":")[0]] += 1
+            if self.best_fail is None or d.last_inliers > self.best_fail[0]:
+                self.best_fail = (d.last_inliers, d.last_needed, d.last_reason)
+        return det
+
+    def no_pose_reason(self, n_frames: int) -> str:
+        """One line: why this pipeline gave no pose in ``n_frames`` frames (for warnings)."""
+        if self.n_detect == 0:
+            return f"vision: no detection in {n_frames} frames (the detector never ran)"
+        head = f"vision: no detection in {n_frames} frames"
+        if self.best_fail is not None and self.best_fail[1] > 0:
+            k, need, _ = self.best_fail
+            return f"{head}; best candidate {k} inliers, needed {need}"
+        why, n = self.reasons.most_common(1)[0] if self.reasons else ("no reason recorded", 0)
+        detail = f" (e.g. {self.best_fail[2]})" if self.best_fail is not None and self.best_fail[2] else ""
+        return f"{head}; most often: {why} ({n} of {self.n_detect} attempts){detail}"
 
     def _track(self, frame: NDArray[np.uint8], T: NDArray[np.float64], hand: HandDepthFn | None):
         return self.tracker.track(frame, T, hand)
@@ -236,8 +259,14 @@ def run_frames(
     extra.update({c: det_vec[:, k] for k, c in enumerate(DET_COLS)})
     extra["det_inliers"] = det_inl
     extra["det_rmse_px"] = det_rmse
+    diagnostics: dict[str, Any] = {"detector_calls": pipe.n_detect}
+    if not cam_valid.any():
+        diagnostics["warning"] = pipe.no_pose_reason(F)
+    elif not valid.any():
+        diagnostics["warning"] = (f"vision: {int(cam_valid.sum())} camera-frame poses in {F} frames, but none with a "
+                                  "hand pose (T_cam_wrist) to put it in the wrist frame")
     return EstimateTrack(ESTIMATOR_NAME, t, T_wo, valid, cov=cov, confidence=np.where(cam_valid, conf, 0.0),
-                         mode=modes, extra=extra)
+                         mode=modes, extra=extra, diagnostics=diagnostics)
 
 
 def camera_poses(track: EstimateTrack) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
