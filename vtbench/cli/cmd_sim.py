@@ -73,16 +73,19 @@ def register(app: typer.Typer) -> None:
         if duration is not None:
             sc = scn.with_duration(sc, duration)
         name = object_name or sc.object
-        if object_dir is not None and not object_name:
+        obj = name
+        if object_dir is not None:
             from vtbench.objects import get_object
 
-            # the loader's name: the YCB id for a YCB folder (004_sugar_box/google_16k -> 004_sugar_box)
-            name = get_object("", model_dir=object_dir).name
+            # loaded once; named by the loader unless --object names it: the YCB id for a YCB
+            # folder (004_sugar_box/google_16k -> 004_sugar_box), never the layout folder
+            obj = get_object(object_name or "", model_dir=object_dir)
+            name = obj.name
         out_dir = out or DEFAULT_OUT / f"{name}-{sc.name}-seed{seed}"
         with Progress(*progress_cols, console=console) as prog:
             task = prog.add_task(f"{out_dir.name}", total=None)
             path = generate_trial(
-                sc, name, seed, out_dir, workers=workers, model_dir=object_dir,
+                sc, obj, seed, out_dir, workers=workers, model_dir=object_dir,
                 progress=lambda done, total: prog.update(task, completed=done, total=total),
             )
         if contact_sheet is not None:
