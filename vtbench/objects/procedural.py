@@ -70,14 +70,11 @@ def _grid_face(b: _Builder, centre, right, up, half_w: float, half_h: float, n: 
         b.add(P[ii, jj], UV[ii, jj])
 
 
-def make_cracker_box(seed: int = DEFAULT_SEED, px_per_m: float = TEXTURE_PX_PER_M,
-                     cell_m: float = 0.01) -> ObjectModel:
-    """The cracker-box stand-in (see module docstring). Deterministic for ``seed``."""
-    dx, dy, dz = CRACKER_BOX_SIZE
-    rng = np.random.default_rng(seed)
-    px = lambda m: int(round(m * px_per_m))  # noqa: E731
-    # (name, centre, right, up, width along right, height along up)
-    faces = [
+def box_faces(size: tuple[float, float, float]) -> list[tuple]:
+    """The six faces of a box of ``size`` (x depth, y width, z height; m): (name, centre, right,
+    up, width along right, height along up); front +x, back -x, sides -y/+y, top, bottom."""
+    dx, dy, dz = size
+    return [
         ("front", (dx / 2, 0, 0), (0, 1, 0), (0, 0, 1), dy, dz),
         ("back", (-dx / 2, 0, 0), (0, -1, 0), (0, 0, 1), dy, dz),
         ("side_left", (0, -dy / 2, 0), (1, 0, 0), (0, 0, 1), dx, dz),
@@ -85,18 +82,33 @@ def make_cracker_box(seed: int = DEFAULT_SEED, px_per_m: float = TEXTURE_PX_PER_
         ("top", (0, 0, dz / 2), (0, 1, 0), (-1, 0, 0), dy, dx),
         ("bottom", (0, 0, -dz / 2), (0, 1, 0), (1, 0, 0), dy, dx),
     ]
+
+
+def packaging_images(faces: list[tuple], rng: np.random.Generator, px_per_m: float,
+                     title: str = "CRAK-ITS") -> dict[str, NDArray[np.uint8]]:
+    """The cracker-box print of each face of :func:`box_faces` (one seeded stream per face)."""
+    px = lambda m: int(round(m * px_per_m))  # noqa: E731
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(rng.integers(2**31))).spawn(len(faces))]
     images = {}
     for (name, _, _, _, w, h), r in zip(faces, streams):
         W_, H_ = px(w), px(h)
         if name == "front":
-            images[name] = tx.cracker_front(H_, W_, r)
+            images[name] = tx.cracker_front(H_, W_, r, title=title)
         elif name == "back":
             images[name] = tx.cracker_back(H_, W_, r)
         elif name.startswith("side"):
             images[name] = tx.cracker_side(H_, W_, r, 0 if name == "side_left" else 1)
         else:
             images[name] = tx.cracker_end(H_, W_, r, top=(name == "top"))
+    return images
+
+
+def make_cracker_box(seed: int = DEFAULT_SEED, px_per_m: float = TEXTURE_PX_PER_M,
+                     cell_m: float = 0.01) -> ObjectModel:
+    """The cracker-box stand-in (see module docstring). Deterministic for ``seed``."""
+    rng = np.random.default_rng(seed)
+    faces = box_faces(CRACKER_BOX_SIZE)
+    images = packaging_images(faces, rng, px_per_m)
     atlas, rects = tx.pack_atlas(images)
     H, W = atlas.shape[:2]
     b = _Builder()

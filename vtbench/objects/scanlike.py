@@ -25,7 +25,14 @@ from numpy.typing import NDArray
 
 from vtbench.objects import textures as tx
 from vtbench.objects.model import ObjectModel
-from vtbench.objects.procedural import TEXTURE_PX_PER_M, _Builder, _grid_face, _rect_uv
+from vtbench.objects.procedural import (
+    TEXTURE_PX_PER_M,
+    _Builder,
+    _grid_face,
+    _rect_uv,
+    box_faces,
+    packaging_images,
+)
 from vtbench.render.mesh import TexturedMesh
 
 TARGET_TRIANGLES = 16000  # as the YCB google_16k scans
@@ -72,28 +79,9 @@ def scan_box(name: str, size: tuple[float, float, float], *, seed: int = 0, titl
     rng = np.random.default_rng(seed)
     size = tuple(float(s) - 1.5 * bulge_m for s in size)  # the bulges make up the rest
     dx, dy, dz = size
-    px = lambda m: int(round(m * TEXTURE_PX_PER_M))  # noqa: E731
-    faces = [
-        ("front", (dx / 2, 0, 0), (0, 1, 0), (0, 0, 1), dy, dz),
-        ("back", (-dx / 2, 0, 0), (0, -1, 0), (0, 0, 1), dy, dz),
-        ("side_left", (0, -dy / 2, 0), (1, 0, 0), (0, 0, 1), dx, dz),
-        ("side_right", (0, dy / 2, 0), (-1, 0, 0), (0, 0, 1), dx, dz),
-        ("top", (0, 0, dz / 2), (0, 1, 0), (-1, 0, 0), dy, dx),
-        ("bottom", (0, 0, -dz / 2), (0, 1, 0), (1, 0, 0), dy, dx),
-    ]
-    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(int(rng.integers(2**31))).spawn(len(faces))]
-    images = {}
-    for (fname, _, _, _, w, h), r in zip(faces, streams):
-        W_, H_ = px(w), px(h)
-        if fname == "front":
-            img = tx.cracker_front(H_, W_, r, title=title)
-        elif fname == "back":
-            img = tx.cracker_back(H_, W_, r)
-        elif fname.startswith("side"):
-            img = tx.cracker_side(H_, W_, r, 0 if fname == "side_left" else 1)
-        else:
-            img = tx.cracker_end(H_, W_, r, top=(fname == "top"))
-        images[fname] = _scan_texture(img, blur_px)
+    faces = box_faces(size)
+    images = {k: _scan_texture(v, blur_px)
+              for k, v in packaging_images(faces, rng, TEXTURE_PX_PER_M, title=title).items()}
     atlas, rects = tx.pack_atlas(images)
     H, W = atlas.shape[:2]
     area = 2 * (dx * dy + dx * dz + dy * dz)
