@@ -128,3 +128,25 @@ def test_refuses_a_missing_side():
     with pytest.raises(VtbenchError, match="open edges that no repair closes") as e:
         repair_mesh(v, f, max_hole_fraction=0.5, where="scan.obj")
     assert "scan.obj" in str(e.value) and "16.0 cm around" in str(e.value)
+
+
+def test_scan_like_box_loads_like_a_scan(tmp_path, caplog):
+    """The scan-like test objects: about 16k triangles, rounded and bulging, with export defects
+    that the loader repairs (one warning line)."""
+    from vtbench.objects.scanlike import scan_box, write_scan_folder
+    from vtbench.objects.ycb import load_model_dir
+
+    m = scan_box("901_small_box_scan", (0.03, 0.04, 0.05), seed=1)
+    assert 14_000 < m.n_triangles < 19_000
+    assert not is_closed(m.mesh.faces)  # the hole and the duplicates are there
+    folder = write_scan_folder(m, tmp_path)
+    with caplog.at_level(logging.WARNING):
+        back = load_model_dir(folder)
+    assert back.name == "901_small_box_scan"
+    assert is_closed(back.mesh.faces)
+    msg = " ".join(r.getMessage() for r in caplog.records)
+    assert "duplicated" in msg and "filled 1 holes" in msg and "re-wound" in msg
+    # rounded edges: no vertex at the carton's sharp corner
+    v = back.mesh.vertices
+    corner = 0.5 * (v.max(axis=0) - v.min(axis=0))
+    assert np.min(np.linalg.norm(np.abs(v) - corner, axis=1)) > 0.0005

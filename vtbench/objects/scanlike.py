@@ -9,8 +9,9 @@ loader (and repair) as a download::
 
     python -m vtbench.objects.scanlike OUT_DIR   # 904_sugar_box_scan, 905_short_can_scan, 903_cracker_box_scan
 
-Sizes: the sugar box is 5.0 x 9.4 x 17.6 cm (YCB 004), the cracker box 6.0 x 15.8 x 21.0 cm (as
-the stand-in, the scan bulges), the short can 7.0 cm x 8.0 cm with a rolled rim around a recessed
+Sizes (of the carton; the bulges add up to 1.2 cm, as the YCB cracker box scan measures 7.2 cm
+deep for a 6 cm carton): the sugar box is 5.0 x 9.4 x 17.6 cm (YCB 004), the cracker box
+6.0 x 15.8 x 21.0 cm (as the stand-in), the short can 7.0 cm x 8.0 cm with a rolled rim around a recessed
 lid (as YCB 005/007/010 cans).
 """
 
@@ -71,13 +72,16 @@ def _scan_defects(mesh: TexturedMesh, rng: np.random.Generator) -> TexturedMesh:
 
 
 def scan_box(name: str, size: tuple[float, float, float], *, seed: int = 0, title: str = "SWEET",
-             round_m: float = 0.006, bulge_m: float = 0.004, noise_m: float = 0.0004,
+             round_frac: float = 0.08, bulge_frac: float = 0.04, noise_m: float = 0.0004,
              blur_px: float = 1.5, defects: bool = True) -> ObjectModel:
     """A packaging box of ``size`` (x depth, y width, z height; m) as a scan sees it: edges rounded
-    with radius ``round_m``, faces bulging up to ``bulge_m`` (cardboard), smooth surface noise of
-    RMS ``noise_m``, about 16k triangles, the stand-in's packaging print blurred by ``blur_px``."""
+    with a radius of ``round_frac`` of the smallest side (at most 6 mm), each face bulging by up to
+    ``bulge_frac`` of its smaller side (cardboard panels bulge with their span: the YCB cracker
+    box's 16 x 21 cm faces by about 6 mm), smooth surface noise of RMS ``noise_m``, about 16k
+    triangles, the stand-in's packaging print blurred by ``blur_px``."""
     rng = np.random.default_rng(seed)
-    size = tuple(float(s) - 1.5 * bulge_m for s in size)  # the bulges make up the rest
+    round_m = min(0.006, round_frac * min(size))
+    # ``size`` is the carton's; the bulges add to it as they do to a scan's bounding box
     dx, dy, dz = size
     faces = box_faces(size)
     images = {k: _scan_texture(v, blur_px)
@@ -101,7 +105,8 @@ def scan_box(name: str, size: tuple[float, float, float], *, seed: int = 0, titl
         sel = on[:, k] & (normal_axis == k)
         o = [j for j in range(3) if j != k]
         a, bb = v[sel, o[0]] / half[o[0]], v[sel, o[1]] / half[o[1]]
-        bulge[sel] = bulge_m * (1 - a**2) * (1 - bb**2) * rng.uniform(0.5, 1.0)
+        amp = bulge_frac * 2 * min(half[o[0]], half[o[1]])
+        bulge[sel] = amp * (1 - a**2) * (1 - bb**2) * rng.uniform(0.5, 1.0)
     # rounded edges: project onto the box shrunk by the radius, then out by the radius
     q = np.clip(v, -(half - round_m), half - round_m)
     d = v - q
