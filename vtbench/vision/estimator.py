@@ -21,6 +21,7 @@ the detected pose), which keeps its raw pose in the ``det_*`` columns.
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -97,7 +98,7 @@ class VisionPipeline:
         self.n_detect += 1
         if det is None:
             d = self.detector
-            self.reasons[d.last_reason.split(" (")[0].split(":")[0]] += 1
+            self.reasons[re.sub(r"\d+(\.\d+)?", "N", d.last_reason.split(":")[0])] += 1
             if self.best_fail is None or d.last_inliers > self.best_fail[0]:
                 self.best_fail = (d.last_inliers, d.last_needed, d.last_reason)
         return det
