@@ -69,9 +69,11 @@ def test_eval_twice_gives_identical_numbers(tmp_path):
 def test_no_pose_from_any_estimator_fails_the_trial_and_says_why(tmp_path, capsys):
     """Issue 15: an estimator without a pose says why; a trial without any pose fails (exit 2)."""
     trial = _sim(tmp_path / "t", [])
-    # an acceptance no detection can pass: vision never detects, so nothing else can start
-    code = main(["eval", str(trial), "--runs", "1", *EVAL_FAST, "--set", "vision.max_false_detections=1e-300"])
-    err = capsys.readouterr().err
+    # an acceptance no frame can pass (more inliers than SIFT gives keypoints): vision never
+    # detects, so nothing else can start
+    code = main(["eval", str(trial), "--runs", "1", *EVAL_FAST, "--set", "vision.min_inliers=5000"])
+    err = " ".join(capsys.readouterr().err.split())  # rich wraps long lines
     assert code == 2
-    assert "no pose from any estimator" in err and "vision: no detection in" in err and "needed" in err
+    assert "no pose from any estimator" in err and "vision: no detection in" in err
+    assert "most often: too few keypoints" in err
     assert "tactile: not run" in err
