@@ -27,7 +27,8 @@ from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
 from vtbench.evaluation.config import ESTIMATORS, EvalConfig
 from vtbench.io import atomic
-from vtbench.io.trial import Trial, load_trial, load_truth
+from vtbench.io.lock import locks_trials
+from vtbench.io.trial import Trial, check_frames_readable, load_trial, load_truth
 
 METRICS_FILE = "metrics.json"
 ERRORS_FILE = "errors.csv"
@@ -60,7 +61,7 @@ def needed_estimators(requested: list[str]) -> list[str]:
     if bad:
         raise VtbenchError(f"unknown estimator(s) {bad}; choose from {', '.join(ESTIMATORS)}")
     need = set(requested)
-    if need & {"fusion", "fusion-adaptive"}:
+    if need & {"fusion", "fusion-adaptive", "fusion-smoothed"}:
         need |= {"vision", "tactile"}
     if "tactile" in need:
         need.add("vision")  # the tactile prior is the last vision pose before contact
@@ -135,9 +136,12 @@ def compute_trial(
     runs: int = 5,
     seed: int = 0,
     progress: Progress | None = None,
+    reuse_upstream: bool = False,
 ) -> TrialEvaluation:
     """Run the estimators on one trial (whose ground truth exists) and compute the errors.
-    Reads only; see :func:`write_evaluation`."""
+    Reads only; see :func:`write_evaluation`. ``reuse_upstream``: take the vision and tactile
+    tracks of each run from ``derived/estimates/`` where an earlier evaluation left them
+    (the fusions are cheap; iterate on them without re-running the estimators)."""
     from vtbench.groundtruth.io import load_groundtruth
 
     trial = load_trial(trial_dir)
@@ -158,6 +162,12 @@ def compute_trial(
     n_steps = runs * len(wanted)
     step = 0
     initial: list[dict[str, Any]] = []
+    hand_cov = None
+
+    def stored(name: str, k: int) -> EstimateTrack | None:
+        path = estimate_path(trial, name, k)
+        return EstimateTrack.load(path, name) if reuse_upstream and path.is_file() else None
+
     for k in range(runs):
         s = run_seed(seed, trial.trial_id, k)
         if "vision" in wanted:
@@ -165,7 +175,14 @@ def compute_trial(
 
             report(f"vision run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
-            vis = run_vision(trial, obj, params=vp, seed=s, T_cam_wrist=gt.T_cam_wrist)
+            vis = stored("vision", k)
+            if vis is None:
+                vis = run_vision(trial, obj, params=vp, seed=s, T_cam_wrist=gt.T_cam_wrist)
+            from vtbench.fusion.inputs import hand_tag_covariance, with_hand_pose_covariance
+
+            if hand_cov is None:
+                hand_cov = hand_tag_covariance(trial, gt)
+            vis = with_hand_pose_covariance(vis, gt, hand_cov)
             times.add("vision", time.perf_counter() - t0)
             tracks["vision"].append(vis)
             initial.append(_initial_detection(vis, gt, k))
@@ -176,16 +193,19 @@ def compute_trial(
             report(f"tactile run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
             prior = prior_before_contact(tracks["vision"][k], t_contact) if t_contact is not None else None
-            if prior is None:
+            tac = stored("tactile", k)
+            if tac is None and prior is None:
                 why = ("no contact in the hand stream" if t_contact is None
                        else "no vision pose to start from (the prior is the last vision pose before contact)")
                 tac = EstimateTrack.empty("tactile", f"tactile: not run: {why}")
-            else:
+            elif tac is None:
                 tac = run_tactile(trial, obj, prior=prior, params=tp, seed=s)
             times.add("tactile", time.perf_counter() - t0)
             tracks["tactile"].append(tac)
             step += 1
-        for name, fp in (("fusion", cfg.fusion), ("fusion-adaptive", cfg.fusion_adaptive)):
+        # fusion-smoothed: the adaptive fusion's settings, smoothed back over the trial (offline)
+        for name, fp in (("fusion", cfg.fusion), ("fusion-adaptive", cfg.fusion_adaptive),
+                         ("fusion-smoothed", cfg.fusion_adaptive)):
             if name not in wanted:
                 continue
             from vtbench.fusion.ekf import fuse
@@ -195,8 +215,12 @@ def compute_trial(
             t0 = time.perf_counter()
             if motion is None:
                 motion = finger_motion(trial.hand)
+            from vtbench.fusion.inputs import adaptive_inputs
+
+            kw = adaptive_inputs(tracks["tactile"][k], fp, tp or cfg.tactile_params()) if fp.variant == "adaptive" else {}
             fused = fuse(tracks["vision"][k], tracks["tactile"][k], motion, first_contact_ns=t_contact,
-                         open_command_ns=t_open, params=fp, estimator_name=name)
+                         open_command_ns=t_open, params=fp, estimator_name=name,
+                         smooth=name == "fusion-smoothed", **kw)
             times.add(name, time.perf_counter() - t0)
             tracks[name].append(fused)
             step += 1
@@ -335,6 +359,7 @@ def _error_frames(tracks, gt, truth, cfg: EvalConfig, t_contact, t_open) -> pd.D
         "tactile": cfg.eval.tactile_max_age_s,
         "fusion": cfg.eval.fusion_max_age_s,
         "fusion-adaptive": cfg.eval.fusion_max_age_s,
+        "fusion-smoothed": cfg.eval.fusion_max_age_s,
     }
     refs = [("gt", gt.frame_t_ns, gt.T_wrist_object, gt.ok)]
     if truth is not None:
@@ -380,6 +405,7 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+@locks_trials("eval")
 def evaluate_many(
     trial_dirs: list[Path],
     *,
@@ -392,6 +418,7 @@ def evaluate_many(
     dask_address: str | None = None,
     on_done: Callable[[Path, dict[str, Any] | None, str | None], None] | None = None,
     progress: Callable[[Path], Progress] | None = None,
+    reuse_upstream: bool = False,
 ) -> dict[Path, dict[str, Any]]:
     """Evaluate trials serially, in ``workers`` local processes, or as tasks on a Dask cluster.
 
@@ -399,6 +426,8 @@ def evaluate_many(
     wherever asked, reading trials by path, and their results come back to this process, which
     writes them. Results are identical whichever way (seeds derive from the trial id and run
     index). A trial that fails with a VtbenchError is reported through ``on_done`` and skipped.
+    Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
+    another run fails the call before anything is computed.
     """
     results: dict[Path, dict[str, Any]] = {}
 
@@ -418,13 +447,13 @@ def evaluate_many(
                 on_done(p, old, None)
             continue
         try:
-            ensure_groundtruth(load_trial(p), cfg)
+            ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfg)  # unreadable frame: before any work
             todo.append(p)
         except VtbenchError as e:
             if on_done:
                 on_done(p, None, str(e))
 
-    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed)
+    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed, reuse_upstream=reuse_upstream)
     if dask_address or (workers > 1 and len(todo) > 1):
         from functools import partial
 
