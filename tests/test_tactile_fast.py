@@ -89,10 +89,11 @@ def test_fused_grid_model_matches_reference(scene, spread, monkeypatch) -> None:
     points: the reference keeps them all), near it, and far from it (points outside the grid,
     deep penetrations)."""
     sc, g = scene
+    from vtbench.tactile import kernels
+
     queried: list[int] = []
-    fused = g.particle_query
-    monkeypatch.setattr(g, "particle_query", lambda R_, t_, pts, cols=slice(0, 0): (queried.append(len(pts)),
-                                                                                    fused(R_, t_, pts, cols))[1])
+    fused = kernels.grid_log_likelihood
+    monkeypatch.setattr(kernels, "grid_log_likelihood", lambda F, pts, *a: (queried.append(len(pts)), fused(F, pts, *a))[1])
     m = sc["measurement"]
     p = TactileParams(collision="sdf")
     R, t = _particles(sc["T_true"], 40, seed=int(spread[0] * 1e4), sigma_t=spread[0], sigma_r=spread[1])

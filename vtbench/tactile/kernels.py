@@ -24,73 +24,133 @@ from numba import njit
 from numpy.typing import NDArray
 
 
+#: particles per block: a block's frames and work buffers (about 30 kB) stay in L1 while every
+#: query point is looked up in it
+CHUNK = 256
+#: LLVM may fuse multiply-adds and ignore the sign of zero, nothing else (NaN stays NaN)
+_FAST = {"contract", "nsz"}
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def lookup(A: NDArray[np.float64], off: NDArray[np.float64], pts: NDArray[np.float64],
-           v8: NDArray[np.float32], strides: NDArray[np.int64], top: NDArray[np.float64],
-           resolution: float, slot: NDArray[np.int64], d: NDArray[np.float64],
-           nrm: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+def lookup(F: NDArray[np.float64], pts: NDArray[np.float64], vals: NDArray[np.float32],
+           strides: NDArray[np.int64], top: NDArray[np.float64], resolution: float, slot: NDArray[np.int64],
+           d: NDArray[np.float64], nrm: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """Signed distances and normals of every point at every pose, written into ``d``, ``nrm``.
 
-    A (N, 3, 3) rows of R_n^T / resolution; off (N, 3) (R_n^T t_n + origin) / resolution, so
-    that the grid-index coordinates of point p at pose n are u = A_n p - off_n; pts (P, 3);
-    v8 (cells, 8) float32 corner values (corner k = 4 bx + 2 by + bz); strides (3,) cell
-    strides; top (3,) last node index per axis; slot (P,) the point's row in ``nrm`` or -1.
+    F (12, N) the poses as grid-index frames (:meth:`GridSDF.index_frames`): rows 0-8 R_n^T /
+    resolution (row-major), rows 9-11 (R_n^T t_n + origin) / resolution, so that the grid-index
+    coordinates of point p at pose n are u = A_n p - off_n; pts (P, 3); vals (nodes,) float32
+    node values, C order; strides (3,) node strides; top (3,) last node index per axis; slot
+    (P,) the point's row in ``nrm`` or -1.
     Out (point-major, the caller transposes): d (P, N) [m]; nrm (G, N, 3) outward unit normals.
     Outside the grid the distance to the grid's box is added and the normal points away from
     the box. A NaN coordinate gives a NaN distance."""
-    N = A.shape[0]
-    P = pts.shape[0]
+    N = F.shape[1]
+    ci, fr, V, out, nb = _workspace()
+    for n0 in range(0, N, CHUNK):
+        m = min(CHUNK, N - n0)
+        for p in range(pts.shape[0]):
+            _block_distances(F, n0, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
+            d[p, n0:n0 + m] = out[:m]
+            g = slot[p]
+            if g >= 0:
+                _block_normals(m, V, fr, nb)
+                for j in range(m):
+                    nrm[g, n0 + j, 0], nrm[g, n0 + j, 1], nrm[g, n0 + j, 2] = nb[0, j], nb[1, j], nb[2, j]
+
+
+@njit(cache=True)
+def _workspace() -> tuple:  # pragma: no cover (compiled)
+    """Work buffers of one block: first-corner index (CHUNK,), fractions and outside offsets
+    (7, CHUNK), corner values (8, CHUNK), distances (CHUNK,), normals (3, CHUNK)."""
+    return (np.empty(CHUNK, np.int64), np.empty((7, CHUNK)), np.empty((8, CHUNK)), np.empty(CHUNK),
+            np.empty((3, CHUNK)))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _block_distances(F: NDArray[np.float64], n0: int, m: int, px: float, py: float, pz: float,
+                     vals: NDArray[np.float32], strides: NDArray[np.int64], top: NDArray[np.float64],
+                     resolution: float, ci: NDArray[np.int64], fr: NDArray[np.float64], V: NDArray[np.float64],
+                     out: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Trilinear signed distances of wrist point (px, py, pz) at poses n0 .. n0 + m - 1 into
+    ``out[:m]``, keeping each cell (``ci``, ``V``: corner k = 4 bx + 2 by + bz) and the fractions
+    and outside offsets (``fr``) for :func:`_block_normals`. Three loops: the transform and the
+    lerp run on SIMD lanes; the gather between them is scalar (LLVM does not emit gathers for
+    this CPU family)."""
+    _block_cells(F, n0, m, px, py, pz, top, strides[0], strides[1], ci, fr)
+    _block_gather(vals, m, ci, strides[0], strides[1], V)
+    _block_lerp(m, V, fr, resolution, out)
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _block_cells(F: NDArray[np.float64], n0: int, m: int, px: float, py: float, pz: float, top: NDArray[np.float64],
+                 sx: int, sy: int, ci: NDArray[np.int64], fr: NDArray[np.float64]) -> None:  # pragma: no cover
+    """Grid-index coordinates, clamped to the grid (NaN to 0: an index inside the table): the
+    cell's first node, the fractions (fr rows 0-2) and how far outside the box (rows 3-5, in
+    cells; row 6 its length, NaN for a NaN coordinate)."""
     tx, ty, tz = top[0], top[1], top[2]
-    sx, sy = strides[0], strides[1]
-    for p in range(P):  # point-major: one point's particles fall in neighbouring cells (cache)
-        px, py, pz = pts[p, 0], pts[p, 1], pts[p, 2]
-        g = slot[p]
-        for n in range(N):
-            x = A[n, 0, 0] * px + A[n, 0, 1] * py + A[n, 0, 2] * pz - off[n, 0]
-            y = A[n, 1, 0] * px + A[n, 1, 1] * py + A[n, 1, 2] * pz - off[n, 1]
-            z = A[n, 2, 0] * px + A[n, 2, 1] * py + A[n, 2, 2] * pz - off[n, 2]
-            x, ox = _clamp(x, tx)  # (ox, oy, oz): how far outside the grid's box, in cells
-            y, oy = _clamp(y, ty)
-            z, oz = _clamp(z, tz)
-            ix = min(int(x), int(tx) - 1)
-            iy = min(int(y), int(ty) - 1)
-            iz = min(int(z), int(tz) - 1)
-            fx, fy, fz = x - ix, y - iy, z - iz
-            c = ix * sx + iy * sy + iz
-            v0, v1, v2, v3 = np.float64(v8[c, 0]), np.float64(v8[c, 1]), np.float64(v8[c, 2]), np.float64(v8[c, 3])
-            v4, v5, v6, v7 = np.float64(v8[c, 4]), np.float64(v8[c, 5]), np.float64(v8[c, 6]), np.float64(v8[c, 7])
-            e00 = v0 + (v4 - v0) * fx  # along x: (y, z) = 00, 01, 10, 11
-            e01 = v1 + (v5 - v1) * fx
-            e10 = v2 + (v6 - v2) * fx
-            e11 = v3 + (v7 - v3) * fx
-            b0 = e00 + (e10 - e00) * fy  # along y: z = 0, 1
-            b1 = e01 + (e11 - e01) * fy
-            out = math.sqrt(ox * ox + oy * oy + oz * oz)
-            d[p, n] = b0 + (b1 - b0) * fz + out * resolution
-            if g < 0:
-                continue
-            if not out == 0.0:  # outside (or NaN)
-                gx, gy, gz = ox, oy, oz
-            else:  # gradient of the trilinear interpolant (times the resolution)
-                gx = _bilerp(v4 - v0, v5 - v1, v6 - v2, v7 - v3, fy, fz)
-                gy = _bilerp(v2 - v0, v3 - v1, v6 - v4, v7 - v5, fx, fz)
-                gz = _bilerp(v1 - v0, v3 - v2, v5 - v4, v7 - v6, fx, fy)
-            s = math.sqrt(gx * gx + gy * gy + gz * gz)
-            s = 1.0 / max(s, 1e-12)
-            nrm[g, n, 0] = gx * s
-            nrm[g, n, 1] = gy * s
-            nrm[g, n, 2] = gz * s
+    for j in range(m):
+        n = n0 + j
+        x = F[0, n] * px + F[1, n] * py + F[2, n] * pz - F[9, n]
+        y = F[3, n] * px + F[4, n] * py + F[5, n] * pz - F[10, n]
+        z = F[6, n] * px + F[7, n] * py + F[8, n] * pz - F[11, n]
+        xc = min(x if x >= 0.0 else 0.0, tx)
+        yc = min(y if y >= 0.0 else 0.0, ty)
+        zc = min(z if z >= 0.0 else 0.0, tz)
+        bx = math.floor(min(xc, tx - 1.0))
+        by = math.floor(min(yc, ty - 1.0))
+        bz = math.floor(min(zc, tz - 1.0))
+        ci[j] = np.int64(bx) * sx + np.int64(by) * sy + np.int64(bz)
+        ox, oy, oz = x - xc, y - yc, z - zc
+        fr[0, j], fr[1, j], fr[2, j] = xc - bx, yc - by, zc - bz
+        fr[3, j], fr[4, j], fr[5, j] = ox, oy, oz
+        fr[6, j] = math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
-@njit(cache=True, inline="always")
-def _clamp(v: float, top: float) -> tuple[float, float]:  # pragma: no cover (compiled)
-    """``v`` clamped to [0, top] and how far it was outside. Written so that NaN takes the
-    lower branch: a NaN offset (so a NaN distance), never an index outside the table."""
-    if v >= 0.0:
-        if v > top:
-            return top, v - top
-        return v, 0.0
-    return 0.0, v
+@njit(cache=True, nogil=True, error_model="numpy")
+def _block_gather(vals: NDArray[np.float32], m: int, ci: NDArray[np.int64], sx: int, sy: int,
+                  V: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """The 8 corner values of each cell from the node table (4 bytes a node: the nodes around
+    one point's particles stay in cache, which a table of 32-byte per-cell records did not)."""
+    for j in range(m):
+        c = ci[j]
+        c1 = c + sx
+        V[0, j], V[1, j], V[2, j], V[3, j] = vals[c], vals[c + 1], vals[c + sy], vals[c + sy + 1]
+        V[4, j], V[5, j], V[6, j], V[7, j] = vals[c1], vals[c1 + 1], vals[c1 + sy], vals[c1 + sy + 1]
+
+
+@njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
+def _block_lerp(m: int, V: NDArray[np.float64], fr: NDArray[np.float64], resolution: float,
+                out: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Trilinear interpolation plus the distance outside the grid's box."""
+    for j in range(m):
+        fx, fy, fz = fr[0, j], fr[1, j], fr[2, j]
+        e00 = V[0, j] + (V[4, j] - V[0, j]) * fx  # along x: (y, z) = 00, 01, 10, 11
+        e01 = V[1, j] + (V[5, j] - V[1, j]) * fx
+        e10 = V[2, j] + (V[6, j] - V[2, j]) * fx
+        e11 = V[3, j] + (V[7, j] - V[3, j]) * fx
+        b0 = e00 + (e10 - e00) * fy  # along y: z = 0, 1
+        b1 = e01 + (e11 - e01) * fy
+        out[j] = b0 + (b1 - b0) * fz + fr[6, j] * resolution
+
+
+@njit(cache=True, nogil=True)
+def _block_normals(m: int, V: NDArray[np.float64], fr: NDArray[np.float64],
+                   nb: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Outward unit normals (3, m) of the block's cells: the normalised gradient of the
+    trilinear interpolant, or away from the grid's box outside it (NaN stays NaN)."""
+    for j in range(m):
+        ox, oy, oz = fr[3, j], fr[4, j], fr[5, j]
+        if not fr[6, j] == 0.0:  # outside (or NaN)
+            gx, gy, gz = ox, oy, oz
+        else:  # gradient of the trilinear interpolant (times the resolution)
+            fx, fy, fz = fr[0, j], fr[1, j], fr[2, j]
+            gx = _bilerp(V[4, j] - V[0, j], V[5, j] - V[1, j], V[6, j] - V[2, j], V[7, j] - V[3, j], fy, fz)
+            gy = _bilerp(V[2, j] - V[0, j], V[3, j] - V[1, j], V[6, j] - V[4, j], V[7, j] - V[5, j], fx, fz)
+            gz = _bilerp(V[1, j] - V[0, j], V[3, j] - V[2, j], V[5, j] - V[4, j], V[7, j] - V[6, j], fx, fy)
+        s = math.sqrt(gx * gx + gy * gy + gz * gz)
+        s = 1.0 / max(s, 1e-12)
+        nb[0, j], nb[1, j], nb[2, j] = gx * s, gy * s, gz * s
 
 
 @njit(cache=True, inline="always")
@@ -118,63 +178,129 @@ def log_ndtr(z: float) -> float:  # pragma: no cover (compiled)
     return -0.5 * z * z - _LOG_SQRT_2PI - math.log(-z) + math.log(series)
 
 
+@njit(cache=True, inline="always")
+def _log_p_free(d: float, sigma_nc: float) -> float:  # pragma: no cover (compiled)
+    """Eq. 2 in log space. Beyond 8 sigma_nc outside the term is > -6.2e-16, under half an ulp
+    of any log weight it is added to: 0 (the erfc is the costliest operation of the pass)."""
+    z = d / sigma_nc
+    if z > 8.0:
+        return 0.0
+    return log_ndtr(z)
+
+
+@njit(cache=True, inline="always")
+def _log_p_contact(R: NDArray[np.float64], i: int, d: float, wx: float, wy: float, wz: float, nx: float, ny: float,
+                   nz: float, sigma_c: float, sigma_a: float) -> float:  # pragma: no cover (compiled)
+    """Eqs. 3 + 4 in log space for particle i: distance d, sensor normal (wx, wy, wz) (wrist
+    frame), the object's outward normal (nx, ny, nz) (object frame). Eq. 4's angle is between
+    the object's inward normal and the sensor normal rotated into the particle's object frame,
+    R_i^T n."""
+    z = d / sigma_c
+    sx = R[i, 0, 0] * wx + R[i, 1, 0] * wy + R[i, 2, 0] * wz
+    sy = R[i, 0, 1] * wx + R[i, 1, 1] * wy + R[i, 2, 1] * wz
+    sz = R[i, 0, 2] * wx + R[i, 1, 2] * wy + R[i, 2, 2] * wz
+    c = -(nx * sx + ny * sy + nz * sz)
+    a = math.acos(min(1.0, max(-1.0, c))) / sigma_a
+    return -0.5 * z * z - 0.5 * a * a  # eq. 3, eq. 4
+
+
+@njit(cache=True)
+def _add_penalties(ll: NDArray[np.float64], dmin: NDArray[np.float64], K: int, depth: NDArray[np.float64],
+                   float_tolerance: float, float_log_penalty: float,
+                   sigma_collision: float) -> None:  # pragma: no cover (compiled)
+    """The paper's idea 2: the floating penalty where contacts are read and the nearest sensor
+    is farther than ``float_tolerance``, and 0.5 (depth / sigma_collision)^2 per box (depth
+    (B, N) the deepest sphere's penetration)."""
+    N = ll.shape[0]
+    if K > 0:
+        for i in range(N):
+            if dmin[i] > float_tolerance:
+                ll[i] -= float_log_penalty
+    if depth.shape[0] > 0:
+        acc = np.zeros(N)
+        for b in range(depth.shape[0]):
+            for i in range(N):
+                z = depth[b, i] / sigma_collision
+                acc[i] += z * z
+        for i in range(N):
+            ll[i] -= 0.5 * acc[i]
+
+
 @njit(cache=True, nogil=True)
 def assemble_log_likelihood(dT: NDArray[np.float64], M: int, K: int, nobjT: NDArray[np.float64],
                             R: NDArray[np.float64], n_wrist: NDArray[np.float64], rad: NDArray[np.float64],
                             box: NDArray[np.int64], n_boxes: int, sigma_nc: float, sigma_c: float,
                             sigma_a: float, float_tolerance: float, float_log_penalty: float,
                             sigma_collision: float, ll: NDArray[np.float64]) -> None:  # pragma: no cover
-    """Add to ``ll`` (N,) the log-likelihood terms of one measurement.
+    """Add to ``ll`` (N,) the log-likelihood terms of one measurement from signed distances
+    already computed (any backend; the grid fuses both in :func:`grid_log_likelihood`).
 
     dT (P, N) signed distances, point-major, rows: M free sensors (eq. 2), K contacts (eq. 3),
     then S collision spheres; nobjT (K, N, 3) the object's outward normals at the contacts
     (object frame); R (N, 3, 3) the particles' rotations; n_wrist (K, 3) the sensors' outward
     normals (wrist frame); rad (S,) sphere radii, box (S,) their box in 0..n_boxes-1.
-    Eq. 4's angle is between the object's inward normal and the sensor normal rotated into the
-    particle's object frame, R_i^T n. A particle with contacts whose nearest sensor is farther
-    than ``float_tolerance`` floats; per box the deepest sphere gives the penetration depth,
-    0.5 (depth / sigma_collision)^2 per box."""
+    A particle with contacts whose nearest sensor is farther than ``float_tolerance`` floats;
+    per box the deepest sphere gives the penetration depth, 0.5 (depth / sigma_collision)^2
+    per box."""
     N = ll.shape[0]
     S = dT.shape[0] - M - K
     dmin = np.full(N, np.inf)
     for p in range(M):  # eq. 2
         for i in range(N):
             d = dT[p, i]
-            ll[i] += log_ndtr(d / sigma_nc)
-            if d < dmin[i]:
-                dmin[i] = d
+            ll[i] += _log_p_free(d, sigma_nc)
+            dmin[i] = min(dmin[i], d)
     for k in range(K):
         wx, wy, wz = n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2]
         for i in range(N):
             d = dT[M + k, i]
-            z = d / sigma_c
-            ll[i] -= 0.5 * z * z  # eq. 3
-            if d < dmin[i]:
-                dmin[i] = d
-            # R_i^T n (the sensor normal in the object frame) dotted with the inward normal
-            sx = R[i, 0, 0] * wx + R[i, 1, 0] * wy + R[i, 2, 0] * wz
-            sy = R[i, 0, 1] * wx + R[i, 1, 1] * wy + R[i, 2, 1] * wz
-            sz = R[i, 0, 2] * wx + R[i, 1, 2] * wy + R[i, 2, 2] * wz
-            c = -(nobjT[k, i, 0] * sx + nobjT[k, i, 1] * sy + nobjT[k, i, 2] * sz)
-            a = math.acos(min(1.0, max(-1.0, c))) / sigma_a
-            ll[i] -= 0.5 * a * a  # eq. 4
-    if K > 0:
+            ll[i] += _log_p_contact(R, i, d, wx, wy, wz, nobjT[k, i, 0], nobjT[k, i, 1], nobjT[k, i, 2], sigma_c, sigma_a)
+            dmin[i] = min(dmin[i], d)
+    depth = np.zeros((n_boxes if S > 0 else 0, N))  # box-major: the inner loops run along contiguous rows
+    for s in range(S):
+        b = box[s]
+        r = rad[s]
         for i in range(N):
-            if dmin[i] > float_tolerance:
-                ll[i] -= float_log_penalty
-    if S > 0:
-        depth = np.zeros((n_boxes, N))  # box-major: the inner loops run along contiguous rows
-        for s in range(S):
-            b = box[s]
-            r = rad[s]
-            for i in range(N):
-                pen = r - dT[M + K + s, i]
-                if pen > depth[b, i]:
-                    depth[b, i] = pen
-        acc = np.zeros(N)
-        for b in range(n_boxes):
-            for i in range(N):
-                z = depth[b, i] / sigma_collision
-                acc[i] += z * z
-        for i in range(N):
-            ll[i] -= 0.5 * acc[i]
+            depth[b, i] = max(depth[b, i], r - dT[M + K + s, i])
+    _add_penalties(ll, dmin, K, depth, float_tolerance, float_log_penalty, sigma_collision)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int, K: int, vals: NDArray[np.float32],
+                        strides: NDArray[np.int64], top: NDArray[np.float64], resolution: float,
+                        R: NDArray[np.float64], n_wrist: NDArray[np.float64], rad: NDArray[np.float64],
+                        box: NDArray[np.int64], n_boxes: int, sigma_nc: float, sigma_c: float, sigma_a: float,
+                        float_tolerance: float, float_log_penalty: float, sigma_collision: float,
+                        ll: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """:func:`lookup` and :func:`assemble_log_likelihood` in one pass for the grid SDF: each
+    block of distances is used where it is computed (no (P, N) distance or (K, N, 3) normal
+    arrays). Arguments as the two (F, pts rows: M free sensors, K contacts, S spheres)."""
+    N = ll.shape[0]
+    P = pts.shape[0]
+    S = P - M - K
+    dmin = np.full(N, np.inf)
+    depth = np.zeros((n_boxes if S > 0 else 0, N))
+    ci, fr, V, out, nb = _workspace()
+    for n0 in range(0, N, CHUNK):
+        m = min(CHUNK, N - n0)
+        for p in range(P):
+            _block_distances(F, n0, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
+            if p < M:  # eq. 2
+                for j in range(m):
+                    i = n0 + j
+                    ll[i] += _log_p_free(out[j], sigma_nc)
+                    dmin[i] = min(dmin[i], out[j])
+            elif p < M + K:  # eqs. 3, 4
+                _block_normals(m, V, fr, nb)
+                k = p - M
+                wx, wy, wz = n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2]
+                for j in range(m):
+                    i = n0 + j
+                    ll[i] += _log_p_contact(R, i, out[j], wx, wy, wz, nb[0, j], nb[1, j], nb[2, j], sigma_c, sigma_a)
+                    dmin[i] = min(dmin[i], out[j])
+            else:  # collision spheres: the deepest per box
+                b = box[p - M - K]
+                r = rad[p - M - K]
+                for j in range(m):
+                    depth[b, n0 + j] = max(depth[b, n0 + j], r - out[j])
+    _add_penalties(ll, dmin, K, depth, float_tolerance, float_log_penalty, sigma_collision)

@@ -35,7 +35,7 @@ from scipy.special import log_ndtr
 
 from vtbench.tactile.contacts import Contacts
 from vtbench.tactile.params import TactileParams
-from vtbench.tactile.sdf import SignedDistance, to_object_frame  # noqa: F401  (re-exported)
+from vtbench.tactile.sdf import GridSDF, SignedDistance, to_object_frame  # noqa: F401  (re-exported)
 
 Array = NDArray[np.float64]
 
@@ -193,19 +193,23 @@ class MeasurementModel:
         ll = np.zeros(n)
         pts = np.concatenate([free, c.points, cen], axis=0)  # (M + K + S, 3)
         if len(pts):
-            from vtbench.tactile.kernels import assemble_log_likelihood
+            from vtbench.tactile.kernels import assemble_log_likelihood, grid_log_likelihood
 
-            d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
             # eqs. 2-4 summed over the sensors (eq. 5), and the paper's idea 2: the floating
             # penalty (a culled free sensor is farther than 8 sigma_nc for every particle, so it
             # cannot be the nearest one within float_tolerance unless float_tolerance > 8
             # sigma_nc) and the collision penalty per box from its deepest sphere; one compiled
             # pass (the numpy formulas above are the reference: tests/test_tactile_fast.py)
-            assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), np.ascontiguousarray(R, dtype=np.float64),
-                                    np.ascontiguousarray(c.normals, dtype=np.float64).reshape(K, 3),
-                                    np.asarray(rad, dtype=np.float64), np.asarray(owner, dtype=np.int64),
-                                    len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
-                                    p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
+            Rc = np.ascontiguousarray(R, dtype=np.float64)
+            shared = (Rc, np.ascontiguousarray(c.normals, dtype=np.float64).reshape(K, 3),
+                      np.asarray(rad, dtype=np.float64), np.asarray(owner, dtype=np.int64),
+                      len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
+                      p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
+            if isinstance(self.sdf, GridSDF):  # lookup and assembly fused: no distance arrays
+                grid_log_likelihood(self.sdf.index_frames(Rc, t), np.ascontiguousarray(pts, dtype=np.float64), M, K, *self.sdf.table, *shared)
+            else:
+                d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
+                assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), *shared)
         if m.boxes is not None and len(m.boxes) and p.collision == "fcl":
             depth = self.penetration(R, t, m.boxes, ref)  # (N, B)
             ll -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)  # idea 2: no collision

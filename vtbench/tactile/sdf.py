@@ -227,9 +227,9 @@ class GridSDF(SignedDistance):
     """Precomputed SDF on a regular grid with trilinear lookup.
 
     ``values`` (nx, ny, nz) float32 are the exact signed distances at the grid nodes
-    ``origin + resolution * (i, j, k)``. For speed the 8 corner values of every cell are kept
-    side by side (one 32-byte gather per query) and the lookup is a compiled loop
-    (:mod:`vtbench.tactile.kernels`, numba) in float64: the result is the trilinear
+    ``origin + resolution * (i, j, k)``. The lookup is a compiled loop
+    (:mod:`vtbench.tactile.kernels`, numba) reading the 8 corners of a cell from the node
+    table (4 bytes a node: the nodes around one point's particles stay in cache), in float64: the result is the trilinear
     interpolant of the stored values. ``surface_normal`` is the normalised gradient of the
     interpolant. Outside the grid the distance is extended by the distance to the grid's box
     (never an underestimate of how far outside a point is) and the normal points away from it.
@@ -249,13 +249,10 @@ class GridSDF(SignedDistance):
         if min(nx, ny, nz) < 2:
             raise VtbenchError(f"SDF grid needs at least 2 nodes per axis, got {self.values.shape}")
         self.shape = np.array(self.values.shape, dtype=np.int64)
-        v = self.values
-        corners = [v[a:nx - 1 + a, b:ny - 1 + b, c:nz - 1 + c] for a in (0, 1) for b in (0, 1) for c in (0, 1)]
-        #: (cells, 8) corner values, corner order (x, y, z) bits = 000, 001, 010, ..., 111: the
-        #: lookup reads one 32-byte record per query
-        self._v8 = np.ascontiguousarray(np.stack(corners, axis=-1).reshape(-1, 8))
-        self._cell_strides = np.array([(ny - 1) * (nz - 1), nz - 1, 1], dtype=np.int64)
-        self._top = (self.shape - 1).astype(np.float64)  # (3,) last node index per axis
+        #: the compiled kernels' view of the table: node values (nodes,) float32 in C order,
+        #: node strides (3,), last node index per axis (3,), resolution
+        self.table = (self.values.reshape(-1), np.array([ny * nz, nz, 1], dtype=np.int64),
+                      (self.shape - 1).astype(np.float64), self.resolution)
 
     @staticmethod
     def build(mesh: Any, resolution: float, padding: float) -> GridSDF:
@@ -277,24 +274,30 @@ class GridSDF(SignedDistance):
         return GridSDF(lo, resolution, values)
 
     # -- lookups -----------------------------------------------------------------------
+    def index_frames(self, R: Array, t: Array) -> Array:
+        """Poses ``R`` (N, 3, 3), ``t`` (N, 3) as the kernels take them: F (12, N), rows 0-8
+        A_n = R_n^T / resolution (row-major), rows 9-11 off_n = (R_n^T t_n + origin) / resolution,
+        so that wrist point p lies at grid-index coordinates A_n p - off_n."""
+        inv = 1.0 / self.resolution
+        R = np.asarray(R, dtype=np.float64)
+        n = len(R)
+        F = np.empty((12, n))
+        F[:9] = R.transpose(2, 1, 0).reshape(9, n) * inv  # row 3 r + c = (R^T)_rc = R_cr
+        F[9:] = ((np.einsum("nkj,nk->jn", R, np.asarray(t, dtype=np.float64))) + self.origin[:, None]) * inv
+        return F
+
     def _lookup(self, R: Array, t: Array, points: Array, cols: NDArray[np.int64]) -> tuple[Array, Array]:
         """The compiled lookup (:func:`vtbench.tactile.kernels.lookup`) of ``points`` (P, 3)
         at poses ``R`` (N, 3, 3), ``t`` (N, 3): distances (N, P), normals (N, len(cols), 3)."""
         from vtbench.tactile.kernels import lookup
 
         n, P = len(t), len(points)
-        inv = 1.0 / self.resolution
-        R = np.asarray(R, dtype=np.float64)
-        Rt = R.transpose(0, 2, 1)
-        A = np.ascontiguousarray(Rt * inv)
-        off = np.ascontiguousarray((np.einsum("nkj,nj->nk", Rt, np.asarray(t, dtype=np.float64)) + self.origin) * inv)
         slot = np.full(P, -1, dtype=np.int64)
         slot[cols] = np.arange(len(cols))
         d = np.empty((P, n))
         nrm = np.empty((len(cols), n, 3))
         if n and P:
-            lookup(A, off, np.ascontiguousarray(points, dtype=np.float64), self._v8, self._cell_strides, self._top,
-                   self.resolution, slot, d, nrm)
+            lookup(self.index_frames(R, t), np.ascontiguousarray(points, dtype=np.float64), *self.table, slot, d, nrm)
         return d.T, nrm.transpose(1, 0, 2)
 
     _IDENTITY = (np.eye(3)[None], np.zeros((1, 3)))
