@@ -12,7 +12,7 @@ from scipy.special import log_ndtr
 
 from vtbench.tactile.measurement import Measurement, MeasurementModel
 from vtbench.tactile.params import TactileParams
-from vtbench.tactile.sdf import FclSDF, GridSDF, Open3dSDF, to_object_frame
+from vtbench.tactile.sdf import FclSDF, GridSDF, Open3dSDF, SignedDistance, to_object_frame
 
 RTOL = 1e-6  # stated tolerance: |ll - ll_ref| <= RTOL * max(|ll_ref|, 1) for every particle
 
@@ -181,3 +181,71 @@ def test_compiled_assembly_matches_numpy_formulas_on_other_backends(scene, backe
         depth[:, owner[s]] = np.maximum(depth[:, owner[s]], rad[s] - d[:, M + K + s])
     want -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+
+
+class _Unfused(SignedDistance):
+    """The grid's distances through the generic path (separate lookup, then assembly)."""
+
+    def __init__(self, g: GridSDF) -> None:
+        self.g = g
+
+    def signed_distance(self, points: np.ndarray) -> np.ndarray:
+        return self.g.signed_distance(points)
+
+    def surface_normal(self, points: np.ndarray) -> np.ndarray:
+        return self.g.surface_normal(points)
+
+    def particle_query(self, R, t, points, normal_cols=slice(0, 0)):
+        return self.g.particle_query(R, t, points, normal_cols)
+
+
+def test_fused_filter_estimates_unchanged_in_distribution(scene) -> None:
+    """20 seeds of the filter on the bench scene (prior 1 cm / 3 deg off): the mean error of
+    the fused path's estimates agrees with the generic path's within its standard error."""
+    from vtbench import pose
+    from vtbench.tactile.filter import ParticleFilter
+
+    sc, g = scene
+    p = TactileParams(n_particles=300)
+    errs: dict[str, list[float]] = {"fused": [], "generic": []}
+    axis_err: dict[str, list[np.ndarray]] = {"fused": [], "prior": []}
+    for seed in range(20):
+        rng = np.random.default_rng(1000 + seed)
+        prior = pose.boxplus(sc["T_true"], np.r_[rng.normal(0, 0.01, 3), rng.normal(0, np.radians(3), 3)])
+        for name, sdf in (("fused", g), ("generic", _Unfused(g))):
+            pf = ParticleFilter(MeasurementModel(sdf, p), p, np.random.default_rng(seed))
+            pf.initialise(prior)
+            for _ in range(8):
+                T, _, _ = pf.step(sc["measurement"])
+            errs[name].append(float(np.linalg.norm(pose.boxminus(T, sc["T_true"])[:3])))
+            if name == "fused":
+                axis_err["fused"].append(np.abs(pose.boxminus(T, sc["T_true"])[:3]))
+        axis_err["prior"].append(np.abs(pose.boxminus(prior, sc["T_true"])[:3]))
+    a, b = np.array(errs["fused"]), np.array(errs["generic"])
+    se = a.std(ddof=1) / np.sqrt(len(a))
+    assert abs(a.mean() - b.mean()) <= se, (a.mean(), b.mean(), se)
+    # and the filter does improve on the prior along the squeezed axis (x)
+    assert np.mean(axis_err["fused"], axis=0)[0] < 0.5 * np.mean(axis_err["prior"], axis=0)[0]
+
+
+def test_compiled_step_helpers_match_numpy_reference() -> None:
+    from vtbench.tactile import kernels
+    from vtbench.tactile.filter import quat_mul, quat_to_matrix, quat_to_rotvec, rotvec_to_quat
+
+    rng = np.random.default_rng(3)
+    q = Rotation.random(50, random_state=4).as_quat()
+    t = rng.normal(size=(50, 3))
+    R = np.empty((50, 3, 3))
+    kernels.quat_to_matrix(q, R)
+    np.testing.assert_allclose(R, quat_to_matrix(q), atol=1e-14)
+    rv = rng.normal(0, 0.3, (50, 3))
+    rv[0] = 0.0
+    q2 = q.copy()
+    kernels.rotate_left(q2, rv)
+    want = quat_mul(rotvec_to_quat(rv), q)
+    np.testing.assert_allclose(q2, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-14)
+    q_m, t_m = q[7], t[7]
+    D = np.empty((50, 6))
+    kernels.tangent_deltas(q, t, q_m, t_m, D)
+    np.testing.assert_allclose(D[:, 3:], quat_to_rotvec(quat_mul(q, q_m * np.array([-1.0, -1, -1, 1]))), atol=1e-12)
+    np.testing.assert_allclose(D[:, :3], t - t_m, atol=0)

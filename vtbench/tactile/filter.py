@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vtbench import pose
+from vtbench.tactile import kernels
 from vtbench.tactile.measurement import Measurement, MeasurementModel
 from vtbench.tactile.params import TactileParams
 
@@ -120,8 +121,10 @@ class ParticleFilter:
 
     @property
     def R(self) -> Array:
-        """(N, 3, 3) particle rotations."""
-        return quat_to_matrix(self.q)
+        """(N, 3, 3) particle rotations (compiled :func:`quat_to_matrix`)."""
+        R = np.empty((self.n, 3, 3))
+        kernels.quat_to_matrix(np.ascontiguousarray(self.q, dtype=np.float64), R)
+        return R
 
     @property
     def weights(self) -> Array:
@@ -145,9 +148,8 @@ class ParticleFilter:
         if self.p.process_sigma_t > 0:
             self.t = self.t + self.rng.normal(0.0, self.p.process_sigma_t, (n, 3))
         if self.p.process_sigma_r > 0:
-            dq = rotvec_to_quat(self.rng.normal(0.0, self.p.process_sigma_r, (n, 3)))
-            self.q = quat_mul(dq, self.q)  # boxplus: rotation on the left (wrist frame)
-            self.q /= np.linalg.norm(self.q, axis=1, keepdims=True)
+            self.q = np.ascontiguousarray(self.q, dtype=np.float64)  # boxplus: rotation on the left (wrist frame)
+            kernels.rotate_left(self.q, self.rng.normal(0.0, self.p.process_sigma_r, (n, 3)))
 
     def update(self, m: Measurement) -> None:
         """Lines 5-6: weight update in log space and normalisation.
@@ -237,8 +239,9 @@ class ParticleFilter:
         w = self.weights
         q_m = markley_mean(self.q, w)
         t_m = w @ self.t
-        q_inv = q_m * np.array([-1.0, -1.0, -1.0, 1.0])
-        D = np.concatenate([self.t - t_m, quat_to_rotvec(quat_mul(self.q, q_inv))], axis=1)  # x_i [-] mean
+        D = np.empty((self.n, 6))
+        kernels.tangent_deltas(np.ascontiguousarray(self.q, dtype=np.float64), np.ascontiguousarray(self.t, dtype=np.float64),
+                               q_m, t_m, D)  # x_i [-] mean
         cov = (D * w[:, None]).T @ D
         return q_m, t_m, 0.5 * (cov + cov.T)
 

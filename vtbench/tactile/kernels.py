@@ -304,3 +304,72 @@ def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int
                 for j in range(m):
                     depth[b, n0 + j] = max(depth[b, n0 + j], r - out[j])
     _add_penalties(ll, dmin, K, depth, float_tolerance, float_log_penalty, sigma_collision)
+
+
+# -- the rest of a filter step (vtbench.tactile.filter); the numpy helpers there are the reference
+@njit(cache=True, nogil=True)
+def quat_to_matrix(q: NDArray[np.float64], R: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """(N, 4) unit quaternions (scalar last) -> R (N, 3, 3) rotation matrices."""
+    for i in range(q.shape[0]):
+        x, y, z, w = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+        R[i, 0, 0] = 1 - 2 * (yy + zz)
+        R[i, 0, 1] = 2 * (xy - wz)
+        R[i, 0, 2] = 2 * (xz + wy)
+        R[i, 1, 0] = 2 * (xy + wz)
+        R[i, 1, 1] = 1 - 2 * (xx + zz)
+        R[i, 1, 2] = 2 * (yz - wx)
+        R[i, 2, 0] = 2 * (xz - wy)
+        R[i, 2, 1] = 2 * (yz + wx)
+        R[i, 2, 2] = 1 - 2 * (xx + yy)
+
+
+@njit(cache=True, nogil=True)
+def index_frames(R: NDArray[np.float64], t: NDArray[np.float64], origin: NDArray[np.float64], inv: float,
+                 F: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """F (12, N) of :func:`lookup` from R (N, 3, 3), t (N, 3): rows 3 r + c = R_cr / res,
+    rows 9 + r = ((R^T t)_r + origin_r) / res."""
+    for i in range(R.shape[0]):
+        for r in range(3):
+            F[3 * r, i] = R[i, 0, r] * inv
+            F[3 * r + 1, i] = R[i, 1, r] * inv
+            F[3 * r + 2, i] = R[i, 2, r] * inv
+            F[9 + r, i] = (R[i, 0, r] * t[i, 0] + R[i, 1, r] * t[i, 1] + R[i, 2, r] * t[i, 2] + origin[r]) * inv
+
+
+@njit(cache=True, nogil=True)
+def rotate_left(q: NDArray[np.float64], rv: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """In place q_i <- normalise(quat(rv_i) * q_i): rotation vectors rv (N, 3) applied on the
+    left (the wrist frame) of the quaternions q (N, 4)."""
+    for i in range(q.shape[0]):
+        vx, vy, vz = rv[i, 0], rv[i, 1], rv[i, 2]
+        a = math.sqrt(vx * vx + vy * vy + vz * vz)
+        s = math.sin(a / 2) / a if a > 1e-12 else 0.5
+        ax, ay, az, aw = vx * s, vy * s, vz * s, math.cos(a / 2)
+        bx, by, bz, bw = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        w = aw * bw - ax * bx - ay * by - az * bz
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        q[i, 0], q[i, 1], q[i, 2], q[i, 3] = x / n, y / n, z / n, w / n
+
+
+@njit(cache=True, nogil=True)
+def tangent_deltas(q: NDArray[np.float64], t: NDArray[np.float64], q_m: NDArray[np.float64], t_m: NDArray[np.float64],
+                   D: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """D (N, 6) = x_i [-] mean: [t_i - t_m, rotvec(q_i q_m^-1)] (angle in [0, pi])."""
+    bx, by, bz, bw = -q_m[0], -q_m[1], -q_m[2], q_m[3]
+    for i in range(q.shape[0]):
+        ax, ay, az, aw = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        x = aw * bx + ax * bw + ay * bz - az * by
+        y = aw * by - ax * bz + ay * bw + az * bx
+        z = aw * bz + ax * by - ay * bx + az * bw
+        w = aw * bw - ax * bx - ay * by - az * bz
+        if w < 0:
+            x, y, z, w = -x, -y, -z, -w
+        s = math.sqrt(x * x + y * y + z * z)
+        f = 2 * math.atan2(s, w) / s if s > 1e-12 else 2.0
+        D[i, 0], D[i, 1], D[i, 2] = t[i, 0] - t_m[0], t[i, 1] - t_m[1], t[i, 2] - t_m[2]
+        D[i, 3], D[i, 4], D[i, 5] = x * f, y * f, z * f

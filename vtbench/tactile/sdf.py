@@ -278,12 +278,11 @@ class GridSDF(SignedDistance):
         """Poses ``R`` (N, 3, 3), ``t`` (N, 3) as the kernels take them: F (12, N), rows 0-8
         A_n = R_n^T / resolution (row-major), rows 9-11 off_n = (R_n^T t_n + origin) / resolution,
         so that wrist point p lies at grid-index coordinates A_n p - off_n."""
-        inv = 1.0 / self.resolution
-        R = np.asarray(R, dtype=np.float64)
-        n = len(R)
-        F = np.empty((12, n))
-        F[:9] = R.transpose(2, 1, 0).reshape(9, n) * inv  # row 3 r + c = (R^T)_rc = R_cr
-        F[9:] = ((np.einsum("nkj,nk->jn", R, np.asarray(t, dtype=np.float64))) + self.origin[:, None]) * inv
+        from vtbench.tactile.kernels import index_frames
+
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        F = np.empty((12, len(R)))
+        index_frames(R, np.ascontiguousarray(t, dtype=np.float64).reshape(-1, 3), self.origin, 1.0 / self.resolution, F)
         return F
 
     def _lookup(self, R: Array, t: Array, points: Array, cols: NDArray[np.int64]) -> tuple[Array, Array]:
