@@ -23,7 +23,6 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-
 #: particles per block: a block's frames and work buffers (about 30 kB) stay in L1 while every
 #: query point is looked up in it
 CHUNK = 256
