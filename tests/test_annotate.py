@@ -64,6 +64,25 @@ def test_ground_truth_matches_known_poses(scene_trial) -> None:
     assert np.isclose(te["max_deg"], deg.max())
 
 
+def test_region_search_gives_the_whole_frame_answer(scene_trial, monkeypatch) -> None:
+    """Tags searched in the regions predicted from the previous frame (the whole frame after
+    the object tag disappears in frames 4-5, until it is back): the same ground truth as
+    searching every whole frame, with most frames searched in regions only."""
+    from vtbench.groundtruth.annotate import TagDetector
+
+    root, _ = scene_trial
+    trial = load_trial(root)
+    regions: list[bool] = []
+    orig = TagDetector._search_regions
+    monkeypatch.setattr(TagDetector, "_search_regions", lambda self, g: (lambda r: (regions.append(r is not None), r)[1])(orig(self, g)))
+    a = annotate_trial(trial, AnnotateOptions())
+    b = annotate_trial(trial, AnnotateOptions(region_search=False))
+    assert regions.count(True) >= 6 and regions.count(False) >= 1  # frame 4 falls back
+    assert list(a.groundtruth.quality) == list(b.groundtruth.quality)
+    ok = a.groundtruth.ok
+    np.testing.assert_allclose(a.groundtruth.T_wrist_object[ok], b.groundtruth.T_wrist_object[ok], atol=2e-4)
+
+
 def test_files_roundtrip_and_up_to_date(scene_trial, tmp_path) -> None:
     src, _ = scene_trial
     root = tmp_path / "t"

@@ -89,6 +89,14 @@ class AnnotateOptions:
     refine: str = "ecc"  # "ecc": photometric corner refinement on the known tag image; "none"
     min_ecc: float = 0.8  # ECC correlation below this -> keep AprilTag's corners
     ecc_max_blur_px: float = 2.0  # template blur searched up to this sigma (px); 0: sharp template
+    # speed (docs/performance.md): tags searched in the regions predicted from the previous frame
+    # (full frame when one is missed, when a layout tag was not seen in the previous frame, and
+    # every full_search_every frames); tags at least large_tag_px wide searched at twice
+    # quad_decimate
+    region_search: bool = True
+    region_margin: float = 0.5  # the region: the previous corners' box plus this x the side plus 16 px
+    full_search_every: int = 30
+    large_tag_px: float = 60.0  # 0: never decimate further
 
     def fingerprint_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -198,8 +206,9 @@ def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4)
     the Gaussian's mean over its pixel (``sub`` x ``sub`` samples: exact also below 1 px)."""
     half = int(np.clip(np.ceil(3.0 * np.sqrt(np.max(np.linalg.eigvalsh(cov))) + 0.5), 1, max_half))
     g = (np.arange((2 * half + 1) * sub) + 0.5) / sub - half - 0.5
-    xy = np.stack(np.meshgrid(g, g), axis=-1)  # [..., 0] = x
-    w = np.exp(-0.5 * np.einsum("...i,ij,...j->...", xy, np.linalg.inv(cov), xy))
+    P = np.linalg.inv(cov)
+    x, y = g[None, :], g[:, None]  # x = column
+    w = np.exp(-0.5 * (P[0, 0] * x * x + (P[0, 1] + P[1, 0]) * x * y + P[1, 1] * y * y))
     w = w.reshape(2 * half + 1, sub, 2 * half + 1, sub).sum(axis=(1, 3))
     return (w / w.sum()).astype(np.float32)
 
@@ -306,20 +315,17 @@ class TagDetector:
     def __init__(self, camera: CameraInfo, tags: list[TagSpec], options: AnnotateOptions) -> None:
         import cv2
 
-        from vtbench.groundtruth.detector import AprilTagDetector
-
         self.camera = camera
         self.options = options
         self.specs = {t.id: t for t in tags}
         self.families = sorted({t.family for t in tags}) or ["tag36h11"]
-        self.detector = AprilTagDetector(
-            families=" ".join(self.families),
-            nthreads=int(options.nthreads),
-            quad_decimate=float(options.quad_decimate),
-            quad_sigma=float(options.quad_sigma),
-            refine_edges=1,
-            decode_sharpening=float(options.decode_sharpening),
-        )
+        self.detector = self._make_detector(float(options.quad_decimate))
+        self._coarse: Any = None  # at twice quad_decimate, for large tags (built on first use)
+        # the previous frame, for the region search: its index, the layout tags' corners, the
+        # last frame searched whole
+        self._last_frame = -2
+        self._last_full = -10**9
+        self._prev: dict[int, NDArray[np.float64]] = {}
         self.distorted = bool(np.any(np.asarray(camera.dist) != 0))
         self.maps = None
         if self.distorted:
@@ -335,30 +341,89 @@ class TagDetector:
         return cv2.remap(grey, self.maps[0], self.maps[1], cv2.INTER_CUBIC, borderMode=cv2.BORDER_CONSTANT,
                          borderValue=128)
 
+    def _make_detector(self, quad_decimate: float) -> Any:
+        from vtbench.groundtruth.detector import AprilTagDetector
+
+        o = self.options
+        return AprilTagDetector(families=" ".join(self.families), nthreads=int(o.nthreads), quad_decimate=quad_decimate,
+                                quad_sigma=float(o.quad_sigma), refine_edges=1, decode_sharpening=float(o.decode_sharpening))
+
+    def _search(self, grey: NDArray[np.uint8], detector: Any, x0: int = 0, y0: int = 0) -> list[tuple]:
+        """AprilTags in ``grey`` (a crop at (x0, y0) of the undistorted frame): (family, id,
+        corners (4, 2) OpenCV px in the frame, decision margin, hamming) each."""
+        out = []
+        for d in detector.detect(np.ascontiguousarray(grey)):
+            fam = d.tag_family.decode() if isinstance(d.tag_family, bytes) else str(d.tag_family)
+            c = np.asarray(d.corners, dtype=np.float64) - APRILTAG_PIXEL_OFFSET + [x0, y0]
+            out.append((fam, int(d.tag_id), c, float(d.decision_margin), int(d.hamming)))
+        return out
+
+    def _search_regions(self, grey: NDArray[np.uint8]) -> list[tuple] | None:
+        """Each layout tag of the previous frame searched in its region (the previous corners'
+        box plus ``region_margin`` x its side plus 16 px, origin on the 8 px grid so that the
+        detector's threshold tiles fall as on the whole frame), at twice ``quad_decimate`` when
+        the tag is at least ``large_tag_px`` wide. None when a tag is not found once in its
+        region (the caller searches the whole frame)."""
+        o = self.options
+        H, W = grey.shape
+        out = []
+        for tid, c in self._prev.items():
+            side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+            m = 16.0 + o.region_margin * side
+            x0 = max(int(np.floor((c[:, 0].min() - m) / 8.0)) * 8, 0)
+            y0 = max(int(np.floor((c[:, 1].min() - m) / 8.0)) * 8, 0)
+            x1 = min(int(np.ceil(c[:, 0].max() + m)), W)
+            y1 = min(int(np.ceil(c[:, 1].max() + m)), H)
+            if x1 - x0 < 16 or y1 - y0 < 16:
+                return None
+            if o.large_tag_px > 0 and side >= o.large_tag_px:
+                if self._coarse is None:
+                    self._coarse = self._make_detector(2.0 * float(o.quad_decimate))
+                det = self._coarse
+            else:
+                det = self.detector
+            hits = [r for r in self._search(grey[y0:y1, x0:x1], det, x0, y0)
+                    if r[1] == tid and r[0] == self.specs[tid].family]
+            if len(hits) != 1:
+                return None
+            out.extend(hits)
+        return out
+
     def detect(self, frame: int, image: NDArray[np.uint8]) -> list[_Det]:
         """Detections in one (H, W, 3) BGR or (H, W) grey image, with pose candidates for tags
-        in the layout (others get none)."""
+        in the layout (others get none). With ``region_search``, a frame that follows the
+        previous call's frame is searched in the layout tags' predicted regions (see
+        :class:`AnnotateOptions`); tags outside the layout are then not looked for."""
         import cv2
 
+        o = self.options
         grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
         grey = np.ascontiguousarray(self.undistort(grey))
+        follows = frame == self._last_frame + 1 and frame - self._last_full < int(o.full_search_every)
+        raws = None
+        if o.region_search and follows and self._prev and set(self._prev) == set(self.specs):
+            raws = self._search_regions(grey)
+        if raws is None:
+            raws = self._search(grey, self.detector)
+            self._last_full = frame
+        self._last_frame = frame
         out = []
-        for d in self.detector.detect(grey):
-            fam = d.tag_family.decode() if isinstance(d.tag_family, bytes) else str(d.tag_family)
-            c = np.asarray(d.corners, dtype=np.float64) - APRILTAG_PIXEL_OFFSET
+        for fam, tid, c, margin, hamming in raws:
             side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
-            spec = self.specs.get(int(d.tag_id))
+            spec = self.specs.get(tid)
             mount = spec.mount if spec and spec.family == fam else ""
             refined = False
-            if mount and self.options.refine == "ecc":
-                r = refine_corners_ecc(grey, c, int(d.tag_id), fam, self.options.min_ecc, self.options.ecc_max_blur_px)
+            if mount and o.refine == "ecc":
+                r = refine_corners_ecc(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px)
                 if r is not None:
                     c, refined = r, True
             raw = _distort_pixels(c, self.camera) if self.distorted else c.copy()
-            det = _Det(frame, int(d.tag_id), fam, mount, c, raw, float(d.decision_margin), int(d.hamming), side, refined)
+            det = _Det(frame, tid, fam, mount, c, raw, margin, hamming, side, refined)
             if det.mount:
                 det.sols, det.errs = tag_pose_candidates(c, spec.size_m, self.camera.K)
             out.append(det)
+        ids = [d.tag_id for d in out if d.mount]
+        self._prev = {d.tag_id: d.corners_ud for d in out if d.mount} if len(ids) == len(set(ids)) else {}
         return out
 
 
