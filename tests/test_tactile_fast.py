@@ -12,7 +12,7 @@ from scipy.special import log_ndtr
 
 from vtbench.tactile.measurement import Measurement, MeasurementModel
 from vtbench.tactile.params import TactileParams
-from vtbench.tactile.sdf import FclSDF, GridSDF, Open3dSDF, SignedDistance, to_object_frame
+from vtbench.tactile.sdf import FclSDF, GridSDF, Open3dSDF, to_object_frame
 
 RTOL = 1e-6  # stated tolerance: |ll - ll_ref| <= RTOL * max(|ll_ref|, 1) for every particle
 
@@ -183,26 +183,11 @@ def test_compiled_assembly_matches_numpy_formulas_on_other_backends(scene, backe
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
-class _Unfused(SignedDistance):
-    """The grid's distances through the generic path (separate lookup, then assembly)."""
-
-    def __init__(self, g: GridSDF) -> None:
-        self.g = g
-
-    def signed_distance(self, points: np.ndarray) -> np.ndarray:
-        return self.g.signed_distance(points)
-
-    def surface_normal(self, points: np.ndarray) -> np.ndarray:
-        return self.g.surface_normal(points)
-
-    def particle_query(self, R, t, points, normal_cols=slice(0, 0)):
-        return self.g.particle_query(R, t, points, normal_cols)
-
-
 def test_fused_filter_estimates_unchanged_in_distribution(scene) -> None:
     """20 seeds of the filter on the bench scene (prior 1 cm / 3 deg off): the mean error of
     the fused path's estimates agrees with the generic path's within its standard error."""
     from vtbench import pose
+    from vtbench.bench.tactile import GenericPath
     from vtbench.tactile.filter import ParticleFilter
 
     sc, g = scene
@@ -212,7 +197,7 @@ def test_fused_filter_estimates_unchanged_in_distribution(scene) -> None:
     for seed in range(20):
         rng = np.random.default_rng(1000 + seed)
         prior = pose.boxplus(sc["T_true"], np.r_[rng.normal(0, 0.01, 3), rng.normal(0, np.radians(3), 3)])
-        for name, sdf in (("fused", g), ("generic", _Unfused(g))):
+        for name, sdf in (("fused", g), ("generic", GenericPath(g))):
             pf = ParticleFilter(MeasurementModel(sdf, p), p, np.random.default_rng(seed))
             pf.initialise(prior)
             for _ in range(8):

@@ -6,7 +6,8 @@ annotation time per frame (whole pipeline: read PNG, undistort, detect, both IPP
 LM refinement, ambiguity resolution, mount mapping) at quad_decimate 1 and 2, the detector
 alone, and the truth error of ``T_wrist_object``; and the corner refinement against its
 baselines in the same run: none (AprilTag's corners), ECC with a sharp template, ECC with the
-blur-matched template (the default).
+blur-matched template (the default); and the tag search in the regions predicted from the
+previous frame (the default) against searching every whole frame.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ def bench_annotate(n_frames: int = 30, seed: int = 0, quick: bool = False, disto
                 "truth_max_mm": res.summary["truth_error"]["max_mm"],
             }
         # the corner refinement against its baselines in the same run (decimate 1)
-        for name, o in (("refine_none", AnnotateOptions(refine="none")),
+        for name, o in (("whole_frame_search", AnnotateOptions(region_search=False, large_tag_px=0.0)),
+                        ("refine_none", AnnotateOptions(refine="none")),
                         ("refine_ecc_sharp", AnnotateOptions(ecc_max_blur_px=0.0)),
                         ("refine_ecc_blur_matched", AnnotateOptions())):
             t0 = time.perf_counter()

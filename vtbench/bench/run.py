@@ -37,7 +37,7 @@ from vtbench.errors import VtbenchError
 
 SECTIONS = ("pf", "vision", "render", "eval", "hand", "objects", "bop", "record", "sim", "annotate")
 CORE_SECTIONS = ("pf", "vision", "render", "eval")
-BACKENDS = ("fcl", "open3d", "grid")
+BACKENDS = ("fcl", "open3d", "grid", "grid-generic")
 PF_N = (100, 1000, 10000)
 PF_N_QUICK = (100,)
 THREAD_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -263,12 +263,18 @@ def section_pf(ctx: Ctx) -> dict[str, float]:
     for r in res["rows"]:
         key = f"pf.{r['backend']}.{r['n_particles']}"
         figs[key] = float(r["steps_per_s"])
+        figs[f"{key}.cpu"] = float(r["cpu_steps_per_s"])
         figs[f"{key}.ratio_to_fcl"] = float(r["ratio_to_fcl"])
+    for n in ns:  # the fused grid pass against the generic path (lookup, then assembly), CPU time
+        ref = figs.get(f"pf.grid-generic.{n}.cpu")
+        if ref and f"pf.grid.{n}.cpu" in figs:
+            figs[f"pf.grid.{n}.cpu_ratio_to_generic"] = figs[f"pf.grid.{n}.cpu"] / ref
     for v in res.get("collision_variants", []):
         figs[f"pf.collision_{v['collision']}.{v['backend']}.{v['n_particles']}"] = float(v["steps_per_s"])
     figs.update(flatten("pf.build_s", res.get("build_s", {})))
-    ctx.notes["pf"] = (f"{res.get('scene', '')}; collision penalty 'sdf' in the main rows; baseline: "
-                       "the fcl backend in the same run (ratio_to_fcl)")
+    ctx.notes["pf"] = (f"{res.get('scene', '')}; collision penalty 'sdf' in the main rows; baselines in the same "
+                       "run: the fcl backend (ratio_to_fcl) and the grid through the generic path, lookup then "
+                       "assembly (grid-generic, cpu_ratio_to_generic); pf.<backend>.<N> wall, .cpu CPU steps/s")
     return figs
 
 
@@ -379,6 +385,14 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
             ensure_groundtruth(trial, cfg)
             t_gt, c_gt = time.perf_counter() - t0, time.process_time() - c0
             stage_rss["annotate"] = rss_mb() or float("nan")
+            # baseline in the same run: every whole frame searched at quad_decimate (nothing written)
+            from vtbench.groundtruth.annotate import AnnotateOptions, annotate_trial
+
+            ctx.progress("eval: ground truth baseline (whole-frame tag search)")
+            c0 = time.process_time()
+            base_gt = annotate_trial(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps,
+                                                            region_search=False, large_tag_px=0.0))
+            c_gt_base = time.process_time() - c0
             t0, c0 = time.perf_counter(), time.process_time()
             ev = compute_trial(trial_dir, cfg=cfg, estimators=list(ESTIMATORS), runs=1, seed=ctx.seed,
                                progress=on_stage)
@@ -400,6 +414,15 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
     # much less disturbed than wall time by other processes on a shared machine
     figs["eval_rtf_cpu"] = total_cpu / dur
     figs["eval_rtf_cpu.annotate"] = c_gt / dur
+    figs["eval_rtf_cpu.annotate_baseline"] = c_gt_base / dur
+    te_base = base_gt.summary.get("truth_error", {})
+    if te_base.get("median_mm") is not None:
+        figs["eval.annotate_baseline.truth_median_mm"] = float(te_base["median_mm"])
+    from vtbench.groundtruth.io import load_groundtruth
+
+    te = (load_groundtruth(trial).summary or {}).get("truth_error", {}) if ctx.trial is None else {}
+    if te.get("median_mm") is not None:
+        figs["eval.annotate.truth_median_mm"] = float(te["median_mm"])
     for stage, secs in stage_cpu.items():
         figs[f"eval_rtf_cpu.{'other' if stage == 'errors' else stage}"] = secs / dur
     for stage, mb in stage_rss.items():

@@ -16,6 +16,30 @@ from typing import Any
 
 import numpy as np
 
+from vtbench.tactile.sdf import SignedDistance
+
+#: the grid's distances through the generic path (lookup, then assembly; what the grid did before
+#: the fused kernel): the baseline of the grid rows in the same run
+GENERIC_GRID = "grid-generic"
+
+
+class GenericPath(SignedDistance):
+    """A signed distance seen only through the generic interface (not a ``GridSDF``), so that
+    the measurement model takes the separate lookup and assembly instead of the fused pass."""
+
+    def __init__(self, sdf: SignedDistance) -> None:
+        self.sdf = sdf
+        self.name = f"{sdf.name}-generic"
+
+    def signed_distance(self, points):  # type: ignore[no-untyped-def]
+        return self.sdf.signed_distance(points)
+
+    def surface_normal(self, points):  # type: ignore[no-untyped-def]
+        return self.sdf.surface_normal(points)
+
+    def particle_query(self, R, t, points, normal_cols=slice(0, 0)):  # type: ignore[no-untyped-def]
+        return self.sdf.particle_query(R, t, points, normal_cols)
+
 
 def _scene() -> dict[str, Any]:
     import trimesh
@@ -42,7 +66,7 @@ def _scene() -> dict[str, Any]:
 
 def bench_tactile(
     particles: tuple[int, ...] = (100, 1000, 10000),
-    backends: tuple[str, ...] = ("grid", "open3d", "fcl"),
+    backends: tuple[str, ...] = ("grid", GENERIC_GRID, "open3d", "fcl"),
     *,
     collision: str = "sdf",
     steps: int = 30,
@@ -68,12 +92,16 @@ def bench_tactile(
     sdfs = {}
     build_s = {}
     for b in backends:
+        if b == GENERIC_GRID:
+            continue
         t0 = time.perf_counter()
         sdfs[b] = make_sdf(b, sc["mesh"], cache=False)
         build_s[b] = time.perf_counter() - t0
+    if GENERIC_GRID in backends:
+        sdfs[GENERIC_GRID] = GenericPath(sdfs.get("grid") or make_sdf("grid", sc["mesh"], cache=False))
 
     def run(backend: str, n: int, coll: str) -> dict[str, Any]:
-        p = TactileParams(n_particles=n, sdf_backend=backend, collision=coll)
+        p = TactileParams(n_particles=n, sdf_backend="grid" if backend == GENERIC_GRID else backend, collision=coll)
         pf = ParticleFilter(MeasurementModel(sdfs[backend], p, convex), p, np.random.default_rng(seed))
         pf.initialise(sc["T_true"])
         if backend != "fcl" or n <= 1000:
@@ -92,7 +120,7 @@ def bench_tactile(
         ref = next((q for q in rows if q["backend"] == "fcl" and q["n_particles"] == r["n_particles"]), None)
         r["ratio_to_fcl"] = r["steps_per_s"] / ref["steps_per_s"] if ref else float("nan")
         r["cpu_ratio_to_fcl"] = r["cpu_steps_per_s"] / ref["cpu_steps_per_s"] if ref else float("nan")
-    at_1000 = [r for r in rows if r["n_particles"] == 1000] or rows  # (quick runs have no N = 1000 row)
+    at_1000 = [r for r in rows if r["n_particles"] == 1000 and r["backend"] != GENERIC_GRID] or rows  # (quick runs have no N = 1000 row)
     fastest = max(at_1000, key=lambda r: r["steps_per_s"])["backend"]
     variants = [run(fastest, 1000, c) for c in ("off", "sdf", "fcl")]
     if "fcl" in backends:
