@@ -413,7 +413,8 @@ class TagDetector:
             spec = self.specs.get(tid)
             mount = spec.mount if spec and spec.family == fam else ""
             refined = False
-            if mount and o.refine == "ecc":
+            doomed = hamming > o.max_hamming or margin < o.min_decision_margin or side < o.min_side_px  # see _judge
+            if mount and o.refine == "ecc" and not doomed:  # the refinement cannot change a rejection
                 r = refine_corners_ecc(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px)
                 if r is not None:
                     c, refined = r, True
