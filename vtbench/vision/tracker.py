@@ -132,7 +132,7 @@ class HandOccluder:
         renderer, ids = self._level(float(scale))
         Tl = self.hand.link_poses(HandState(float(preshape), np.asarray(proximal), np.asarray(distal)))
         poses = {bid: T_cam_wrist @ Tl[name] for bid, name in zip(ids, self.links)}
-        out = renderer.render(poses, roi=roi)
+        out = renderer.render(poses, roi=roi, shade=False)  # depth only: no texturing, no shading
         d = np.asarray(out.depth, np.float32)
         m = int(self.params.hand_margin_px)
         if m > 0 and np.isfinite(d).any():
