@@ -93,7 +93,8 @@ def test_cli_json_machine_info_and_figures(tmp_path, capsys):
         assert k in m
     assert m["cpu_count"] >= 1
     assert d["settings"]["quick"] is True and d["settings"]["sections"] == ["hand"]
-    assert set(d["targets"]) == {"pf.grid.1000", "vision.track_fps", "eval_rtf"}
+    assert set(d["targets"]) == {"pf.grid.1000", "vision.track_fps", "eval_rtf", "pf.grid.1000.cpu", "pf.grid.10000.cpu",
+                                 "eval_rtf_cpu", "eval_rtf_cpu.annotate"}
     assert "hand.sensors_batch_states_per_s" in capsys.readouterr().out
 
 

@@ -47,6 +47,11 @@ TARGETS: tuple[tuple[str, str, float, str], ...] = (
     ("pf.grid.1000", ">=", 200.0, "PF >= 200 steps/s at N=1000 (default grid backend)"),
     ("vision.track_fps", ">=", 30.0, "tracking >= 30 frames/s"),
     ("eval_rtf", "<=", 1.0, "eval real-time factor <= 1 with all estimators"),
+    # issue 18, in CPU time of one core
+    ("pf.grid.1000.cpu", ">=", 800.0, "PF >= 800 CPU steps/s at N=1000 on one core"),
+    ("pf.grid.10000.cpu", ">=", 100.0, "PF >= 100 CPU steps/s at N=10000 on one core"),
+    ("eval_rtf_cpu", "<=", 0.5, "eval CPU real-time factor <= 0.5 with all estimators"),
+    ("eval_rtf_cpu.annotate", "<=", 0.5, "annotation CPU real-time factor <= 0.5"),
 )
 
 Progress = Callable[[str], None]

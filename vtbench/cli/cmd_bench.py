@@ -98,6 +98,9 @@ def print_result(res) -> None:  # res: vtbench.bench.run.BenchResult
 
     row("PF steps/s, N=1000, grid", "pf.grid.1000",
         f"fcl {_fmt(f.get('pf.fcl.1000'))} steps/s" if "pf.fcl.1000" in f else "")
+    for n in (1000, 10000):
+        row(f"PF CPU steps/s, N={n}, grid (fused)", f"pf.grid.{n}.cpu",
+            f"generic path {_fmt(f.get(f'pf.grid-generic.{n}.cpu'))}" if f"pf.grid-generic.{n}.cpu" in f else "")
     row("vision detection ms (640x480)", "vision.detect_ms",
         f"in an ROI: {_fmt(f.get('vision.detect_roi_ms'))} ms" if "vision.detect_roi_ms" in f else "")
     row("vision tracking frames/s (640x480)", "vision.track_fps",
@@ -111,6 +114,10 @@ def print_result(res) -> None:  # res: vtbench.bench.run.BenchResult
     for k in sorted(k for k in f if k.startswith("eval_rtf.")):
         cpu = f.get("eval_rtf_cpu." + k.split(".", 1)[1])
         row(f"  eval RTF: {k.split('.', 1)[1]}", k, "" if cpu is None else f"CPU time: {_fmt(cpu)}")
+    row("eval CPU real-time factor (all estimators)", "eval_rtf_cpu")
+    row("annotation CPU real-time factor", "eval_rtf_cpu.annotate",
+        f"whole-frame search: {_fmt(f.get('eval_rtf_cpu.annotate_baseline'))}"
+        if "eval_rtf_cpu.annotate_baseline" in f else "")
     row("peak RSS MB", "peak_rss_mb")
     con.print(t)
 
