@@ -387,7 +387,7 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
         with one_core(ctx.pin):
             t0, c0 = time.perf_counter(), time.process_time()
             ctx.progress("eval: ground truth (AprilTag annotation)")
-            ensure_groundtruth(trial, cfg)
+            gt_summary = ensure_groundtruth(trial, cfg).summary or {}
             t_gt, c_gt = time.perf_counter() - t0, time.process_time() - c0
             stage_rss["annotate"] = rss_mb() or float("nan")
             # baseline in the same run: every whole frame searched at quad_decimate (nothing written)
@@ -423,9 +423,7 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
     te_base = base_gt.summary.get("truth_error", {})
     if te_base.get("median_mm") is not None:
         figs["eval.annotate_baseline.truth_median_mm"] = float(te_base["median_mm"])
-    from vtbench.groundtruth.io import load_groundtruth
-
-    te = (load_groundtruth(trial).summary or {}).get("truth_error", {}) if ctx.trial is None else {}
+    te = gt_summary.get("truth_error", {})
     if te.get("median_mm") is not None:
         figs["eval.annotate.truth_median_mm"] = float(te["median_mm"])
     for stage, secs in stage_cpu.items():
