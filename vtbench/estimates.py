@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -32,6 +33,9 @@ class EstimateTrack:
     says so and never repeats a stale pose as fresh. ``cov`` is the 6x6 covariance in the
     tangent space ``[tx, ty, tz, rx, ry, rz]`` of ``docs/conventions.md`` (NaN if unknown).
     ``extra`` holds further per-sample float columns (e.g. ``ess``, ``reliability``).
+    ``diagnostics``: what the estimator reports about the run as a whole (JSON-ready; e.g.
+    ``warning``: one line saying why it gave no pose); not stored in the CSV, the evaluation
+    writes it to ``metrics.json``.
     """
 
     estimator: str
@@ -42,6 +46,7 @@ class EstimateTrack:
     confidence: NDArray[np.float64] | None = None  # (N,)
     mode: list[str] | None = None  # (N,) e.g. "detected", "tracked", "lost", "contact", "fused"
     extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    diagnostics: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.t_ns)
@@ -64,8 +69,10 @@ class EstimateTrack:
         return len(self.t_ns)
 
     @staticmethod
-    def empty(estimator: str) -> EstimateTrack:
-        return EstimateTrack(estimator, np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros(0, bool))
+    def empty(estimator: str, warning: str = "") -> EstimateTrack:
+        """A track without samples; ``warning``: why (kept in ``diagnostics``)."""
+        return EstimateTrack(estimator, np.zeros(0, np.int64), np.zeros((0, 4, 4)), np.zeros(0, bool),
+                             diagnostics={"warning": warning} if warning else {})
 
     def to_frame(self) -> pd.DataFrame:
         n = len(self)
@@ -126,20 +133,26 @@ class EstimateTrack:
             extra=extra,
         )
 
-    def at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """Latest valid estimate at or before each query time (sample-and-hold, no
-        interpolation). Returns poses (M, 4, 4) (NaN where none) and a validity mask (M,);
-        with ``max_age_ns`` an estimate older than that is not used."""
+    def index_at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Row (M,) of the latest valid estimate at or before each query time and a validity
+        mask (M,) (rows where it is False are meaningless); with ``max_age_ns`` an estimate
+        older than that is not used."""
         q = np.asarray(query_t_ns, dtype=np.int64)
-        out = np.full((len(q), 4, 4), np.nan)
-        ok = np.zeros(len(q), bool)
-        vt = self.t_ns[self.valid]
-        if len(vt) == 0:
-            return out, ok
-        vT = self.T_wrist_object[self.valid]
+        rows = np.flatnonzero(self.valid)
+        if len(rows) == 0:
+            return np.zeros(len(q), np.int64), np.zeros(len(q), bool)
+        vt = self.t_ns[rows]
         idx = np.searchsorted(vt, q, side="right") - 1
         ok = idx >= 0
         if max_age_ns is not None:
             ok &= (q - vt[np.clip(idx, 0, None)]) <= max_age_ns
-        out[ok] = vT[idx[ok]]
+        return rows[np.clip(idx, 0, None)], ok
+
+    def at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Latest valid estimate at or before each query time (sample-and-hold, no
+        interpolation). Returns poses (M, 4, 4) (NaN where none) and a validity mask (M,);
+        with ``max_age_ns`` an estimate older than that is not used."""
+        idx, ok = self.index_at(query_t_ns, max_age_ns)
+        out = np.full((len(idx), 4, 4), np.nan)
+        out[ok] = self.T_wrist_object[idx[ok]]
         return out, ok

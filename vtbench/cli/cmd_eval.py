@@ -22,7 +22,7 @@ def register(app: typer.Typer) -> None:
     def eval_cmd(
         path: Path = typer.Argument(..., help="A trial folder or a dataset folder of trials."),
         estimators: str = typer.Option("all", "--estimators", "-e",
-                                       help="Comma list of vision, tactile, fusion, fusion-adaptive (or all)."),
+                                       help="Comma list of vision, tactile, fusion, fusion-adaptive, fusion-smoothed (or all)."),
         runs: int = typer.Option(5, "--runs", min=1, help="Repetitions of the stochastic parts (the paper: 5)."),
         seed: int = typer.Option(0, "--seed", help="Base seed; run k of a trial derives its own."),
         config: Path | None = typer.Option(None, "--config", help="TOML config (e.g. written by vtbench tune)."),
@@ -34,6 +34,9 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(1, "--workers", min=1, help="Evaluate trials in N local processes."),
         dask: str | None = typer.Option(None, "--dask", help="Run trials as tasks on the Dask scheduler at ADDRESS."),
         json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
+        reuse_upstream: bool = typer.Option(False, "--reuse-upstream",
+                                            help="Take vision and tactile tracks from an earlier eval's "
+                                            "derived/estimates/ (same seed and runs); re-run only the fusions."),
     ) -> None:
         import json
 
@@ -68,7 +71,8 @@ def register(app: typer.Typer) -> None:
                     failures.append(error)
 
             results = evaluate_many(trials, cfg=cfg, estimators=names, runs=runs, seed=seed, force=force,
-                                    workers=workers, dask_address=dask, on_done=on_done, progress=progress_for)
+                                    workers=workers, dask_address=dask, on_done=on_done, progress=progress_for,
+                                    reuse_upstream=reuse_upstream)
         if failures and not results:  # nothing evaluated: the reason, in one line, and no empty table
             raise VtbenchError(failures[0] if len(failures) == 1 else
                                f"all {len(failures)} trials failed; first: {failures[0]}")
@@ -76,6 +80,11 @@ def register(app: typer.Typer) -> None:
             typer.echo(json.dumps({str(p): m for p, m in results.items()}, indent=2))
         else:
             _print_table(results)
+        from rich.markup import escape
+
+        for _, m in sorted(results.items(), key=lambda kv: str(kv[0])):
+            for w in m.get("warnings") or []:
+                console.print(f"[yellow]warning:[/yellow] {escape(m['trial_id'])}: {escape(w)}", highlight=False)
         for f in failures:
             console.print(f"[red]failed:[/red] {f}", highlight=False)
         if failures:

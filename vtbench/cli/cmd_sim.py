@@ -78,7 +78,15 @@ def register(app: typer.Typer) -> None:
         sc = scn.load_scenario(scenario, overrides)
         if duration is not None:
             sc = scn.with_duration(sc, duration)
-        name = object_name or (object_dir.name if object_dir else sc.object)
+        name = object_name or sc.object
+        obj = name
+        if object_dir is not None:
+            from vtbench.objects import get_object
+
+            # loaded once; named by the loader unless --object names it: the YCB id for a YCB
+            # folder (004_sugar_box/google_16k -> 004_sugar_box), never the layout folder
+            obj = get_object(object_name or "", model_dir=object_dir)
+            name = obj.name
         out_dir = out or DEFAULT_OUT / f"{name}-{sc.name}-seed{seed}"
         check_writable_dir(out_dir, "--out")
         if object_dir is None:
@@ -88,7 +96,7 @@ def register(app: typer.Typer) -> None:
         with progress_bar(*progress_cols, console=console, transient=True) as prog:
             task = prog.add_task(f"{out_dir.name}", total=None)
             path = generate_trial(
-                sc, name, seed, out_dir, workers=workers, model_dir=object_dir,
+                sc, obj, seed, out_dir, workers=workers, model_dir=object_dir,
                 progress=lambda done, total: prog.update(task, completed=done, total=total),
             )
         if contact_sheet is not None:
