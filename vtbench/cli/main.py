@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import sys
 import traceback
@@ -51,8 +52,28 @@ def _version(value: bool) -> None:
 def _root(
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
     debug: bool = typer.Option(False, "--debug", help="Show full tracebacks on errors."),
+    verbose: int = typer.Option(0, "--verbose", "-v", count=True,
+                                help="Show diagnostics (fallbacks, skipped work) on stderr; -vv for debug detail."),
 ) -> None:
     """vtbench: visuo-tactile in-hand pose estimation benchmark."""
+    setup_logging(verbose)
+
+
+def setup_logging(verbose: int) -> None:
+    """vtbench's diagnostics (the ``vtbench`` loggers) on stderr: none by default (results and
+    errors are printed by the commands), info and up with ``-v``, everything with ``-vv``."""
+    logger = logging.getLogger("vtbench")
+    for h in list(logger.handlers):
+        logger.removeHandler(h)
+    if verbose <= 0:
+        logger.addHandler(logging.NullHandler())
+        logger.setLevel(logging.ERROR + 10)
+    else:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("vtbench: %(levelname)s: %(name)s: %(message)s"))
+        logger.addHandler(h)
+        logger.setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
+    logger.propagate = False
 
 
 for _module in (

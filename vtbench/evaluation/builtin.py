@@ -3,6 +3,7 @@ its two variants, as :class:`~vtbench.evaluation.estimator.Estimator` entries.""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -19,6 +20,8 @@ from vtbench.vision.params import VisionParams
 if TYPE_CHECKING:
     from vtbench.evaluation.config import EvalConfig
     from vtbench.evaluation.context import TrialContext
+
+log = logging.getLogger(__name__)
 
 
 def prior_before_contact(vision: EstimateTrack, t_contact_ns: int) -> np.ndarray | None:
@@ -68,6 +71,8 @@ class Tactile(Estimator):
         t_contact = ctx.first_contact_ns
         prior = prior_before_contact(upstream["vision"], t_contact) if t_contact is not None else None
         if prior is None:
+            log.warning("%s: no tactile estimate: %s", ctx.trial.path,
+                        "the hand reports no contact" if t_contact is None else "vision never had a pose for the prior")
             return EstimateTrack.empty(self.name)
         return run_tactile(ctx.trial, ctx.obj, prior=prior, params=params, seed=seed)
 

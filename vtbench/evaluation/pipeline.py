@@ -15,6 +15,7 @@ metrics were computed with the same configuration, seed, runs and estimators is 
 
 from __future__ import annotations
 
+import logging
 import time
 import zlib
 from collections.abc import Callable
@@ -41,6 +42,7 @@ from vtbench.io.derived import DerivedStore
 from vtbench.io.trial import Trial, load_trial
 
 METRICS_VERSION = 1
+log = logging.getLogger(__name__)
 
 Progress = Callable[[str, float], None]  # (stage description, fraction done of this trial)
 
@@ -263,6 +265,7 @@ def evaluate_many(
     for p in trial_dirs:
         old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
         if old is not None:
+            log.info("%s: evaluated with these settings already; skipped (--force re-evaluates)", p)
             results[p] = old
             if on_done:
                 on_done(p, old, None)

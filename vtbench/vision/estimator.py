@@ -21,6 +21,7 @@ the detected pose), which keeps its raw pose in the ``det_*`` columns.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +35,7 @@ from vtbench.estimates import EstimateTrack
 from vtbench.io.trial import CameraInfo, pose_columns
 from vtbench.vision.params import VisionParams
 
+log = logging.getLogger(__name__)
 ESTIMATOR_NAME = "vision"
 HandDepthFn = Callable[[float, tuple[int, int, int, int] | None], NDArray[np.float32]]
 CAM_COLS = pose_columns("T_cam_object")
@@ -294,7 +296,9 @@ def run_vision(
 
         try:
             T_cam_wrist = load_groundtruth(trial).T_cam_wrist
-        except VtbenchError:
+        except VtbenchError as e:
+            log.warning("%s: vision without a hand pose (%s): the wrist-frame track is all invalid, only the "
+                        "camera-frame columns are filled", trial.path, e)
             T_cam_wrist = None
     joints = None
     if T_cam_wrist is not None and len(trial.hand) > 0:
