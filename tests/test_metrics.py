@@ -50,8 +50,3 @@ def test_nees_of_unit_covariance():
     Te = pose.make(np.eye(3), [0.1, 0, 0])
     P = np.eye(6) * 0.01
     assert np.isclose(metrics.nees(Te, P, np.eye(4))[0], 1.0)
-
-
-def test_summarize_skips_nan():
-    s = metrics.summarize([1.0, np.nan, 3.0])
-    assert s["mean"] == 2.0 and s["n"] == 2 and s["max"] == 3.0

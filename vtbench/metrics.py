@@ -76,21 +76,6 @@ def per_axis_errors(T_est: ArrayLike, T_gt: ArrayLike) -> Array:
     return pose.boxminus(T_est, T_gt)
 
 
-def summarize(values: ArrayLike) -> dict[str, float]:
-    """Mean, standard deviation, median and max over finite values (NaN-skipping), with n."""
-    v = np.asarray(values, dtype=float)
-    v = v[np.isfinite(v)]
-    if len(v) == 0:
-        return {"mean": float("nan"), "std": float("nan"), "median": float("nan"), "max": float("nan"), "n": 0}
-    return {
-        "mean": float(v.mean()),
-        "std": float(v.std()),
-        "median": float(np.median(v)),
-        "max": float(v.max()),
-        "n": int(len(v)),
-    }
-
-
 def nees(T_est: ArrayLike, cov: ArrayLike, T_gt: ArrayLike) -> Array:
     """Normalised estimation error squared ``e^T P^-1 e`` of the 6-D tangent error
     ``e = T_est [-] T_gt`` for covariances (…, 6, 6); NaN where the covariance is unusable.

@@ -42,7 +42,7 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vtbench import pose
+from vtbench import metrics, pose
 from vtbench.errors import VtbenchError
 from vtbench.groundtruth.io import (
     DETECTION_COLUMNS,
@@ -483,9 +483,8 @@ def truth_errors(T_est: NDArray[np.float64], T_true: NDArray[np.float64]) -> dic
     n = len(T_est)
     if n == 0:
         return {"median_mm": None, "max_mm": None, "median_deg": None, "max_deg": None, "frames": 0}
-    dt = np.linalg.norm(T_est[:, :3, 3] - T_true[:, :3, 3], axis=1) * 1000.0
-    dR = Rotation.from_matrix(T_est[:, :3, :3] @ np.swapaxes(T_true[:, :3, :3], 1, 2)).magnitude()
-    dd = np.degrees(dR)
+    dt = metrics.translation_error(T_est, T_true) * 1000.0
+    dd = metrics.rotation_error_deg(T_est, T_true)
     return {"median_mm": float(np.median(dt)), "max_mm": float(np.max(dt)), "median_deg": float(np.median(dd)),
             "max_deg": float(np.max(dd)), "frames": int(n)}
 
