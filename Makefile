@@ -40,6 +40,7 @@ bench:
 
 lint:
 	$(VENV)/bin/ruff check vtbench tests
+	$(VENV)/bin/mypy
 
 clean:
 	rm -rf build *.egg-info .pytest_cache

@@ -38,9 +38,10 @@ class EstimateTrack:
     t_ns: NDArray[np.int64]  # (N,)
     T_wrist_object: NDArray[np.float64]  # (N, 4, 4)
     valid: NDArray[np.bool_]  # (N,)
-    cov: NDArray[np.float64] | None = None  # (N, 6, 6)
-    confidence: NDArray[np.float64] | None = None  # (N,)
-    mode: list[str] | None = None  # (N,) e.g. "detected", "tracked", "lost", "contact", "fused"
+    # None in the constructor -> filled in __post_init__ (NaN covariance, 1/0 confidence, ok/lost)
+    cov: NDArray[np.float64] = None  # type: ignore[assignment]  # (N, 6, 6)
+    confidence: NDArray[np.float64] = None  # type: ignore[assignment]  # (N,)
+    mode: list[str] = None  # type: ignore[assignment]  # (N,) "detected", "tracked", "lost", "contact", "fused"
     extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -109,7 +110,7 @@ class EstimateTrack:
             if not np.all(np.isfinite(vec)):
                 raise VtbenchError("a row marked valid has a NaN pose", path)
             T[valid] = pose.from_vec7(vec)
-        cov = df[COV_COLS].to_numpy(dtype=float).reshape(n, 6, 6) if all(c in df for c in COV_COLS) else None
+        cov = df[COV_COLS].to_numpy(dtype=float).reshape(n, 6, 6) if all(c in df for c in COV_COLS) else np.full((n, 6, 6), np.nan)
         known = set(BASE_COLS) | set(COV_COLS)
         extra = {c: df[c].to_numpy(dtype=float) for c in df.columns if c not in known}
         t = df["t_ns"].to_numpy(dtype=np.int64)

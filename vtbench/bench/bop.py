@@ -73,8 +73,8 @@ def bench_bop(n_frames: int = 60, seed: int = 0) -> dict[str, Any]:
 
     get_object("cracker_box")  # build the model outside the timings
     out: dict[str, Any] = {"n_frames": n_frames}
-    with tempfile.TemporaryDirectory() as td:
-        td = Path(td)
+    with tempfile.TemporaryDirectory() as tmp:
+        td = Path(tmp)
         trials = {d: _trial(td / f"trial_{int(d)}", n_frames, d, seed) for d in (False, True)}
         for label, distorted, masks in (("plain", False, False), ("distorted", True, False),
                                         ("plain_masks", False, True)):

@@ -46,7 +46,8 @@ def bench_record(n_messages: int = 2000, n_frames: int = 30, rate_hz: float = 10
             time.sleep(0.01)
         while not br.samples.empty():
             smp = br.samples.get_nowait()
-            lat.append((smp.recv_ns - smp.sender_t_ns) / 1e6)
+            if smp.sender_t_ns is not None:
+                lat.append((smp.recv_ns - smp.sender_t_ns) / 1e6)
         accepted = br.snapshot().accepted
 
     cam = CameraInfo(640, 480, np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]]), np.zeros(5))

@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from vtbench.io.trial import CameraInfo
 from vtbench.render.mesh import TexturedMesh
+from vtbench.tactile.sdf import o3d_tensor
 
 
 def bench_camera(width: int = 640, height: int = 480, distorted: bool = True) -> CameraInfo:
@@ -142,7 +143,7 @@ def _rebuild_frame(renderer, meshes: list[TexturedMesh], poses: dict[int, NDArra
     gid_to_body = []
     for bid, T in poses.items():
         v = (meshes[bid].vertices @ T[:3, :3].T + T[:3, 3]).astype(np.float32)
-        scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(meshes[bid].faces.astype(np.uint32)))
+        scene.add_triangles(o3d_tensor(v), o3d_tensor(meshes[bid].faces.astype(np.uint32)))
         gid_to_body.append(bid)
     g = renderer.grid(1)
     H, W = g.shape

@@ -414,8 +414,8 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
         for k in ("pos_mean_cm", "rot_mean_deg", "coverage"):
             if g.get(k) is not None:
                 figs[f"eval.{est}.{k}"] = float(g[k])
-    src = str(ctx.trial) if ctx.trial else f"side-grasp synthetic trial, seed {ctx.seed}"
-    ctx.notes["eval"] = (f"{src}, {dur:.1f} s, {trial.n_frames} frames; all estimators, runs=1"
+    what = str(ctx.trial) if ctx.trial else f"side-grasp synthetic trial, seed {ctx.seed}"
+    ctx.notes["eval"] = (f"{what}, {dur:.1f} s, {trial.n_frames} frames; all estimators, runs=1"
                          + (f"; overrides {eval_trial_overrides(ctx.quick)[1]}" if ctx.quick else "; default config")
                          + "; eval_rtf (wall) and eval_rtf_cpu (CPU seconds) exclude the AprilTag annotation "
                          "(eval_rtf.annotate)")

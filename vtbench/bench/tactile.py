@@ -61,7 +61,7 @@ def bench_tactile(
     from vtbench.tactile.filter import ParticleFilter
     from vtbench.tactile.measurement import MeasurementModel
     from vtbench.tactile.params import TactileParams
-    from vtbench.tactile.sdf import make_fcl_convex, make_sdf
+    from vtbench.tactile.sdf import GridSDF, make_fcl_convex, make_sdf
 
     sc = _scene()
     convex = make_fcl_convex(sc["mesh"])
@@ -102,6 +102,8 @@ def bench_tactile(
     from scipy.ndimage import map_coordinates
 
     g = sdfs.get("grid") or make_sdf("grid", sc["mesh"], cache=False)
+    if not isinstance(g, GridSDF):
+        raise TypeError(f"the grid backend gave a {type(g).__name__}")
     coords = np.random.default_rng(seed).uniform(0, 1, (3, 38_000)) * (np.array(g.values.shape)[:, None] - 1)
     c0 = time.process_time()
     for _ in range(5):

@@ -79,12 +79,13 @@ def bench_vision(n_frames: int = 40, repeats: int = 3, object_name: str | None =
         det.detect(frames[0])  # warm-up
         n_det = min(len(frames), 10)
 
-        def time_detect(use_roi: bool) -> tuple[float, float, float]:
+        def time_detect(use_roi: bool) -> tuple[float, float, float, float]:
             times, walls, errs = [], [], []
             for k in range(n_det):
                 roi = None
-                if use_roi:
-                    x0, y0, x1, y1 = r.body_roi(body, Ts[k])
+                box = r.body_roi(body, Ts[k]) if use_roi else None
+                if box is not None:
+                    x0, y0, x1, y1 = box
                     roi = (x0 - 20, y0 - 20, x1 + 20, y1 + 20)
                 best, best_wall = np.inf, np.inf
                 d = None

@@ -56,6 +56,7 @@ def register(app: typer.Typer) -> None:
             BarColumn,
             MofNCompleteColumn,
             Progress,
+            TaskID,
             TextColumn,
             TimeRemainingColumn,
         )
@@ -76,7 +77,7 @@ def register(app: typer.Typer) -> None:
             for p in trials:
                 task = prog.add_task(f"annotate {p.name}", total=None)
 
-                def tick(done: int, total: int, task: int = task) -> None:
+                def tick(done: int, total: int, task: TaskID = task) -> None:
                     prog.update(task, completed=done, total=total)
 
                 try:

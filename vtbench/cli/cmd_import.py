@@ -7,7 +7,7 @@ from pathlib import Path
 import typer
 
 
-def _progress(description: str):  # type: ignore[no-untyped-def]
+def _progress(description: str):
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     return Progress(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True)

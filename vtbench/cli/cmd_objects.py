@@ -120,6 +120,7 @@ def register(app: typer.Typer) -> None:
             BarColumn,
             DownloadColumn,
             Progress,
+            TaskID,
             TextColumn,
             TransferSpeedColumn,
         )
@@ -131,7 +132,7 @@ def register(app: typer.Typer) -> None:
         console = Console()
         with Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
                       console=console, transient=False) as prog:
-            tasks: dict[str, int] = {}
+            tasks: dict[str, TaskID] = {}
 
             def progress(done: int, total: int | None, url: str) -> None:
                 if url not in tasks:

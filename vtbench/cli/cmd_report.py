@@ -35,12 +35,12 @@ def register(app: typer.Typer) -> None:
         console.print(t)
         if compare is not None:
             d = compare_reports(out, compare)
-            c = Table(title=f"change against {compare}")
+            ct = Table(title=f"change against {compare}")
             for col in ("object", "trial", "estimator", "Δ pos mean cm", "Δ pos std cm", "Δ rot mean deg",
                         "Δ rot std deg"):
-                c.add_column(col)
+                ct.add_column(col)
             for r in d.itertuples():
-                c.add_row(str(r.object), str(r.trial), str(r.estimator), f"{r.d_pos_mean_cm:+.2f}",
+                ct.add_row(str(r.object), str(r.trial), str(r.estimator), f"{r.d_pos_mean_cm:+.2f}",
                           f"{r.d_pos_std_cm:+.2f}", f"{r.d_rot_mean_deg:+.2f}", f"{r.d_rot_std_deg:+.2f}")
-            console.print(c)
+            console.print(ct)
         typer.echo(f"report written to {out / 'index.html'}")

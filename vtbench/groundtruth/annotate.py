@@ -356,7 +356,7 @@ class TagDetector:
                     c, refined = r, True
             raw = _distort_pixels(c, self.camera) if self.distorted else c.copy()
             det = _Det(frame, int(d.tag_id), fam, mount, c, raw, float(d.decision_margin), int(d.hamming), side, refined)
-            if det.mount:
+            if det.mount and spec is not None:
                 det.sols, det.errs = tag_pose_candidates(c, spec.size_m, self.camera.K)
             out.append(det)
         return out
@@ -599,14 +599,14 @@ def annotate_trial(
     n_interp = 0
     if o.interpolate_gaps > 0:
         idx = np.flatnonzero(measured)
-        t = trial.frame_t_ns.astype(np.float64)
+        tf = trial.frame_t_ns.astype(np.float64)
         for a, b in zip(idx[:-1], idx[1:]):
             if 1 < b - a <= o.interpolate_gaps + 1:
                 gap = np.arange(a + 1, b)
-                for T in (T_wrist_object, T_cam_wrist, T_cam_object):
-                    fill = gap[~np.all(np.isfinite(T[gap].reshape(len(gap), -1)), axis=1)]
+                for Ts in (T_wrist_object, T_cam_wrist, T_cam_object):
+                    fill = gap[~np.all(np.isfinite(Ts[gap].reshape(len(gap), -1)), axis=1)]
                     if len(fill):
-                        T[fill] = pose.interpolate(t[[a, b]], T[[a, b]], t[fill])
+                        Ts[fill] = pose.interpolate(tf[[a, b]], Ts[[a, b]], tf[fill])
                 quality[gap] = "interpolated"
                 n_interp += len(gap)
 

@@ -208,7 +208,7 @@ def detect_pattern(grey: NDArray[np.uint8], pattern: Pattern, board=None
     hull_obj = cv2.contourArea(cv2.convexHull(np.ascontiguousarray(obj[:, :2])))
     hull_img = cv2.contourArea(cv2.convexHull(img))
     if hull_obj > 0 and hull_img > 0:
-        margin_px = np.sqrt(hull_img / hull_obj) * 0.5 * (pattern.square_m - float(pattern.marker_m))
+        margin_px = np.sqrt(hull_img / hull_obj) * 0.5 * (pattern.square_m - float(pattern.marker_m or 0.0))
         win = int(np.clip(np.floor(0.6 * margin_px), 2, 11))
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 60, 1e-4)
         img = cv2.cornerSubPix(grey, img.reshape(-1, 1, 2), (win, win), (-1, -1), crit).reshape(-1, 2)

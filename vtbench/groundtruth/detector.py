@@ -28,7 +28,7 @@ _CLASSES: dict[type, type] = {}
 def _safe_class(base: type) -> type:
     if base not in _CLASSES:
 
-        class _SafeDetector(base):  # type: ignore[misc, valid-type]
+        class _SafeDetector(base):
             def __del__(self) -> None:
                 ptr = getattr(self, "tag_detector_ptr", None)
                 if ptr is not None and getattr(self, "tag_families", None):

@@ -11,6 +11,7 @@ z = 0 of the plane frame, image columns along +x, rows along +y, seen from -z.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -276,7 +277,7 @@ def board_plane(pattern, T_cam_board: NDArray[np.float64], *, px_per_square: int
         tex = board.generateImage((pattern.cols * px_per_square, pattern.rows * px_per_square), marginSize=0,
                                   borderBits=1)
         extent = (0.0, 0.0, pattern.cols * sq, pattern.rows * sq)
-    return Plane(tex, extent, np.asarray(T_cam_board, float))
+    return Plane(np.asarray(tex, np.uint8), extent, np.asarray(T_cam_board, float))
 
 
 def board_views(camera: CameraInfo, pattern, n_views: int, *, seed: int = 0, noise_sigma: float = 1.0,
@@ -296,7 +297,7 @@ def board_views(camera: CameraInfo, pattern, n_views: int, *, seed: int = 0, noi
     else:
         outline = np.array([[0, 0, 0], [W, 0, 0], [W, H, 0], [0, H, 0]], float)
     f = camera.K[0, 0]
-    views = []
+    views: list[Any] = []
     rays = pixel_rays(camera, supersample)
     tries = 0
     while len(views) < n_views:

@@ -514,8 +514,8 @@ class ReflexHand:
             "back": ((mid[0], mid[1], lo[2]), (0, 0, 1), (-1, 0, 0), (size[1], size[0])),
         }
         out = {}
-        for name, (c, z, y, (w, h)) in faces.items():
-            z, y = np.asarray(z, dtype=float), np.asarray(y, dtype=float)
+        for name, (c, z_axis, y_axis, (w, h)) in faces.items():
+            z, y = np.asarray(z_axis, dtype=float), np.asarray(y_axis, dtype=float)
             x = np.cross(y, z)
             out[name] = (
                 _T(np.stack([x, y, z], axis=1), c),

@@ -135,7 +135,7 @@ def write_ply_model(model, path: Path, texture_name: str | None) -> dict[str, An
         out_uv = uv[src]
         faces = rank[inverse].reshape(-1, 3)
     else:
-        out_pos, out_n, out_uv, faces = V * 1000.0, normals, None, F
+        out_pos, out_n, out_uv, faces = V * 1000.0, normals, None, np.asarray(F, np.int64)
     header = [
         "ply",
         "format ascii 1.0",
@@ -330,8 +330,7 @@ def export_bop(
         scene_gt: dict[str, Any] = {}
         scene_truth: dict[str, Any] = {}
         frames: dict[str, int] = {}
-        for i in np.flatnonzero(keep):
-            i = int(i)
+        for i in (int(k) for k in np.flatnonzero(keep)):
             if undistort:
                 _write_image(sdir / "rgb" / f"{i:06d}.png", cv2.remap(t.frame(i), m1, m2, cv2.INTER_LINEAR))
             elif t.frame_path(i).suffix.lower() == ".png":  # already what BOP wants: copy the bytes

@@ -623,10 +623,10 @@ class TrialWriter:
         self,
         t_ns: int,
         preshape: float,
-        proximal: Sequence[float],
-        distal: Sequence[float],
-        pressure: Sequence[float],
-        contact: Sequence[bool],
+        proximal: Sequence[float] | NDArray[Any],
+        distal: Sequence[float] | NDArray[Any],
+        pressure: Sequence[float] | NDArray[Any],
+        contact: Sequence[bool] | NDArray[Any],
     ) -> None:
         """Append one hand sample: proximal/distal (3,) rad, pressure/contact (38,)."""
         t_ns = int(t_ns)

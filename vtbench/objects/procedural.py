@@ -12,6 +12,8 @@ position); UVs are per face corner, so texture seams need no vertex split. Objec
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -62,8 +64,8 @@ def _grid_face(b: _Builder, centre, right, up, half_w: float, half_h: float, n: 
     S, T = np.meshgrid(s, t, indexing="ij")  # (n+1, m+1)
     P = c + (2 * S[..., None] - 1) * half_w * r + (2 * T[..., None] - 1) * half_h * u
     UV = _rect_uv(S, T, rect, W, H)
-    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
-    i, j = i.ravel(), j.ravel()
+    gi, gj = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    i, j = gi.ravel(), gj.ravel()
     for corners in (((0, 0), (1, 0), (1, 1)), ((0, 0), (1, 1), (0, 1))):
         ii = np.stack([i + di for di, _ in corners], 1)
         jj = np.stack([j + dj for _, dj in corners], 1)
@@ -139,8 +141,8 @@ def make_chips_can(seed: int = DEFAULT_SEED + 1, px_per_m: float = TEXTURE_PX_PE
     T = np.ones((segments + 1, 1)) * ((zs + Hc / 2) / Hc)[None, :]
     P = np.concatenate([np.repeat(ring_xy[:, None, :], rings + 1, 1), np.broadcast_to(zs[None, :, None], (segments + 1, rings + 1, 1))], -1)
     UV = _rect_uv(S, T, rects["label"], W, H)
-    i, j = np.meshgrid(np.arange(segments), np.arange(rings), indexing="ij")
-    i, j = i.ravel(), j.ravel()
+    gi, gj = np.meshgrid(np.arange(segments), np.arange(rings), indexing="ij")
+    i, j = gi.ravel(), gj.ravel()
     for corners in (((0, 0), (1, 0), (1, 1)), ((0, 0), (1, 1), (0, 1))):
         ii = np.stack([i + di for di, _ in corners], 1)
         jj = np.stack([j + dj for _, dj in corners], 1)
@@ -181,7 +183,7 @@ def make_chips_can(seed: int = DEFAULT_SEED + 1, px_per_m: float = TEXTURE_PX_PE
     )
 
 
-STANDINS = {"cracker_box": make_cracker_box, "chips_can": make_chips_can}
+STANDINS: dict[str, Callable[[], ObjectModel]] = {"cracker_box": make_cracker_box, "chips_can": make_chips_can}
 
 #: Largest square tag (outer edge, m) that fits the top face with a 4 mm margin.
 TOP_TAG_MAX_SIZE_M = {

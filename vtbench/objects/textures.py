@@ -352,6 +352,7 @@ def pack_atlas(
             score = (max(w_c, h_c), w_c * h_c)
             if best is None or score < best[0]:
                 best = (score, placed_c, w_c, h_c)
+        assert best is not None  # cands is never empty
         _, placed, width, height = best
     atlas = np.zeros((height, width, 3), np.uint8)
     rects: dict[str, tuple[int, int, int, int]] = {}

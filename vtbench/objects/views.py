@@ -57,7 +57,7 @@ def sift_count(image: NDArray[np.uint8], mask: NDArray[np.bool_] | None = None) 
 
     gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     m = None if mask is None else (mask.astype(np.uint8) * 255)
-    return len(cv2.SIFT_create().detect(gray, m))
+    return len(cv2.SIFT_create().detect(gray, m))  # type: ignore[attr-defined]  # missing from opencv's type stubs
 
 
 @dataclass

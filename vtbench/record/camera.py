@@ -157,9 +157,10 @@ class CaptureSource(FrameSource):
             img, self._first = self._first, None
             t = self._t_grab
         else:
-            ok, img = self._grab()
-            if not ok or img is None:
+            ok, grabbed = self._grab()
+            if not ok or grabbed is None:
                 return None
+            img = grabbed
             t = self._t_grab
         if self._realtime:
             now = time.monotonic_ns()

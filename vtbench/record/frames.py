@@ -107,10 +107,10 @@ def read_hand_csv(path: str | Path, contact_threshold: float = 20.0) -> dict[str
         contact = block(CONTACT_COLUMNS)
         if not np.all(np.isin(contact, (0.0, 1.0))):
             raise VtbenchError("contact columns c_* must hold 0 or 1", path)
-        contact = contact.astype(bool)
+        flags = contact.astype(bool)
     else:
-        contact = pressure > contact_threshold
-    return {"t_ns": t, "joints": joints, "pressure": pressure, "contact": contact}
+        flags = pressure > contact_threshold
+    return {"t_ns": t, "joints": joints, "pressure": pressure, "contact": flags}
 
 
 def import_frames(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -104,7 +105,9 @@ def box_mesh(
     h = np.asarray(extents, dtype=float) / 2
     u0, v0, u1, v1 = uv_rect
     quad = [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]
-    V, F, UV = [], [], []
+    V: list[Any] = []
+    F: list[Any] = []
+    UV: list[Any] = []
     for axis in range(3):
         for sign in (-1.0, 1.0):
             n = np.zeros(3)

@@ -6,6 +6,7 @@ colours: GT light blue, tactile red, vision dark blue, fusion green)."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,10 @@ from vtbench.report.tables import EvaluatedTrial
 
 GT_STYLE = dict(color="#7ec8e3", lw=2.4, label="GT")
 PHASE_COLOURS = {"pre-grasp": "#ffffff", "grasp": "#f2f2f2", "release": "#e6f0e6"}
+
+
+def _savefig(fig: Any, ext: str, path: Path) -> None:
+    fig.savefig(path, dpi=200, format=ext)
 
 
 def style(name: str) -> dict[str, Any]:
@@ -98,7 +103,7 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
 
     for ext in ("png", "pdf"):
         p = out_dir / f"fig5_{trial.trial_id}.{ext}"
-        atomic.write_with(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=200, format=ext))
+        atomic.write_with(p, partial(_savefig, fig, ext))
         paths.append(p)
     plt.close(fig)
     return paths

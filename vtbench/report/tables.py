@@ -147,7 +147,7 @@ def nees_table(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataFr
 # -- formatting --------------------------------------------------------------------------------
 
 
-def _fmt(v: float, nd: int = 2) -> str:
+def _fmt(v: float | np.floating | None, nd: int = 2) -> str:
     return "-" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
 
 

@@ -14,6 +14,7 @@ shot noise), optional motion blur (the average of renders across the exposure).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +22,9 @@ from numpy.typing import NDArray
 from vtbench.io.trial import CameraInfo
 from vtbench.render.mesh import TexturedMesh
 from vtbench.sim.scenario import AppearanceCfg, CameraCfg, SceneCfg
+
+if TYPE_CHECKING:
+    from vtbench.render.raycast import RenderOutput
 
 Array = NDArray[np.float64]
 
@@ -71,8 +75,9 @@ def degrade_texture(tex: NDArray[np.uint8], cfg: AppearanceCfg) -> NDArray[np.ui
         img = cv2.GaussianBlur(img, (0, 0), float(cfg.texture_blur_px))
     if cfg.texture_jpeg_quality < 100:
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(cfg.texture_jpeg_quality)])
-        if ok:
-            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        dec = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+        if dec is not None:
+            img = dec
     return np.ascontiguousarray(img)
 
 
@@ -157,7 +162,7 @@ class FrameRenderer:
                         diffuse=assets.diffuse, ssaa=assets.ssaa)
         self.static_color = out.color
         self.static_depth = out.depth
-        self.last = None  # the last RenderOutput (of the last blur sub-sample)
+        self.last: RenderOutput | None = None  # the last RenderOutput (of the last blur sub-sample)
         # a bank of standard normal noise (two frames' worth), drawn once: each frame takes a
         # window at a random offset, so frames get independent-looking noise at little cost
         H, W = assets.camera.height, assets.camera.width
@@ -185,11 +190,11 @@ class FrameRenderer:
         if len(poses_list) == 1:
             img = self.render_clean(poses_list[0])
         else:
-            acc = None
-            for poses in poses_list:
-                img = self.render_clean(poses).astype(np.float32)
-                acc = img if acc is None else acc + img
-            img = acc / len(poses_list)
+            acc = np.zeros(0, np.float32)
+            for k, poses in enumerate(poses_list):
+                sub = self.render_clean(poses).astype(np.float32)
+                acc = sub if k == 0 else acc + sub
+            img = acc / len(poses_list)  # type: ignore[assignment]  # float until quantised below
         rng = np.random.default_rng(noise_seed)
         n = img.size
         off = int(rng.integers(0, len(self._bank) - n + 1))

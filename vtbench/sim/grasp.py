@@ -23,12 +23,14 @@ rig (resting on the table, then carried by the hand with a settling drift).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from vtbench.hand.reflex import LINKS, ReflexHand
 from vtbench.sim.scenario import GraspCfg
+from vtbench.tactile.sdf import Open3dSDF
 
 Array = NDArray[np.float64]
 
@@ -46,15 +48,8 @@ class ObjectSDF:
     the grid box.
     """
 
-    def __init__(self, trimesh_obj, grid_m: float = 0.0015, margin_m: float = 0.02) -> None:
-        import open3d as o3d
-
-        self._o3d = o3d
-        self.scene = o3d.t.geometry.RaycastingScene(nthreads=1)
-        self.scene.add_triangles(
-            o3d.core.Tensor(np.asarray(trimesh_obj.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(trimesh_obj.faces, dtype=np.uint32)),
-        )
+    def __init__(self, trimesh_obj: Any, grid_m: float = 0.0015, margin_m: float = 0.02) -> None:
+        self.exact = Open3dSDF(trimesh_obj, nthreads=1)  # the tactile filter's exact backend
         b = np.asarray(trimesh_obj.bounds, dtype=float)
         self.lo = b[0] - margin_m
         self.step = float(grid_m)
@@ -66,12 +61,11 @@ class ObjectSDF:
 
     def __call__(self, points: Array) -> Array:
         """(..., 3) points in the object frame -> (...) exact signed distances."""
-        p = np.asarray(points, dtype=np.float32)
+        p = np.asarray(points, dtype=np.float64)  # the exact backend queries in float32
         shp = p.shape[:-1]
         if p.size == 0:
             return np.zeros(shp)
-        d = self.scene.compute_signed_distance(self._o3d.core.Tensor(p.reshape(-1, 3)), nthreads=0)
-        return d.numpy().astype(np.float64).reshape(shp)
+        return self.exact.signed_distance(p.reshape(-1, 3)).reshape(shp)
 
     BLOCK = 8  # grid cells per block side; blocks are computed when a query first needs them
 
@@ -211,7 +205,7 @@ class GraspSolver:
         return min(self.cfg.squeeze_depth_m, self.cfg.squeeze_rate_m_s * max(0.0, t - tc))
 
     def step(self, t: float, T_wrist_object: Array, motor_cmd: Array) -> tuple[Array, Array, Array]:
-        T_ow = np.linalg.inv(T_wrist_object)
+        T_ow: Array = np.asarray(np.linalg.inv(T_wrist_object), dtype=np.float64)
         cmd = np.asarray(motor_cmd, dtype=float)
         dt = 0.0 if self.t_prev is None else max(0.0, t - self.t_prev)
         # the fingers cannot outrun the motor: at most this far per step (no tunnelling)
@@ -254,7 +248,7 @@ class GraspSolver:
         full_p = np.array([x.proximal for x in self.fingers])
         full_d = np.array([x.distal for x in self.fingers])
 
-        def comp(a: Array, b: Array) -> tuple[Array, Array]:
+        def comp(a: ArrayLike, b: ArrayLike) -> tuple[Array, Array]:
             """Max pad compression of the finger's two links for candidate angles (M,)."""
             a, b = np.broadcast_arrays(np.atleast_1d(a), np.atleast_1d(b))
             P = np.repeat(full_p[None], len(a), axis=0)

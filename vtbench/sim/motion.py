@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from vtbench import pose
@@ -125,7 +125,7 @@ def look_rotation(forward: Array, up: Array) -> Array:
     return np.stack([x, y, z], axis=1)
 
 
-def camera_look_at(eye: Array, target: Array, up: Array = (0.0, 0.0, 1.0)) -> Array:
+def camera_look_at(eye: ArrayLike, target: ArrayLike, up: ArrayLike = (0.0, 0.0, 1.0)) -> Array:
     """``T_world_cam`` of an OpenCV camera at ``eye`` looking at ``target`` (x right, y down,
     z forward), world ``up`` shown up in the image."""
     eye = np.asarray(eye, dtype=float)

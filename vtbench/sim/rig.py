@@ -12,7 +12,7 @@ calibration error, sensor offsets/noise, image noise, settling, clutter, clocks.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -53,6 +53,7 @@ from vtbench.sim.camera import (
 from vtbench.sim.grasp import PAD_LINKS, GraspSolver, ObjectSDF, pad_samples
 from vtbench.sim.motion import HandPath, Segment, Tremor, camera_look_at, look_rotation, min_jerk
 from vtbench.sim.scenario import Scenario
+from vtbench.tactile.sdf import o3d_tensor, raycasting_scene
 
 Array = NDArray[np.float64]
 Progress = Callable[[int, int], None]  # (done, total) frames
@@ -124,13 +125,9 @@ class TrialPlan:
 
 def _raycast(trimesh_obj, origins: Array, dirs: Array) -> Array:
     """Distance along each ray (N,) to the first hit on the mesh (inf where none), open3d."""
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene(nthreads=1)
-    scene.add_triangles(o3d.core.Tensor(np.asarray(trimesh_obj.vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(trimesh_obj.faces, np.uint32)))
+    scene = raycasting_scene(trimesh_obj.vertices, trimesh_obj.faces, nthreads=1)
     rays = np.concatenate([origins, dirs], axis=1).astype(np.float32)
-    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
+    return scene.cast_rays(o3d_tensor(rays))["t_hit"].numpy().astype(float)
 
 
 def resting_pose(vertices: Array, xy: Array, rpy_deg: Array) -> Array:
@@ -254,7 +251,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     Rz = pose.make(Rotation.from_euler("z", sc.hand.move_yaw_deg, degrees=True).as_matrix(), [0, 0, 0])
     T_move = pose.make(np.eye(3), [sc.hand.move_m[0], sc.hand.move_m[1], 0.0]) @ pivot @ Rz @ pose.invert(pivot) @ T_lift
     tr = Tremor(rng["tremor"], sc.hand.tremor_amp_m, math.radians(sc.hand.tremor_rot_deg),
-                tuple(sc.hand.tremor_freq_hz), sc.hand.drift_amp_m, sc.hand.drift_freq_hz)
+                (float(sc.hand.tremor_freq_hz[0]), float(sc.hand.tremor_freq_hz[1])), sc.hand.drift_amp_m, sc.hand.drift_freq_hz)
     T = sc.t
     t_attach = T("lift_start")
     t_open = T("open")
@@ -394,11 +391,11 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
 
     # ---- hand stream: pressures from pad compression (spring + rubber spreading)
     comp = solver.compression
-    pen_all = []
+    pen_rows = []
     for i in range(len(hand_t)):
         c = comp(pose.invert(hand_T_wo[i]), hj[i, 1:4][None], hj[i, 4:7][None])
-        pen_all.append(np.concatenate([c[n][0] for n in PAD_LINKS]))
-    pen_all = np.array(pen_all)
+        pen_rows.append(np.concatenate([c[n][0] for n in PAD_LINKS]))
+    pen_all = np.array(pen_rows)
     sample_xyz = np.concatenate([samples[n] for n in PAD_LINKS])
     link_ids = [hand.link_index(n) for n in PAD_LINKS]
     sample_group = np.concatenate([np.full(len(samples[n]), li) for n, li in zip(PAD_LINKS, link_ids)])
@@ -578,7 +575,7 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
     return SceneAssets(
         camera=plan.camera_true, bodies=bodies, static=static,
         light_cam=light_in_camera(sc.scene, plan.T_world_cam), ambient=sc.scene.ambient,
-        diffuse=sc.scene.diffuse, background=tuple(int(c) for c in sc.scene.background),
+        diffuse=sc.scene.diffuse, background=(int(sc.scene.background[0]), int(sc.scene.background[1]), int(sc.scene.background[2])),
         noise_sigma=sc.camera.noise_sigma, shot_noise=sc.camera.shot_noise, ssaa=sc.camera.ssaa,
         noise_seed=int(np.random.SeedSequence(int(plan.seed)).spawn(len(_STREAMS) + 2)[-1].generate_state(1)[0]),
     )
@@ -591,6 +588,8 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
 
     sc = plan.scenario
     n = sc.camera.motion_blur_samples
+    if plan.path is None or plan.object_path is None or plan.phys_t is None or plan.phys_joints is None:
+        raise ValueError("frame_poses needs a plan from plan_trial (with its paths and physics samples)")
     if n <= 1:
         items = [(plan.frame_T_world_wrist[i], plan.frame_T_world_object[i], plan.frame_joints[i])]
     else:
@@ -731,6 +730,7 @@ def generate_trial(
                 + [(int(t), 2, i) for i, (t, _) in enumerate(plan.events)])
     timeline.sort()
     pool = None
+    frames: Iterator[tuple[int, bytes]]
     try:
         if workers > 1:
             import multiprocessing as mp

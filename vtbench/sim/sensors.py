@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from vtbench.io.trial import N_SENSORS
 from vtbench.sim.scenario import SensorCfg
@@ -36,7 +36,7 @@ def encoder_step(bits: int) -> float:
     return 2.0 * np.pi / (2**int(bits) - 1)
 
 
-def quantise(angle: Array, bits: int) -> Array:
+def quantise(angle: ArrayLike, bits: int) -> Array:
     """Angles (rad) as the encoder reports them: rounded to whole counts."""
     q = encoder_step(bits)
     return np.round(np.asarray(angle, dtype=float) / q) * q

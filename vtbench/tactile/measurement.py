@@ -173,7 +173,7 @@ class MeasurementModel:
         ref = int(np.argmax(weights)) if weights is not None else 0
         free = m.free_points
         use_spheres = m.boxes is not None and len(m.boxes) and p.collision == "sdf"
-        if use_spheres:
+        if use_spheres and m.boxes is not None:
             # a box thinner than 2 sigma_collision adds at most 0.5 nat: skipped (the pads'
             # sensors see penetration through them, eq. 2)
             cen, rad, owner = m.boxes.sample_spheres(p.collision_spacing, min_radius=p.sigma_collision)

@@ -35,6 +35,24 @@ Array = NDArray[np.float64]
 GRID_FORMAT_VERSION = 2
 
 
+def o3d_tensor(a: NDArray[Any]) -> Any:
+    """An open3d tensor copy of the array ``a`` (its dtype kept)."""
+    import open3d as o3d
+
+    return o3d.core.Tensor(np.ascontiguousarray(a))  # type: ignore[call-overload]  # the stub omits dtype/device defaults
+
+
+def raycasting_scene(vertices: NDArray[Any], faces: NDArray[Any], nthreads: int = 0) -> Any:
+    """An open3d ``RaycastingScene`` holding one triangle mesh: vertices (V, 3), faces (F, 3)
+    (float32 / uint32 copies); the one place vtbench builds exact-distance scenes."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene(nthreads=nthreads)
+    scene.add_triangles(o3d_tensor(np.asarray(vertices, dtype=np.float32)),
+                        o3d_tensor(np.asarray(faces, dtype=np.uint32)))
+    return scene
+
+
 def as_trimesh(object_model: Any) -> Any:
     """A watertight ``trimesh.Trimesh`` from an ``ObjectModel`` (``.trimesh()``) or a Trimesh."""
     import trimesh
@@ -112,20 +130,12 @@ class Open3dSDF(SignedDistance):
 
     name = "open3d"
 
-    def __init__(self, mesh: Any) -> None:
-        import open3d as o3d
-
-        self._o3d = o3d
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
-        )
+    def __init__(self, mesh: Any, nthreads: int = 0) -> None:
+        self.scene = raycasting_scene(mesh.vertices, mesh.faces, nthreads=nthreads)
         self.face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
 
     def _q(self, points: Array) -> Any:
-        p = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 3))
-        return self._o3d.core.Tensor(p)
+        return o3d_tensor(np.asarray(points, dtype=np.float32).reshape(-1, 3))
 
     def signed_distance(self, points: Array) -> Array:
         if len(points) == 0:

@@ -89,7 +89,8 @@ class Detector:
         self.last_reason = ""
         """Why the last :meth:`detect` gave no pose ("" after a detection)."""
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str) -> Detection | None:
+        """No detection, for ``reason`` (kept in ``last_reason``): always None."""
         self.last_reason = reason
         return None
 

@@ -219,7 +219,7 @@ def run_frames(
         if est.T_cam_object is not None:
             T_cam[i] = est.T_cam_object
             cam_valid[i] = True
-            if has_hand:
+            if has_hand and Tw is not None:
                 T_wo[i] = pose.invert(Tw) @ est.T_cam_object
                 valid[i] = True
                 if est.cov_cam is not None:

@@ -67,7 +67,7 @@ class FeatureModel:
 
         if self._index is None:
             cv2.setRNGSeed(0)
-            self._index = cv2.flann_Index(self.descriptors, dict(algorithm=1, trees=int(params.flann_trees)))
+            self._index = cv2.flann_Index(self.descriptors, dict(algorithm=1, trees=int(params.flann_trees)))  # type: ignore[attr-defined]  # missing from opencv's type stubs
         return self._index
 
     # -- storage ---------------------------------------------------------------------------
@@ -167,7 +167,7 @@ def view_poses(mesh_bounds: NDArray[np.float64], params: VisionParams) -> tuple[
 def make_sift(params: VisionParams, n_features: int):  # -> cv2.SIFT
     import cv2
 
-    return cv2.SIFT_create(nfeatures=int(n_features), contrastThreshold=float(params.sift_contrast_threshold))
+    return cv2.SIFT_create(nfeatures=int(n_features), contrastThreshold=float(params.sift_contrast_threshold))  # type: ignore[attr-defined]  # missing from opencv's type stubs
 
 
 def backproject(

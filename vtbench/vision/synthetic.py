@@ -4,6 +4,8 @@ textured box. Independent of the object registry so the estimator can be checked
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -59,7 +61,9 @@ def textured_box(size: tuple[float, float, float] = (0.06, 0.158, 0.21), seed: i
         [(-sx, -sy, sz), (sx, -sy, sz), (sx, sy, sz), (-sx, sy, sz)],  # +z
         [(-sx, sy, -sz), (sx, sy, -sz), (sx, -sy, -sz), (-sx, -sy, -sz)],  # -z
     ]
-    verts, faces, uvs = [], [], []
+    verts: list[Any] = []
+    faces: list[Any] = []
+    uvs: list[Any] = []
     for k, q in enumerate(quads):
         col, row = k % 3, k // 3
         u0, u1 = col / 3 + 0.005, (col + 1) / 3 - 0.005

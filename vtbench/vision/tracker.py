@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,6 +28,9 @@ from vtbench.io.trial import CameraInfo
 from vtbench.render.mesh import TexturedMesh
 from vtbench.vision.detector import pnp_covariance, project
 from vtbench.vision.params import VisionParams
+
+if TYPE_CHECKING:
+    from vtbench.render.raycast import Renderer  # open3d: imported where used
 
 _PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}
 
@@ -79,7 +83,7 @@ def fit_shading(albedo: NDArray[np.uint8], normal: NDArray[np.float32], observed
     if ok.sum() < 50:
         return albedo
     A = np.column_stack([a, a[:, None] * n])  # (N, 4): a * [1, nx, ny, nz]
-    x = None
+    x: NDArray[np.floating[Any]] = np.zeros(A.shape[1])
     sel = ok
     for _ in range(2):
         if sel.sum() < 50:
@@ -148,7 +152,7 @@ class _Level:
     camera: CameraInfo
     K: NDArray[np.float64]
     dist: NDArray[np.float64]
-    renderer: object
+    renderer: Renderer
     body: int
     W: int
     H: int
@@ -163,7 +167,7 @@ class Tracker:
         self.params = params or VisionParams()
         self.mesh = mesh
         self.full_camera = camera
-        self.flow = cv2.DISOpticalFlow_create(_PRESETS[self.params.flow_preset])
+        self.flow = cv2.DISOpticalFlow_create(_PRESETS[self.params.flow_preset])  # type: ignore[attr-defined]  # missing from opencv's type stubs
         if self.params.flow_finest_scale >= 0:
             self.flow.setFinestScale(int(self.params.flow_finest_scale))
         self._levels: dict[float, _Level] = {}
@@ -220,16 +224,19 @@ class Tracker:
         p = self.params
         T = np.asarray(T_init, float).copy()
         self._set(self._level(self.select_scale(T)))
+        depth_hand: NDArray[np.float32] | None
         if callable(hand_depth):
             r0 = self.roi(T)
             m = int(p.roi_margin_px)
-            hand_depth = None if r0 is None else hand_depth(
+            depth_hand = None if r0 is None else hand_depth(
                 self.scale, (r0[0] - m, r0[1] - m, r0[2] + m, r0[3] + m))
+        else:
+            depth_hand = hand_depth
         gray_full = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         if gray_full.shape != (self.H, self.W):
             gray_full = cv2.resize(gray_full, (self.W, self.H), interpolation=cv2.INTER_AREA)
-        if hand_depth is not None and hand_depth.shape != (self.H, self.W):
-            hand_depth = cv2.resize(hand_depth, (self.W, self.H), interpolation=cv2.INTER_NEAREST)
+        if depth_hand is not None and depth_hand.shape != (self.H, self.W):
+            depth_hand = cv2.resize(depth_hand, (self.W, self.H), interpolation=cv2.INTER_NEAREST)
         last = None
         n_iter = 0
         for it in range(int(p.iterations)):
@@ -244,8 +251,8 @@ class Tracker:
             sl = (slice(y0, y1), slice(x0, x1))
             depth = np.asarray(out.depth[sl], np.float64)
             sil = np.asarray(out.body[sl]) == self.body
-            if hand_depth is not None:
-                occl = sil & (np.asarray(hand_depth[sl]) < depth)
+            if depth_hand is not None:
+                occl = sil & (np.asarray(depth_hand[sl]) < depth)
             else:
                 occl = np.zeros_like(sil)
             visible = sil & ~occl
