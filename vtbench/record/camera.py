@@ -295,7 +295,7 @@ class FrameSpool:
         header = self.HEADER.pack(self.MAGIC, h, w, c)
         fd = os.open(self.path(t_ns), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         try:
-            bufs: list[memoryview] = [memoryview(header), memoryview(img).cast("B")]
+            bufs: list[memoryview] = [memoryview(header), img.data.cast("B")]
             while bufs:
                 n = os.writev(fd, bufs)
                 while bufs and n >= len(bufs[0]):
