@@ -5,8 +5,10 @@ hand stream, truth); :func:`generate_trial` renders the frames and writes the fo
 :class:`vtbench.io.trial.TrialWriter` in time order, exactly as a recording would, then the
 truth files ``truth/frames.csv``, ``truth/hand.csv`` and ``truth/camera.json``.
 
-World frame: z up, table top z = 0. Random sub-streams (``SeedSequence(seed).spawn``): tremor,
-calibration error, sensor offsets/noise, image noise, settling, clutter, clocks.
+World frame: z up, table top z = 0. Every random choice comes from a named sub-stream of the
+trial seed (:data:`SEED_STREAMS`, child ``k`` of ``SeedSequence(seed)``): tremor, calibration
+error, sensor offsets/noise, image noise, settling, clutter, clocks, appearance, the per-frame
+render seeds and the camera noise seed.
 """
 
 from __future__ import annotations
@@ -58,13 +60,20 @@ from vtbench.tactile.sdf import o3d_tensor, raycasting_scene
 Array = NDArray[np.float64]
 Progress = Callable[[int, int], None]  # (done, total) frames
 
-_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance")
+# the trial seed's sub-streams, in spawn order (an index never changes: same seed, same trial)
+SEED_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance",
+                "frame_render", "camera_noise")
+_GENERATORS = SEED_STREAMS[:8]  # the streams drawn from as numpy Generators
 TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
 
 
+def seed_stream(seed: int, name: str) -> np.random.SeedSequence:
+    """The sub-stream ``name`` of the trial seed: ``SeedSequence(seed).spawn(...)[k]``, by name."""
+    return np.random.SeedSequence(int(seed), spawn_key=(SEED_STREAMS.index(name),))
+
+
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
-    ss = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))
-    return {n: np.random.default_rng(s) for n, s in zip(_STREAMS, ss)}
+    return {n: np.random.default_rng(seed_stream(seed, n)) for n in _GENERATORS}
 
 
 @dataclass
@@ -204,7 +213,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     rng = _rngs(seed)
     hand = ReflexHand()
     tm = obj.trimesh()
-    sdf = _object_sdf(obj)
+    sdf = ObjectSDF(obj.trimesh())  # its exact-distance grid fills lazily where the contacts search
     verts = np.asarray(tm.vertices, dtype=float)
 
     # ---- world layout
@@ -460,21 +469,6 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     )
 
 
-_SDF_CACHE: dict[str, ObjectSDF] = {}
-
-
-def _object_sdf(obj) -> ObjectSDF:
-    """The object's SDF, shared by plans of the same model in this process (its lazily filled
-    grid is pure data derived from the mesh, keyed by the model's content hash)."""
-    key = obj.content_hash
-    sdf = _SDF_CACHE.get(key)
-    if sdf is None:
-        if len(_SDF_CACHE) >= 4:
-            _SDF_CACHE.pop(next(iter(_SDF_CACHE)))
-        sdf = _SDF_CACHE[key] = ObjectSDF(obj.trimesh())
-    return sdf
-
-
 def _state(pre: float, prox: Array, dist: Array):
     from vtbench.hand.reflex import HandState
 
@@ -577,7 +571,7 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
         light_cam=light_in_camera(sc.scene, plan.T_world_cam), ambient=sc.scene.ambient,
         diffuse=sc.scene.diffuse, background=(int(sc.scene.background[0]), int(sc.scene.background[1]), int(sc.scene.background[2])),
         noise_sigma=sc.camera.noise_sigma, shot_noise=sc.camera.shot_noise, ssaa=sc.camera.ssaa,
-        noise_seed=int(np.random.SeedSequence(int(plan.seed)).spawn(len(_STREAMS) + 2)[-1].generate_state(1)[0]),
+        noise_seed=int(seed_stream(plan.seed, "camera_noise").generate_state(1)[0]),
     )
 
 
@@ -722,7 +716,7 @@ def generate_trial(
     meta = build_meta(plan, trial_id or out.name, str(model_dir) if model_dir else None, model_hash)
     assets = scene_assets(plan)
     n = len(plan.frame_t_ns)
-    seeds = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS) + 1)[-1].generate_state(n)
+    seeds = seed_stream(seed, "frame_render").generate_state(n)
     jobs = ((i, frame_poses(plan, i), int(seeds[i])) for i in range(n))
     # merged timeline: frames, hand samples, events in time order
     timeline = ([(int(t), 0, i) for i, t in enumerate(plan.frame_t_ns)]
@@ -751,7 +745,8 @@ def generate_trial(
             for t_ns, kind, i in timeline:
                 if kind == 0:
                     j, png = next(frames)
-                    assert j == i
+                    if j != i:
+                        raise RuntimeError(f"frame {j} rendered where frame {i} was due")
                     w.add_frame_png(t_ns, png)
                     done += 1
                     if progress is not None:
