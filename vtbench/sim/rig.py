@@ -198,6 +198,37 @@ def hand_top_tag(hand, T_world_wrist: Array, surface: str, size_m: float) -> tup
 # --------------------------------------------------------------------------------------------
 
 
+@dataclass
+class HeldObject:
+    """The physics state of the object: resting at ``T_world_rest`` until the grasp holds it
+    (``attach``), then carried by the wrist with its settling, until it is let go
+    (``let_go``: a fall or a pull-out path ``release(t) -> T_world_object``)."""
+
+    T_world_rest: Array  # (4, 4)
+    t_settle_from: float  # settling runs from the lift start (the scenario's attach time)
+    settle_fraction: Callable[[float], float]
+    settle: Callable[[float], Array]
+    attached: bool | None = None  # None: not decided yet; False: the grasp never held it
+    t_attach: float | None = None
+    T_wrist_object_attach: Array | None = None  # (4, 4)
+    t_release: float | None = None
+    release: Callable[[float], Array] | None = None
+
+    def attach(self, t: float, T_wrist_object: Array) -> None:
+        self.attached, self.t_attach, self.T_wrist_object_attach = True, t, T_wrist_object
+
+    def let_go(self, t: float, path: Callable[[float], Array]) -> None:
+        self.t_release, self.release = t, path
+
+    def world(self, t: float, T_world_wrist: Array) -> Array:
+        """``T_world_object`` at time ``t`` (once the physics loop has run up to it)."""
+        if not self.attached or self.t_attach is None or self.T_wrist_object_attach is None or t < self.t_attach:
+            return self.T_world_rest
+        if self.release is not None and self.t_release is not None and t >= self.t_release:
+            return self.release(t)
+        return T_world_wrist @ self.settle(self.settle_fraction(t - self.t_settle_from)) @ self.T_wrist_object_attach
+
+
 def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = None) -> TrialPlan:
     """Compute the trial (everything but the images). ``obj`` is an ``ObjectModel``."""
     import dataclasses
@@ -329,8 +360,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     phys_t = np.unique(np.concatenate([frame_t, hand_t, grid, [t_attach]]))
     W_world_wrist = path(phys_t)
 
-    attached: dict[str, Any] = {"ok": None}
-    grasp_state: dict[str, Any] = {}
+    held = HeldObject(T_wo0, t_attach, settle_fraction, settle)
 
     # grasp solve
     solver = GraspSolver(hand, sdf, sc.grasp, sc.hand.preshape)
@@ -340,14 +370,6 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     v, vo, mmax = sc.grasp.close_velocity, sc.grasp.open_velocity, sc.grasp.max_motor
     m_open = min(mmax, v * max(0.0, t_open - T("close")))
     T_world_obj_phys = np.repeat(T_wo0[None], len(phys_t), axis=0)
-    def obj_world(ti: float, Tww: Array) -> Array:
-        """Object pose in the world at time ``ti`` (after the physics loop has run up to it)."""
-        if not attached["ok"] or ti < grasp_state["t_attach"]:
-            return T_wo0
-        if ti >= grasp_state.get("t_release", np.inf):
-            return grasp_state["T_release"](ti)
-        return Tww @ settle(settle_fraction(ti - t_attach)) @ grasp_state["T_rel_attach"]
-
     for i, ti in enumerate(phys_t):
         if ti < T("close"):
             cmd = 0.0
@@ -355,41 +377,37 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
             cmd = min(mmax, v * (ti - T("close")))
         else:
             cmd = max(0.0, m_open - vo * (ti - t_open))
-        if attached["ok"] is None and ti < t_open:
+        if held.attached is None and ti < t_open:
             # the object is held (and slides with the hand) once all three fingers touch it;
             # at the lift it is carried if at least two do
             n_touch = sum(any(c is not None for c in f.contact_t) for f in solver.fingers)
             if n_touch == 3 or (ti >= t_attach and n_touch >= 2):
-                attached["ok"] = True
-                grasp_state["t_attach"] = float(ti)
-                grasp_state["T_rel_attach"] = pose.invert(W_world_wrist[i]) @ T_wo0
+                held.attach(float(ti), pose.invert(W_world_wrist[i]) @ T_wo0)
             elif ti >= t_attach:
-                attached["ok"] = False
-        if (attached["ok"] and sc.timing.slip_s >= 0 and ti >= T("slip") and ti < t_open
-                and "T_release" not in grasp_state):
+                held.attached = False
+        if (held.attached and sc.timing.slip_s >= 0 and ti >= T("slip") and ti < t_open
+                and held.release is None):
             # the object is pulled up out of the closed hand (the scene makes touch lose it)
-            grasp_state["t_release"] = float(phys_t[i - 1])
-            grasp_state["T_release"] = _pull_up(T_world_obj_phys[i - 1], float(phys_t[i - 1]), 0.22, 0.5 * ts)
-        if attached["ok"] and ti >= t_open and "T_release" not in grasp_state:
+            held.let_go(float(phys_t[i - 1]), _pull_up(T_world_obj_phys[i - 1], float(phys_t[i - 1]), 0.22, 0.5 * ts))
+        if held.attached and ti >= t_open and held.release is None:
             # the hand opens; the object drops once no pad touches it any more
             c = solver.compression(pose.invert(pose.invert(W_world_wrist[i - 1]) @ T_world_obj_phys[i - 1]),
                                    joints[i - 1, 1:4][None], joints[i - 1, 4:7][None], exact=False)
             if max(float(v.max()) for v in c.values()) < 0.0:
-                grasp_state["t_release"] = float(phys_t[i - 1])
-                grasp_state["T_release"] = _fall(T_world_obj_phys[i - 1], verts, float(phys_t[i - 1]))
-        T_world_obj_phys[i] = obj_world(float(ti), W_world_wrist[i])
+                held.let_go(float(phys_t[i - 1]), _fall(T_world_obj_phys[i - 1], verts, float(phys_t[i - 1])))
+        T_world_obj_phys[i] = held.world(float(ti), W_world_wrist[i])
         T_rel = pose.invert(W_world_wrist[i]) @ T_world_obj_phys[i]
         prox, dist_, mot = solver.step(float(ti), T_rel, np.full(3, cmd))
         joints[i, 1:4], joints[i, 4:7], motor[i] = prox, dist_, mot
-    if "T_release" not in grasp_state:
-        grasp_state["T_release"] = (lambda t: T_world_obj_phys[-1])
+    if held.release is None:  # still in the hand at the end: it stays where the physics left it
+        held.release = (lambda t: T_world_obj_phys[-1])
 
     def interp_at(ts: Array) -> tuple[Array, Array, Array]:
         idx = np.searchsorted(phys_t, ts)
         idx = np.clip(idx, 0, len(phys_t) - 1)
         exact = np.isclose(phys_t[idx], ts, atol=1e-12)
         if not np.all(exact):
-            raise AssertionError("sample time missing from the physics timeline")
+            raise RuntimeError("sample time missing from the physics timeline")
         return joints[idx], motor[idx], T_world_obj_phys[idx]
 
     fj, _, fTo = interp_at(frame_t)
@@ -440,12 +458,12 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
 
     def object_path(ts: Array) -> Array:
         Tww = path(ts)
-        return np.stack([obj_world(float(ti), Tww[i]) for i, ti in enumerate(np.atleast_1d(ts))])
+        return np.stack([held.world(float(ti), Tww[i]) for i, ti in enumerate(np.atleast_1d(ts))])
 
     info = {
-        "grasped": bool(attached["ok"]),
-        "t_attach_s": grasp_state.get("t_attach"),
-        "t_release_s": grasp_state.get("t_release"),
+        "grasped": bool(held.attached),
+        "t_attach_s": held.t_attach,
+        "t_release_s": held.t_release,
         "hand_tag_surface": surf,
         "T_world_cam": T_world_cam.tolist(),
         "T_world_object_rest": T_wo0.tolist(),
