@@ -142,7 +142,7 @@ def test_hand_mask_excludes_occluded_pixels(scene):
 
 
 def test_estimator_detects_tracks_loses_and_recovers(scene):
-    from vtbench.vision.estimator import camera_poses, initial_detection, run_frames
+    from vtbench.vision.estimator import DET_COLS, camera_poses, run_frames
 
     n = 12
     Ts = _path(n)
@@ -174,8 +174,9 @@ def test_estimator_detects_tracks_loses_and_recovers(scene):
             # wrist frame: inv(T_cam_wrist) @ T_cam_object
             assert np.allclose(tr.T_wrist_object[k], pose.invert(T_cam_wrist[k]) @ Tc[k], atol=1e-6)
             assert np.all(np.linalg.eigvalsh(tr.cov[k]) > 0)
-    d = initial_detection(tr)
-    assert d is not None and d["frame"] == 0 and _err(d["T_cam_object"], Ts[0])[0] < 0.015
+    det = np.stack([tr.extra[c] for c in DET_COLS], axis=1)  # the raw detection where the detector gave the pose
+    assert np.flatnonzero(np.all(np.isfinite(det), axis=1))[0] == 0
+    assert _err(pose.from_vec7(det[0]), Ts[0])[0] < 0.015
     # the track round-trips through its CSV form
     from vtbench.estimates import EstimateTrack
 

@@ -11,11 +11,11 @@ Heavy libraries (cv2, open3d) are imported inside the functions that use them.
 
 from vtbench.vision.params import VisionParams
 
-__all__ = ["VisionParams", "run_vision", "run_frames", "initial_detection", "camera_poses"]
+__all__ = ["VisionParams", "run_vision", "run_frames", "camera_poses"]
 
 
 def __getattr__(name: str):  # lazy: the estimator imports the renderer
-    if name in ("run_vision", "run_frames", "initial_detection", "camera_poses"):
+    if name in ("run_vision", "run_frames", "camera_poses"):
         from vtbench.vision import estimator
 
         return getattr(estimator, name)

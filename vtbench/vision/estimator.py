@@ -255,25 +255,6 @@ def camera_poses(track: EstimateTrack) -> tuple[NDArray[np.float64], NDArray[np.
     return T, ok
 
 
-def initial_detection(track: EstimateTrack) -> dict[str, Any] | None:
-    """The first detection of a vision track (paper Table 2): frame index, time, raw detected
-    ``T_cam_object`` (4, 4), inlier count and RMS reprojection error; None if never detected."""
-    if DET_COLS[0] not in track.extra:
-        return None
-    vec = np.stack([track.extra[c] for c in DET_COLS], axis=1)
-    ok = np.all(np.isfinite(vec), axis=1)
-    if not ok.any():
-        return None
-    i = int(np.flatnonzero(ok)[0])
-    return {
-        "frame": i,
-        "t_ns": int(track.t_ns[i]),
-        "T_cam_object": pose.from_vec7(vec[i]),
-        "n_inliers": int(track.extra["det_inliers"][i]),
-        "rmse_px": float(track.extra["det_rmse_px"][i]),
-    }
-
-
 def run_vision(
     trial: Any,
     obj: Any,
