@@ -70,10 +70,10 @@ def test_broken_or_missing_section_is_unavailable_not_faked(monkeypatch):
         raise RuntimeError("backend exploded\nsecond line")
 
     monkeypatch.setitem(bench_run.SECTION_FUNCS, "hand", broken)
-    monkeypatch.setitem(bench_run._MODULES, "objects", "no_such_area_module")
+    monkeypatch.setitem(bench_run.SECTION_FUNCS, "objects", bench_run._generic("no_such_area_module"))
     res = bench_run.run_bench(quick=True, sections=["hand", "objects"], pin=False)
     assert res.unavailable["hand"] == "RuntimeError: backend exploded"
-    assert "no_such_area_module.py does not exist" in res.unavailable["objects"]
+    assert res.unavailable["objects"].startswith("ModuleNotFoundError") and "no_such_area_module" in res.unavailable["objects"]
     assert not any(k.startswith(("hand.", "objects.", "mem.hand")) for k in res.figures)
     assert res.figures["peak_rss_mb"] > 0
     out = res.to_json()
