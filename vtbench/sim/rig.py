@@ -340,16 +340,8 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     path = HandPath(T_start, segs, tr)
 
     # ---- clocks
-    fps = sc.camera.fps
     duration = sc.timing.duration_s * sc.timing.time_scale
-    n_frames = max(1, int(math.floor(duration * fps)))
-    fr = np.arange(n_frames) / fps + rng["clock"].normal(0, sc.camera.frame_jitter_ms * 1e-3, n_frames)
-    frame_t = _monotone(np.maximum(fr, 0.0))
-    rate = sc.sensors.rate_hz
-    n_hand = max(1, int(math.floor(duration * rate)))
-    h0 = rng["clock"].uniform(0, 1.0 / rate)
-    ht = h0 + np.arange(n_hand) / rate + rng["clock"].normal(0, sc.sensors.jitter_ms * 1e-3, n_hand)
-    hand_t = _monotone(np.clip(ht, 0.0, None))
+    frame_t, hand_t = _clocks(sc, duration, rng["clock"])
     t0_ns = int(sc.timing.clock_start_ns)
     frame_t_ns = t0_ns + np.round(frame_t * 1e9).astype(np.int64)
     hand_t_ns = t0_ns + np.round(hand_t * 1e9).astype(np.int64)
@@ -436,17 +428,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     dist_meas = sens.distal_approx(motor_meas, prox_meas)
 
     # ---- events as the driver/recorder logs them
-    events = [(int(hand_t_ns[0] if hand_t_ns[0] < frame_t_ns[0] else frame_t_ns[0]), "start")]
-    t_close_ns = t0_ns + int(round(T("close") * 1e9))
-    events.append((t_close_ns, "close_command"))
-    hits = np.flatnonzero(contact.any(axis=1) & (hand_t_ns >= t_close_ns))
-    if len(hits):
-        events.append((int(hand_t_ns[hits[0]]), "first_contact"))
-    t_open_ns = t0_ns + int(round(t_open * 1e9))
-    if t_open < duration:
-        events.append((t_open_ns, "open_command"))
-    events.append((int(max(hand_t_ns[-1], frame_t_ns[-1])), "stop"))
-    events.sort(key=lambda e: e[0])
+    events = _events(frame_t_ns, hand_t_ns, contact, t0_ns, T("close"), t_open, duration)
 
     # ---- tags
     T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m)
@@ -485,6 +467,38 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         contact_true=contact_true, events=events, info=info, phys_t=phys_t, phys_joints=joints,
         path=path, object_path=object_path,
     )
+
+
+def _clocks(sc: Scenario, duration: float, rng: np.random.Generator) -> tuple[Array, Array]:
+    """Sample times (s) of the camera frames (F,) and the hand stream (N,): nominal rates with
+    the scenario's jitter (the "clock" stream; frames first, then the hand's phase and jitter)."""
+    fps = sc.camera.fps
+    n_frames = max(1, int(math.floor(duration * fps)))
+    fr = np.arange(n_frames) / fps + rng.normal(0, sc.camera.frame_jitter_ms * 1e-3, n_frames)
+    frame_t = _monotone(np.maximum(fr, 0.0))
+    rate = sc.sensors.rate_hz
+    n_hand = max(1, int(math.floor(duration * rate)))
+    h0 = rng.uniform(0, 1.0 / rate)
+    ht = h0 + np.arange(n_hand) / rate + rng.normal(0, sc.sensors.jitter_ms * 1e-3, n_hand)
+    return frame_t, _monotone(np.clip(ht, 0.0, None))
+
+
+def _events(frame_t_ns: NDArray[np.int64], hand_t_ns: NDArray[np.int64], contact: NDArray[np.bool_], t0_ns: int,
+            t_close: float, t_open: float, duration: float) -> list[tuple[int, str]]:
+    """The events as the driver/recorder logs them, in time order: start, close_command,
+    first_contact (the first hand sample reporting contact after the close), open_command
+    (if within the trial), stop."""
+    events = [(int(hand_t_ns[0] if hand_t_ns[0] < frame_t_ns[0] else frame_t_ns[0]), "start")]
+    t_close_ns = t0_ns + int(round(t_close * 1e9))
+    events.append((t_close_ns, "close_command"))
+    hits = np.flatnonzero(contact.any(axis=1) & (hand_t_ns >= t_close_ns))
+    if len(hits):
+        events.append((int(hand_t_ns[hits[0]]), "first_contact"))
+    if t_open < duration:
+        events.append((t0_ns + int(round(t_open * 1e9)), "open_command"))
+    events.append((int(max(hand_t_ns[-1], frame_t_ns[-1])), "stop"))
+    events.sort(key=lambda e: e[0])
+    return events
 
 
 def _state(pre: float, prox: Array, dist: Array):
