@@ -39,7 +39,8 @@ from vtbench.evaluation.estimator import Estimator
 from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
 from vtbench.groundtruth.io import GroundTruth
 from vtbench.io.derived import DerivedStore
-from vtbench.io.trial import Trial, load_trial
+from vtbench.io.lock import locks_trials
+from vtbench.io.trial import Trial, check_frames_readable, load_trial
 
 METRICS_VERSION = 1
 log = logging.getLogger(__name__)
@@ -231,6 +232,7 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+@locks_trials("eval")
 def evaluate_many(
     trial_dirs: list[Path],
     *,
@@ -251,6 +253,8 @@ def evaluate_many(
     back to this process, which writes them. Results are identical whichever way (seeds derive
     from the trial id and run index). A trial that fails with a VtbenchError is reported
     through ``on_done`` and skipped.
+    Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
+    another run fails the call before anything is computed.
     """
     results: dict[Path, dict[str, Any]] = {}
 
@@ -271,7 +275,7 @@ def evaluate_many(
                 on_done(p, old, None)
             continue
         try:
-            ensure_groundtruth(load_trial(p), cfg)
+            ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfg)  # unreadable frame: before any work
             todo.append(p)
         except VtbenchError as e:
             if on_done:
