@@ -12,6 +12,7 @@ import numpy as np
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation.estimator import Estimator
 from vtbench.fusion.ekf import FusionParams, fuse
+from vtbench.fusion.inputs import adaptive_inputs, with_hand_pose_covariance
 from vtbench.tactile.estimator import run_tactile
 from vtbench.tactile.params import TactileParams
 from vtbench.vision.estimator import run_vision
@@ -44,11 +45,17 @@ class Vision(Estimator):
     style: ClassVar[Mapping[str, Any]] = {"color": "#1f3b8c", "lw": 1.2}
     max_age_setting = "vision_max_age_s"
 
+    reusable = True
+
     def params(self, cfg: EvalConfig) -> VisionParams:
         return cfg.vision_params()
 
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
         return run_vision(ctx.trial, ctx.obj, params=params, seed=seed, T_cam_wrist=ctx.groundtruth.T_cam_wrist)
+
+    def complete(self, ctx: TrialContext, track: EstimateTrack) -> EstimateTrack:
+        """The wrist-frame covariance plus the hand-tag pose's error (``cov_hand``)."""
+        return with_hand_pose_covariance(track, ctx.groundtruth, ctx.hand_tag_covariance)
 
 
 class Tactile(Estimator):
@@ -63,6 +70,7 @@ class Tactile(Estimator):
     window = "valid"
     max_age_setting = "tactile_max_age_s"
     nees = True
+    reusable = True
 
     def params(self, cfg: EvalConfig) -> TactileParams:
         return cfg.tactile_params()
@@ -88,12 +96,18 @@ class Fusion(Estimator):
     max_age_setting = "fusion_max_age_s"
     nees = True
 
-    def params(self, cfg: EvalConfig) -> FusionParams:
-        return cfg.fusion
+    smooth: ClassVar[bool] = False  # RTS-smoothed back over the trial (offline)
+
+    def params(self, cfg: EvalConfig) -> tuple[FusionParams, TactileParams]:
+        return cfg.fusion, cfg.tactile_params()
 
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
-        return fuse(upstream["vision"], upstream["tactile"], ctx.finger_motion, first_contact_ns=ctx.first_contact_ns,
-                    open_command_ns=ctx.open_command_ns, params=params, estimator_name=self.name)
+        fp, tp = params
+        tactile = upstream["tactile"]
+        kw = adaptive_inputs(tactile, fp, tp) if fp.variant == "adaptive" else {}
+        return fuse(upstream["vision"], tactile, ctx.finger_motion, first_contact_ns=ctx.first_contact_ns,
+                    open_command_ns=ctx.open_command_ns, params=fp, estimator_name=self.name, smooth=self.smooth,
+                    **kw)
 
 
 class FusionAdaptive(Fusion):
@@ -103,5 +117,14 @@ class FusionAdaptive(Fusion):
     label = "fusion (adaptive)"
     style: ClassVar[Mapping[str, Any]] = {"color": "#ff7f0e", "lw": 1.2, "ls": "--"}
 
-    def params(self, cfg: EvalConfig) -> FusionParams:
-        return cfg.fusion_adaptive
+    def params(self, cfg: EvalConfig) -> tuple[FusionParams, TactileParams]:
+        return cfg.fusion_adaptive, cfg.tactile_params()
+
+
+class FusionSmoothed(FusionAdaptive):
+    """The adaptive fusion's settings, smoothed back over the trial (RTS; an offline estimator)."""
+
+    name = "fusion-smoothed"
+    label = "fusion (smoothed)"
+    style: ClassVar[Mapping[str, Any]] = {"color": "#17becf", "lw": 1.2, "ls": "-."}
+    smooth = True

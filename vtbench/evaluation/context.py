@@ -11,13 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.evaluation.errors import phase_of
 from vtbench.fusion.ekf import FingerMotion
-from vtbench.fusion.inputs import finger_motion
+from vtbench.fusion.inputs import finger_motion, hand_tag_covariance
 from vtbench.groundtruth.io import GroundTruth, load_groundtruth
 from vtbench.io.derived import DerivedStore
 from vtbench.io.trial import Trial, Truth, load_trial, load_truth
@@ -73,6 +74,11 @@ class TrialContext:
     def finger_motion(self) -> FingerMotion:
         """The fusion's input ``U_t`` per hand sample (eq. 7)."""
         return finger_motion(self.trial.hand)
+
+    @cached_property
+    def hand_tag_covariance(self) -> Any:
+        """The hand-tag pose's error covariance of this trial (``fusion.inputs``), once."""
+        return hand_tag_covariance(self.trial, self.groundtruth)
 
     @cached_property
     def phases(self) -> NDArray[np.str_]:

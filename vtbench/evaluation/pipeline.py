@@ -101,9 +101,12 @@ def compute(
     runs: int = 5,
     seed: int = 0,
     progress: Progress | None = None,
+    reuse_upstream: bool = False,
 ) -> TrialEvaluation:
     """Run the needed estimators on one trial and compute the errors. Reads only; see
-    :func:`write_evaluation`."""
+    :func:`write_evaluation`. ``reuse_upstream``: estimators marked ``reusable`` (vision,
+    tactile) take each run's track from ``derived/estimates/`` where an earlier evaluation left
+    it (the fusions are cheap; iterate on them without re-running the estimators)."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
     wanted = registry.resolve(estimators)
@@ -120,7 +123,10 @@ def compute(
         for est in wanted:
             report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
-            tr = est.run(ctx, {r: done[r] for r in est.requires}, params[est.name], s)
+            if reuse_upstream and est.reusable and ctx.store.has_track(est.name, k):
+                tr = est.complete(ctx, ctx.store.load_track(est.name, k))
+            else:
+                tr = est.complete(ctx, est.run(ctx, {r: done[r] for r in est.requires}, params[est.name], s))
             seconds[est.name] = seconds.get(est.name, 0.0) + time.perf_counter() - t0
             done[est.name] = tr
             tracks[est.name].append(tr)
@@ -245,6 +251,7 @@ def evaluate_many(
     dask_address: str | None = None,
     on_done: Callable[[Path, dict[str, Any] | None, str | None], None] | None = None,
     progress: Callable[[Path], Progress] | None = None,
+    reuse_upstream: bool = False,
 ) -> dict[Path, dict[str, Any]]:
     """Evaluate trials serially, in ``workers`` local processes, or as tasks on a Dask cluster.
 
@@ -281,7 +288,7 @@ def evaluate_many(
             if on_done:
                 on_done(p, None, str(e))
 
-    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed)
+    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed, reuse_upstream=reuse_upstream)
     if dask_address or (workers > 1 and len(todo) > 1):
         for p, (ev, error) in map_tasks(partial(compute_safe, kw=kw), todo, workers=workers,
                                         dask_address=dask_address):

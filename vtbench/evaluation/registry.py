@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterable
 
 from vtbench.errors import VtbenchError
-from vtbench.evaluation.builtin import Fusion, FusionAdaptive, Tactile, Vision
+from vtbench.evaluation.builtin import Fusion, FusionAdaptive, FusionSmoothed, Tactile, Vision
 from vtbench.evaluation.estimator import Estimator, ImportedEstimator
 from vtbench.evaluation.vision_detect import VisionDetect
 
@@ -19,6 +19,7 @@ REGISTRY: tuple[Estimator, ...] = (
     Tactile(),
     Fusion(),
     FusionAdaptive(),
+    FusionSmoothed(),
     VisionDetect(),
 )
 _BY_NAME = {e.name: e for e in REGISTRY}
