@@ -79,9 +79,10 @@ class Tactile(Estimator):
         t_contact = ctx.first_contact_ns
         prior = prior_before_contact(upstream["vision"], t_contact) if t_contact is not None else None
         if prior is None:
-            log.warning("%s: no tactile estimate: %s", ctx.trial.path,
-                        "the hand reports no contact" if t_contact is None else "vision never had a pose for the prior")
-            return EstimateTrack.empty(self.name)
+            why = ("no contact in the hand stream" if t_contact is None
+                   else "no vision pose to start from (the prior is the last vision pose before contact)")
+            log.warning("%s: tactile not run: %s", ctx.trial.path, why)
+            return EstimateTrack.empty(self.name, f"tactile: not run: {why}")
         return run_tactile(ctx.trial, ctx.obj, prior=prior, params=params, seed=seed)
 
 

@@ -134,6 +134,9 @@ def compute(
         if "vision" in done:
             initial.append(_initial_detection(done["vision"], ctx.groundtruth, k))
 
+    warnings = no_pose_warnings(tracks)
+    if all(not any(tr.valid.any() for tr in runs_) for runs_ in tracks.values()):
+        raise VtbenchError("no pose from any estimator: " + "; ".join(warnings), ctx.trial.path)
     report("errors", 1.0)
     return evaluation_from_tracks(ctx, tracks, cfg, runs=runs, seed=seed, initial=initial, stage_seconds=seconds)
 
@@ -167,9 +170,27 @@ def evaluation_from_tracks(
         "stage_seconds": times,
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
+        "warnings": no_pose_warnings(tracks),
+        "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
         "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }
     return TrialEvaluation(ctx.trial.path, tracks, frames, _finite(metrics))
+
+
+def no_pose_warnings(tracks: dict[str, list[EstimateTrack]]) -> list[str]:
+    """One line per estimator that gave no pose in some run: its own reason
+    (``diagnostics["warning"]``) or "no pose in N samples", with the runs it applies to."""
+    out = []
+    for name, runs_ in tracks.items():
+        lines: dict[str, list[int]] = {}
+        for k, tr in enumerate(runs_):
+            if tr.valid.any():
+                continue
+            line = tr.diagnostics.get("warning") or f"{name}: no pose in {len(tr)} samples"
+            lines.setdefault(str(line), []).append(k)
+        for line, ks in lines.items():
+            out.append(line if len(runs_) == 1 else f"{line} (runs {', '.join(map(str, ks))})")
+    return out
 
 
 def write_evaluation(ev: TrialEvaluation) -> None:
