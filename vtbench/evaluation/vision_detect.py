@@ -19,12 +19,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.estimates import EstimateTrack
-from vtbench.evaluation.estimator import Estimator
+from vtbench.evaluation.builtin import Vision
 from vtbench.vision.estimator import FrameEstimate, HandDepthFn, VisionPipeline, run_vision
-from vtbench.vision.params import VisionParams
 
 if TYPE_CHECKING:
-    from vtbench.evaluation.config import EvalConfig
     from vtbench.evaluation.context import TrialContext
 
 
@@ -42,18 +40,15 @@ class DetectOnlyPipeline(VisionPipeline):
             self.k += 1
 
 
-class VisionDetect(Estimator):
-    """SIFT + RANSAC PnP on every frame, no tracking."""
+class VisionDetect(Vision):
+    """SIFT + RANSAC PnP on every frame, no tracking (the vision entry's parameters, error
+    window, maximum age and hand-pose covariance)."""
 
     name = "vision-detect"
     label = "vision (detection only)"
     style: ClassVar[Mapping[str, Any]] = {"color": "#9467bd", "lw": 1.0, "ls": ":"}
-    max_age_setting = "vision_max_age_s"
     default = False
     nees = True
-
-    def params(self, cfg: EvalConfig) -> VisionParams:
-        return cfg.vision_params()
 
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
         track = run_vision(ctx.trial, ctx.obj, params=params, seed=seed, T_cam_wrist=ctx.groundtruth.T_cam_wrist,
