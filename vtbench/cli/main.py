@@ -65,20 +65,20 @@ def _root(
 
 
 def setup_logging(verbose: int) -> None:
-    """vtbench's diagnostics (the ``vtbench`` loggers) on stderr: none by default (results and
-    errors are printed by the commands), info and up with ``-v``, everything with ``-vv``."""
+    """vtbench's diagnostics (the ``vtbench`` loggers) on stderr: none by default (the package
+    logger has only a NullHandler; results and errors are printed by the commands), info and up
+    with ``-v``, everything with ``-vv``. Records still propagate (to pytest's caplog, say)."""
     logger = logging.getLogger("vtbench")
-    for h in list(logger.handlers):
+    for h in [h for h in logger.handlers if getattr(h, "_vtbench_cli", False)]:
         logger.removeHandler(h)
     if verbose <= 0:
-        logger.addHandler(logging.NullHandler())
-        logger.setLevel(logging.ERROR + 10)
-    else:
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter("vtbench: %(levelname)s: %(name)s: %(message)s"))
-        logger.addHandler(h)
-        logger.setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
-    logger.propagate = False
+        logger.setLevel(logging.NOTSET)
+        return
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(logging.Formatter("vtbench: %(levelname)s: %(name)s: %(message)s"))
+    h._vtbench_cli = True  # type: ignore[attr-defined]
+    logger.addHandler(h)
+    logger.setLevel(logging.INFO if verbose == 1 else logging.DEBUG)
 
 
 for _module in (
