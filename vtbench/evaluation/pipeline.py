@@ -59,9 +59,10 @@ def needed_estimators(requested: list[str]) -> list[str]:
     return [e.name for e in registry.resolve(requested)]
 
 
-def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> None:
-    """Annotate ``trial`` unless its ground truth is up to date."""
+def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> GroundTruth:
+    """Annotate ``trial`` unless its ground truth is up to date; returns it."""
     annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps))
+    return DerivedStore.of(trial).load_groundtruth(trial)
 
 
 @dataclass
