@@ -31,13 +31,13 @@ class GenericPath(SignedDistance):
         self.sdf = sdf
         self.name = f"{sdf.name}-generic"
 
-    def signed_distance(self, points):  # type: ignore[no-untyped-def]
+    def signed_distance(self, points):
         return self.sdf.signed_distance(points)
 
-    def surface_normal(self, points):  # type: ignore[no-untyped-def]
+    def surface_normal(self, points):
         return self.sdf.surface_normal(points)
 
-    def particle_query(self, R, t, points, normal_cols=slice(0, 0)):  # type: ignore[no-untyped-def]
+    def particle_query(self, R, t, points, normal_cols=slice(0, 0)):
         return self.sdf.particle_query(R, t, points, normal_cols)
 
 
@@ -85,7 +85,7 @@ def bench_tactile(
     from vtbench.tactile.filter import ParticleFilter
     from vtbench.tactile.measurement import MeasurementModel
     from vtbench.tactile.params import TactileParams
-    from vtbench.tactile.sdf import make_fcl_convex, make_sdf
+    from vtbench.tactile.sdf import GridSDF, make_fcl_convex, make_sdf
 
     sc = _scene()
     convex = make_fcl_convex(sc["mesh"])
@@ -130,6 +130,8 @@ def bench_tactile(
     from scipy.ndimage import map_coordinates
 
     g = sdfs.get("grid") or make_sdf("grid", sc["mesh"], cache=False)
+    if not isinstance(g, GridSDF):
+        raise TypeError(f"the grid backend gave a {type(g).__name__}")
     coords = np.random.default_rng(seed).uniform(0, 1, (3, 38_000)) * (np.array(g.values.shape)[:, None] - 1)
     c0 = time.process_time()
     for _ in range(5):

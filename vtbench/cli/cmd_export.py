@@ -39,9 +39,9 @@ def register(app: typer.Typer) -> None:
         )
 
         from vtbench.io.atomic import check_writable_dir
+        from vtbench.io.bop import export_bop as run
         from vtbench.io.bop_results import check_dataset_name, write_estimator_results
         from vtbench.io.trial import check_frames_readable, find_trials, load_trial
-        from vtbench.report.bop import export_bop as run
 
         if results:  # refuse a name the BOP toolkit cannot parse before writing anything
             check_dataset_name(bop_name if bop_name is not None else out.resolve().name)

@@ -9,7 +9,7 @@ import typer
 from vtbench.cli.console import make_console, progress_bar
 
 
-def _progress(description: str):  # type: ignore[no-untyped-def]
+def _progress(description: str):
     from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 
     return progress_bar(TextColumn(description), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), transient=True)
@@ -83,7 +83,7 @@ def register(app: typer.Typer) -> None:
         max_age_s: float = typer.Option(0.0, "--max-age-s", help="Hold a pose this long for frames without a result."),
     ) -> None:
         from vtbench.errors import VtbenchError
-        from vtbench.report.bop import import_bop_results
+        from vtbench.io.bop import import_bop_results
 
         if not results.is_file():
             raise VtbenchError("results file is missing", results)

@@ -129,6 +129,7 @@ def register(app: typer.Typer) -> None:
         from rich.progress import (
             BarColumn,
             DownloadColumn,
+            TaskID,
             TextColumn,
             TransferSpeedColumn,
         )
@@ -144,7 +145,7 @@ def register(app: typer.Typer) -> None:
         console = Console()
         with progress_bar(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
                           console=console, transient=True) as prog:
-            tasks: dict[str, int] = {}
+            tasks: dict[str, TaskID] = {}
 
             def progress(done: int, total: int | None, url: str) -> None:
                 if url not in tasks:

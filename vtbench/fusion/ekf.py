@@ -227,7 +227,7 @@ class FingerMotion:
 
     t_ns: NDArray[np.int64]  # (N,)
     dT: NDArray[np.float64]  # (N, 4, 4); identity where no finger in contact moved
-    dt: NDArray[np.float64] | None = None  # (N, 3)
+    dt: NDArray[np.float64] = None  # type: ignore[assignment]  # (N, 3); None -> the translation of dT
 
     def __post_init__(self) -> None:
         if self.dt is None:
@@ -344,7 +344,7 @@ def fuse(
             return Rv
         c = v_cov[i]
         if np.all(np.isfinite(c)):
-            if use_scale and not use_bias and np.all(np.isfinite(rays[i])):
+            if use_scale and not use_bias and rays is not None and np.all(np.isfinite(rays[i])):
                 c = c.copy()
                 c[:3, :3] += params.model_scale_sigma**2 * np.outer(rays[i], rays[i])
             return bound_cov(c, lo, hi)

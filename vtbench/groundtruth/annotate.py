@@ -42,7 +42,7 @@ import pandas as pd
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vtbench import pose
+from vtbench import metrics, pose
 from vtbench.errors import VtbenchError
 from vtbench.groundtruth.io import (
     DETECTION_COLUMNS,
@@ -420,7 +420,7 @@ class TagDetector:
                     c, refined = r, True
             raw = _distort_pixels(c, self.camera) if self.distorted else c.copy()
             det = _Det(frame, tid, fam, mount, c, raw, margin, hamming, side, refined)
-            if det.mount:
+            if det.mount and spec is not None:
                 det.sols, det.errs = tag_pose_candidates(c, spec.size_m, self.camera.K)
             out.append(det)
         ids = [d.tag_id for d in out if d.mount]
@@ -549,9 +549,8 @@ def truth_errors(T_est: NDArray[np.float64], T_true: NDArray[np.float64]) -> dic
     n = len(T_est)
     if n == 0:
         return {"median_mm": None, "max_mm": None, "median_deg": None, "max_deg": None, "frames": 0}
-    dt = np.linalg.norm(T_est[:, :3, 3] - T_true[:, :3, 3], axis=1) * 1000.0
-    dR = Rotation.from_matrix(T_est[:, :3, :3] @ np.swapaxes(T_true[:, :3, :3], 1, 2)).magnitude()
-    dd = np.degrees(dR)
+    dt = metrics.translation_error(T_est, T_true) * 1000.0
+    dd = metrics.rotation_error_deg(T_est, T_true)
     return {"median_mm": float(np.median(dt)), "max_mm": float(np.max(dt)), "median_deg": float(np.median(dd)),
             "max_deg": float(np.max(dd)), "frames": int(n)}
 
@@ -653,14 +652,14 @@ def annotate_trial(
     n_interp = 0
     if o.interpolate_gaps > 0:
         idx = np.flatnonzero(measured)
-        t = trial.frame_t_ns.astype(np.float64)
+        tf = trial.frame_t_ns.astype(np.float64)
         for a, b in zip(idx[:-1], idx[1:]):
             if 1 < b - a <= o.interpolate_gaps + 1:
                 gap = np.arange(a + 1, b)
-                for T in (T_wrist_object, T_cam_wrist, T_cam_object):
-                    fill = gap[~np.all(np.isfinite(T[gap].reshape(len(gap), -1)), axis=1)]
+                for Ts in (T_wrist_object, T_cam_wrist, T_cam_object):
+                    fill = gap[~np.all(np.isfinite(Ts[gap].reshape(len(gap), -1)), axis=1)]
                     if len(fill):
-                        T[fill] = pose.interpolate(t[[a, b]], T[[a, b]], t[fill])
+                        Ts[fill] = pose.interpolate(tf[[a, b]], Ts[[a, b]], tf[fill])
                 quality[gap] = "interpolated"
                 n_interp += len(gap)
 

@@ -30,8 +30,8 @@ import numpy as np
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.io.bop import RESULTS_HEADER, load_mapping
 from vtbench.io.tum import stored_runs
-from vtbench.report.bop import RESULTS_HEADER, load_mapping
 
 RESULTS_DIR = "results"
 _BOP_NAME = re.compile(r"^[A-Za-z0-9]+$")  # no "_" (name separator) nor "-" (dataset-split separator)
@@ -72,7 +72,7 @@ class BopResultsExport:
 def write_estimator_results(export_dir: str | Path, *, dataset_name: str | None = None,
                             max_age_s: float = 0.05) -> BopResultsExport:
     """Write the BOP result CSVs of every estimator run of the trials in the BOP export
-    ``export_dir`` (written by :func:`vtbench.report.bop.export_bop`)."""
+    ``export_dir`` (written by :func:`vtbench.io.bop.export_bop`)."""
     from vtbench.estimates import EstimateTrack
     from vtbench.groundtruth.io import load_groundtruth
     from vtbench.io.trial import load_trial, read_json

@@ -679,7 +679,7 @@ def is_trial_dir(path: str | Path) -> bool:
 
 def find_trials(root: str | Path) -> list[Path]:
     """Trial folders at or below ``root`` (a trial, a dataset folder, or a manifest's folder),
-    sorted by path. A ``manifest.toml`` listing ``trials = [...]`` limits and orders them."""
+    sorted by path (a dataset's ``manifest.toml`` is not read here)."""
     root = Path(root)
     if not root.exists():
         raise VtbenchError("path does not exist", root)
@@ -815,10 +815,10 @@ class TrialWriter:
         self,
         t_ns: int,
         preshape: float,
-        proximal: Sequence[float],
-        distal: Sequence[float],
-        pressure: Sequence[float],
-        contact: Sequence[bool],
+        proximal: Sequence[float] | NDArray[Any],
+        distal: Sequence[float] | NDArray[Any],
+        pressure: Sequence[float] | NDArray[Any],
+        contact: Sequence[bool] | NDArray[Any],
     ) -> None:
         """Append one hand sample: proximal/distal (3,) rad, pressure/contact (38,)."""
         t_ns = int(t_ns)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -213,7 +214,7 @@ def repair_mesh(
     uv: NDArray | None = None,
     *,
     max_hole_fraction: float = 1.0,
-    where: object = None,
+    where: str | Path | None = None,
 ) -> RepairResult:
     """Repair a welded mesh (``vertices`` (V, 3), ``faces`` (F, 3), optional per-corner ``uv``
     (F, 3, 2)) as the module docstring says. Raises :class:`VtbenchError` (naming ``where``)

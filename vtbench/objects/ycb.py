@@ -157,6 +157,8 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh
         log.warning("%s: mesh repaired: %s", where, rep.summary())
     if not rep.changed:
         return mesh
+    if rep.uv is None:  # repair keeps the per-corner uv it is given
+        raise RuntimeError("mesh repair dropped the texture coordinates")
     return TexturedMesh(rep.vertices, rep.faces, rep.uv, mesh.texture)
 
 

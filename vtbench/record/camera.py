@@ -159,9 +159,10 @@ class CaptureSource(FrameSource):
             img, self._first = self._first, None
             t = self._t_grab
         else:
-            ok, img = self._grab()
-            if not ok or img is None:
+            ok, grabbed = self._grab()
+            if not ok or grabbed is None:
                 return None
+            img = grabbed
             t = self._t_grab
         if self._realtime:
             now = time.monotonic_ns()
@@ -293,7 +294,7 @@ class FrameSpool:
         header = self.HEADER.pack(self.MAGIC, h, w, c)
         fd = os.open(self.path(t_ns), os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         try:
-            bufs: list[memoryview] = [memoryview(header), memoryview(img).cast("B")]
+            bufs: list[memoryview] = [memoryview(header), img.data.cast("B")]
             while bufs:
                 n = os.writev(fd, bufs)
                 while bufs and n >= len(bufs[0]):

@@ -4,7 +4,6 @@ paper's layout (:mod:`vtbench.report.page`; openable from disk)."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -70,9 +69,9 @@ def build_report(trial_dirs: list[Path], out_dir: Path, *, figures: bool = True,
 
     annot = []
     for et in trials:
-        s = et.trial.derived_dir / "groundtruth" / "summary.json"
-        if s.is_file():
-            te = json.loads(s.read_text()).get("truth_error")
+        s = et.ctx.store.groundtruth_summary()
+        if s:
+            te = s.get("truth_error")
             if te:
                 annot.append({"trial": et.trial.trial_id, **te})
 

@@ -19,13 +19,13 @@ import numpy as np
 import pandas as pd
 
 from vtbench.evaluation import errors as err
+from vtbench.evaluation import registry
 
 WINDOWS = ("trial", *err.PHASES, "common")
-ORDER = ("vision", "tactile", "fusion", "fusion-adaptive", "fusion-smoothed")
 
 
 def _ordered(names) -> list[str]:
-    return [e for e in ORDER if e in names] + sorted(e for e in names if e not in ORDER)
+    return registry.ordered(names)
 
 
 def _common_mask(df: pd.DataFrame, estimators: list[str]) -> pd.Series:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vtbench.report.figures import STYLE, save_figure
+from vtbench.report.figures import save_figure, style
 from vtbench.report.tables import ESTIMATOR_ORDER
 
 CSS = (
@@ -188,7 +188,7 @@ def summary_figure(t3: pd.DataFrame, out_dir: Path) -> list[Path]:
             sub = t3[t3["estimator"] == e].set_index(["object", "trial"])
             y = np.array([sub[mean].get(k, np.nan) for k in keys], dtype=float)
             s = np.array([sub[std].get(k, np.nan) for k in keys], dtype=float)
-            st = STYLE.get(e, {})
+            st = style(e)
             ax.bar(x - 0.4 + width * (j + 0.5), y, width, yerr=s, capsize=2, color=st.get("color", f"C{j}"),
                    label=st.get("label", e), error_kw={"lw": 0.8})
         ax.set_xticks(x, [f"{o}\n{t}" for o, t in keys], fontsize=7)

@@ -173,7 +173,7 @@ class MeasurementModel:
         ref = int(np.argmax(weights)) if weights is not None else 0
         free = m.free_points
         use_spheres = m.boxes is not None and len(m.boxes) and p.collision == "sdf"
-        if use_spheres:
+        if use_spheres and m.boxes is not None:
             # a box thinner than 2 sigma_collision adds at most 0.5 nat: skipped (the pads'
             # sensors see penetration through them, eq. 2)
             cen, rad, owner = m.boxes.sample_spheres(p.collision_spacing, min_radius=p.sigma_collision)
@@ -206,7 +206,8 @@ class MeasurementModel:
                       len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
                       p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
             if isinstance(self.sdf, GridSDF):  # lookup and assembly fused: no distance arrays
-                grid_log_likelihood(self.sdf.index_frames(Rc, t), np.ascontiguousarray(pts, dtype=np.float64), M, K, *self.sdf.table, *shared)
+                grid_log_likelihood(self.sdf.index_frames(Rc, t), np.ascontiguousarray(pts, dtype=np.float64), M, K,
+                                    *self.sdf.table, *shared)  # type: ignore[arg-type]  # numba Dispatcher's stub
             else:
                 d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
                 assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), *shared)

@@ -140,7 +140,8 @@ class Detector:
         self.last_needed = 0
         """Distinct inliers the last call's acceptance test needed (0 if it never got there)."""
 
-    def _fail(self, reason: str) -> None:
+    def _fail(self, reason: str) -> Detection | None:
+        """No detection, for ``reason`` (kept in ``last_reason``): always None."""
         self.last_reason = reason
         return None
 

@@ -21,6 +21,7 @@ the detected pose), which keeps its raw pose in the ``det_*`` columns.
 
 from __future__ import annotations
 
+import logging
 import re
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -36,6 +37,7 @@ from vtbench.estimates import EstimateTrack
 from vtbench.io.trial import CameraInfo, pose_columns
 from vtbench.vision.params import VisionParams
 
+log = logging.getLogger(__name__)
 ESTIMATOR_NAME = "vision"
 HandDepthFn = Callable[[float, tuple[int, int, int, int] | None], NDArray[np.float32]]
 CAM_COLS = pose_columns("T_cam_object")
@@ -174,13 +176,15 @@ def run_frames(
     hand_joints: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None,
     use_cache: bool = True,
     progress: Callable[[int], None] | None = None,
+    pipeline: type[VisionPipeline] | None = None,
 ) -> EstimateTrack:
     """Run the estimator on ``frames`` (F images (H, W, 3) BGR) taken at ``frame_t_ns`` (F,).
 
     ``T_cam_wrist`` (F, 4, 4), NaN where the hand tag was not seen; None = no hand pose at
     all (the track stays invalid in the wrist frame, the camera-frame columns are filled).
     ``hand_joints`` = (preshape (F,), proximal (F, 3), distal (F, 3)) at the frame times, to
-    render the fingers' occlusion mask (needs ``T_cam_wrist``)."""
+    render the fingers' occlusion mask (needs ``T_cam_wrist``). ``pipeline`` replaces the
+    per-frame control flow (a :class:`VisionPipeline` subclass, e.g. detection only)."""
     params = params or VisionParams()
     t = np.asarray(frame_t_ns, np.int64)
     F = len(t)
@@ -193,7 +197,7 @@ def run_frames(
         from vtbench.vision.tracker import HandOccluder
 
         occluder = HandOccluder(camera, params)
-    pipe = VisionPipeline(obj, camera, params, seed=seed, use_cache=use_cache)
+    pipe = (pipeline or VisionPipeline)(obj, camera, params, seed=seed, use_cache=use_cache)
     pre, prox, dist = hand_joints if hand_joints is not None else (None, None, None)
     T_cam = np.full((F, 4, 4), np.nan)
     T_wo = np.full((F, 4, 4), np.nan)
@@ -239,7 +243,7 @@ def run_frames(
         if est.T_cam_object is not None:
             T_cam[i] = est.T_cam_object
             cam_valid[i] = True
-            if has_hand:
+            if has_hand and Tw is not None:
                 T_wo[i] = pose.invert(Tw) @ est.T_cam_object
                 valid[i] = True
                 if est.cov_cam is not None:
@@ -281,25 +285,6 @@ def camera_poses(track: EstimateTrack) -> tuple[NDArray[np.float64], NDArray[np.
     return T, ok
 
 
-def initial_detection(track: EstimateTrack) -> dict[str, Any] | None:
-    """The first detection of a vision track (paper Table 2): frame index, time, raw detected
-    ``T_cam_object`` (4, 4), inlier count and RMS reprojection error; None if never detected."""
-    if DET_COLS[0] not in track.extra:
-        return None
-    vec = np.stack([track.extra[c] for c in DET_COLS], axis=1)
-    ok = np.all(np.isfinite(vec), axis=1)
-    if not ok.any():
-        return None
-    i = int(np.flatnonzero(ok)[0])
-    return {
-        "frame": i,
-        "t_ns": int(track.t_ns[i]),
-        "T_cam_object": pose.from_vec7(vec[i]),
-        "n_inliers": int(track.extra["det_inliers"][i]),
-        "rmse_px": float(track.extra["det_rmse_px"][i]),
-    }
-
-
 def run_vision(
     trial: Any,
     obj: Any,
@@ -309,6 +294,7 @@ def run_vision(
     T_cam_wrist: NDArray[np.float64] | None = None,
     use_cache: bool = True,
     progress: Callable[[int], None] | None = None,
+    pipeline: type[VisionPipeline] | None = None,
 ) -> EstimateTrack:
     """Run the vision estimator over a loaded :class:`~vtbench.io.trial.Trial` showing ``obj``
     (an ``ObjectModel``). ``T_cam_wrist`` (F, 4, 4) is the hand's pose per camera frame (NaN
@@ -321,7 +307,9 @@ def run_vision(
 
         try:
             T_cam_wrist = load_groundtruth(trial).T_cam_wrist
-        except VtbenchError:
+        except VtbenchError as e:
+            log.warning("%s: vision without a hand pose (%s): the wrist-frame track is all invalid, only the "
+                        "camera-frame columns are filled", trial.path, e)
             T_cam_wrist = None
     joints = None
     if T_cam_wrist is not None and len(trial.hand) > 0:
@@ -330,4 +318,5 @@ def run_vision(
         joints = interpolate_states(trial.hand, trial.frame_t_ns)
     frames = (trial.frame(i) for i in range(F))
     return run_frames(frames, trial.frame_t_ns, obj, trial.meta.camera, params=params, seed=seed,
-                      T_cam_wrist=T_cam_wrist, hand_joints=joints, use_cache=use_cache, progress=progress)
+                      T_cam_wrist=T_cam_wrist, hand_joints=joints, use_cache=use_cache, progress=progress,
+                      pipeline=pipeline)
