@@ -13,6 +13,7 @@ from trialfactory import make_trial
 from vtbench import pose
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation.config import EvalConfig
+from vtbench.evaluation.context import load_context
 from vtbench.evaluation.pipeline import evaluation_from_tracks, write_evaluation
 from vtbench.groundtruth.io import (
     DETECTION_COLUMNS,
@@ -58,6 +59,7 @@ def make_moving_trial(root: Path, seed: int = 3, trial_id: str = "moving-1") -> 
     Tgt_h[~ok_h] = np.eye(4)
     nh = np.c_[rng.normal(0, 0.004, (len(th), 3)), rng.normal(0, 0.02, (len(th), 3))]
     tactile = EstimateTrack("tactile", th, pose.boxplus(Tgt_h, nh), np.ones(len(th), bool))
-    ev = evaluation_from_tracks(trial, {"vision": [vision], "tactile": [tactile]}, gt, EvalConfig(), runs=1, seed=0)
+    ev = evaluation_from_tracks(load_context(trial), {"vision": [vision], "tactile": [tactile]}, EvalConfig(), runs=1,
+                                seed=0)
     write_evaluation(ev)
     return root

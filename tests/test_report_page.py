@@ -14,6 +14,7 @@ from evalfactory import OFFSETS, make_evaluated_trial
 
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import errors as err
+from vtbench.evaluation import registry
 from vtbench.io.trial import find_trials
 from vtbench.report.build import build_report
 from vtbench.report.check import missing_links
@@ -100,7 +101,7 @@ def test_table3_has_trials_as_rows_estimators_as_columns_and_best_marked(report)
         e = pd.read_csv(ds / "cracker_box" / r[1][0] / "derived" / "errors.csv")
         means = {}
         for k, est in enumerate(ests):
-            s = err.summarize(err.window(e[(e.estimator == est) & (e.reference == "gt")], est))
+            s = err.summarize(registry.get(est).in_window(e[(e.estimator == est) & (e.reference == "gt")]))
             pos_txt, pos_cls = r[2 + 2 * k]
             rot_txt, _ = r[3 + 2 * k]
             assert pos_txt == f"{s['pos_mean_cm']:.2f} ± {s['pos_std_cm']:.2f}"

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vtbench.evaluation import registry
 from vtbench.report.figures import save_figure, style
-from vtbench.report.tables import ESTIMATOR_ORDER
 
 CSS = (
     "body{font-family:system-ui,sans-serif;max-width:1200px;margin:auto;padding:1em;color:#222}"
@@ -29,11 +29,6 @@ CSS = (
     "td.best{font-weight:bold;background:#e3f2e3}"
     "img{max-width:100%;border:1px solid #eee}nav a{margin-right:1em}"
 )
-
-
-def _ordered(names) -> list[str]:
-    known = [e for e in ESTIMATOR_ORDER if e in set(names)]
-    return known + sorted(e for e in set(names) if e not in ESTIMATOR_ORDER)
 
 
 def _num(v: Any, nd: int = 2) -> str:
@@ -65,7 +60,7 @@ def _cell(text: str, best: bool) -> str:
 def table3_pivot_html(t3: pd.DataFrame, fig_links: dict[str, str] | None = None) -> str:
     """Table 3 as in the paper: one row per object/trial, per estimator position (cm) and
     orientation (deg) as mean ± std; the smallest mean of each quantity in a row is marked."""
-    ests = _ordered(t3["estimator"].unique())
+    ests = registry.ordered(t3["estimator"].unique())
     head1 = "<tr><th class='k' rowspan='2'>object</th><th class='k' rowspan='2'>trial</th>" + "".join(
         f"<th colspan='2'>{html.escape(e)}</th>" for e in ests) + ("<th rowspan='2'>plot</th>" if fig_links else "") + "</tr>"
     head2 = "<tr>" + "<th>pos. cm</th><th>orient. °</th>" * len(ests) + "</tr>"
@@ -97,7 +92,7 @@ def phase_pivot_html(ph: pd.DataFrame, by: str = "phase") -> str:
     position error marked."""
     if ph.empty:
         return f"<p>no {by}s</p>"
-    ests = _ordered(ph["estimator"].unique())
+    ests = registry.ordered(ph["estimator"].unique())
     head = _head(("object", "trial", by), ests)
     table_cls = "phases" if by == "phase" else f"{by}s"
     rows = []
@@ -126,7 +121,7 @@ def nees_pivot_html(ne: pd.DataFrame) -> str:
     """Mean NEES per trial and estimator (6 is consistent), with the share inside the 95% band."""
     if ne.empty:
         return "<p>no covariances to check</p>"
-    ests = _ordered(ne["estimator"].unique())
+    ests = registry.ordered(ne["estimator"].unique())
     head = _head(("object", "trial"), ests)
     rows = []
     for (obj, trial), g in ne.groupby(["object", "trial"], sort=False):
@@ -146,7 +141,7 @@ def nees_window_pivot_html(nw: pd.DataFrame) -> str:
     mean; a mean inside its band is marked."""
     if nw.empty:
         return "<p>no covariances to check</p>"
-    ests = _ordered(nw["estimator"].unique())
+    ests = registry.ordered(nw["estimator"].unique())
     rows = []
     for (obj, trial), g in nw.groupby(["object", "trial"], sort=False):
         first = True
@@ -176,7 +171,7 @@ def summary_figure(t3: pd.DataFrame, out_dir: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ests = _ordered(t3["estimator"].unique())
+    ests = registry.ordered(t3["estimator"].unique())
     keys = list(dict.fromkeys(zip(t3["object"], t3["trial"])))
     n, m = len(keys), max(len(ests), 1)
     width = 0.8 / m
