@@ -341,7 +341,10 @@ def test_glossy_highlight_only_on_the_object_and_light_gain(plan):
 
 
 def test_hand_tag_mounting_error_is_in_plane_and_seeded():
-    from vtbench.sim.rig import mounting_error, named_rng
+    from vtbench.sim.rig import mounting_error, seed_stream
+
+    def named_rng(seed: int, name: str) -> np.random.Generator:
+        return np.random.default_rng(seed_stream(seed, name))
 
     assert np.array_equal(mounting_error(named_rng(3, "realism"), 0.0, 0.0), np.eye(4))
     E = np.stack([mounting_error(named_rng(s, "realism"), 0.001, 1.0) for s in range(400)])

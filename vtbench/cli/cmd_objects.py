@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import typer
 
+from vtbench.cli.console import progress_bar
+
 
 def register(app: typer.Typer) -> None:
     sub = typer.Typer(help="Object models: the procedural stand-ins, YCB folders and downloads.", no_args_is_help=True)
@@ -65,6 +67,10 @@ def register(app: typer.Typer) -> None:
 
         if not distance > 0:
             raise VtbenchError(f"--distance must be > 0 m, got {distance}")
+        if render:
+            from vtbench.io.atomic import check_writable_file
+
+            check_writable_file(Path(render), "--render")  # before rendering
         m = get_object(name)
         info = m.info()
         try:
@@ -114,24 +120,32 @@ def register(app: typer.Typer) -> None:
         base_url: str = typer.Option(None, "--base-url", help="YCB data URL (default: the YCB benchmark site)."),
         resolution: str = typer.Option("google_16k", "--resolution", help="google_16k, google_64k or google_512k."),
         force: bool = typer.Option(False, "--force", help="Download again even if cached."),
+        sha256: str = typer.Option(None, "--sha256", help="The archive's known SHA256: a download that does not "
+                                   "match is refused (without it the hash is computed and recorded in fetch.json)."),
     ) -> None:
+        import re
+
         from rich.console import Console
         from rich.progress import (
             BarColumn,
             DownloadColumn,
-            Progress,
+            TaskID,
             TextColumn,
             TransferSpeedColumn,
         )
 
-        from vtbench.objects.fetch import DEFAULT_YCB_BASE, fetch_object
+        from vtbench.errors import VtbenchError
+        from vtbench.objects.fetch import DEFAULT_YCB_BASE, fetch_object, fetch_record
+
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+            raise VtbenchError(f"bad object name {name!r}: give a YCB id such as 003_cracker_box")
         from vtbench.objects.model import YCB_CREDIT
         from vtbench.objects.ycb import load_model_dir
 
         console = Console()
-        with Progress(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
-                      console=console, transient=False) as prog:
-            tasks: dict[str, int] = {}
+        with progress_bar(TextColumn("{task.description}"), BarColumn(), DownloadColumn(), TransferSpeedColumn(),
+                          console=console, transient=True) as prog:
+            tasks: dict[str, TaskID] = {}
 
             def progress(done: int, total: int | None, url: str) -> None:
                 if url not in tasks:
@@ -139,8 +153,12 @@ def register(app: typer.Typer) -> None:
                 prog.update(tasks[url], completed=done, total=total)
 
             path = fetch_object(name, base_url=base_url or DEFAULT_YCB_BASE, resolution=resolution,
-                                force=force, progress=progress)
+                                force=force, progress=progress, sha256=sha256)
         m = load_model_dir(path, name=name)
         ex = " x ".join(f"{x * 100:.1f}" for x in m.extents)
         console.print(f"{name}: {path} ({m.n_triangles} triangles, {ex} cm); use it as --object {name}")
+        rec = fetch_record(path)
+        if rec:
+            console.print(f"archive: {rec['url']} ({rec['bytes']} bytes, sha256 {rec['sha256']}"
+                          f"{', checked' if rec.get('sha256_checked') else ''})", highlight=False, soft_wrap=True)
         console.print(f"credit: {YCB_CREDIT}")

@@ -21,9 +21,14 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
         from rich.table import Table
 
+        from vtbench.errors import VtbenchError
+        from vtbench.io.atomic import check_writable_dir
         from vtbench.io.trial import find_trials
         from vtbench.report.build import build_report, compare_reports
 
+        if compare is not None and not (compare / "table3.csv").is_file():  # checked before writing anything
+            raise VtbenchError("no table3.csv here: --compare takes an earlier report folder", compare)
+        check_writable_dir(out, "--out")
         rep = build_report(find_trials(dataset), out, figures=not no_figures, title=title)
         console = Console()
         t = Table(title="Table 3 (vs AprilTag ground truth)")
@@ -35,12 +40,12 @@ def register(app: typer.Typer) -> None:
         console.print(t)
         if compare is not None:
             d = compare_reports(out, compare)
-            c = Table(title=f"change against {compare}")
+            ct = Table(title=f"change against {compare}")
             for col in ("object", "trial", "estimator", "Δ pos mean cm", "Δ pos std cm", "Δ rot mean deg",
                         "Δ rot std deg"):
-                c.add_column(col)
+                ct.add_column(col)
             for r in d.itertuples():
-                c.add_row(str(r.object), str(r.trial), str(r.estimator), f"{r.d_pos_mean_cm:+.2f}",
+                ct.add_row(str(r.object), str(r.trial), str(r.estimator), f"{r.d_pos_mean_cm:+.2f}",
                           f"{r.d_pos_std_cm:+.2f}", f"{r.d_rot_mean_deg:+.2f}", f"{r.d_rot_std_deg:+.2f}")
-            console.print(c)
+            console.print(ct)
         typer.echo(f"report written to {out / 'index.html'}")

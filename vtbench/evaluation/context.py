@@ -11,12 +11,13 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.fusion.ekf import FingerMotion
-from vtbench.fusion.inputs import finger_motion
+from vtbench.fusion.inputs import finger_motion, hand_tag_covariance
 from vtbench.groundtruth.io import GroundTruth, load_groundtruth
 from vtbench.hand.contact import ContactDetection, ContactRule
 from vtbench.hand.events import GraspEvents, MotionRule, grasp_contacts, grasp_events, phase_of
@@ -80,15 +81,22 @@ class TrialContext:
 
     @cached_property
     def hand(self) -> HandStream:
-        """The hand stream with the robust contacts of the grasp (``[first_contact,
-        open_command)``) as its contact flags: what the tactile filter and the fusion see."""
+        """What the tactile filter and the fusion see: the hand stream with the robust contacts
+        of the grasp (``[first_contact, open_command)``) as its contact flags and the pressures
+        spike-filtered and measured from each sensor's baseline (the forces of eq. 9)."""
         h = self.trial.hand
-        return replace(h, contact=grasp_contacts(h.t_ns, self.contacts, self.events))
+        c = self.contacts
+        return replace(h, contact=grasp_contacts(h.t_ns, c, self.events), pressure=c.filtered - c.baseline)
 
     @cached_property
     def finger_motion(self) -> FingerMotion:
         """The fusion's input ``U_t`` per hand sample (eq. 7)."""
         return finger_motion(self.hand)
+
+    @cached_property
+    def hand_tag_covariance(self) -> Any:
+        """The hand-tag pose's error covariance of this trial (``fusion.inputs``), once."""
+        return hand_tag_covariance(self.trial, self.groundtruth)
 
     @cached_property
     def phases(self) -> NDArray[np.str_]:

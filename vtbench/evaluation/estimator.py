@@ -40,6 +40,7 @@ class Estimator(ABC):
     max_age_setting: ClassVar[str] = "vision_max_age_s"  # the [eval] setting of its max age
     default: ClassVar[bool] = True  # in the default set (`--estimators default`, the demo)
     nees: ClassVar[bool] = False  # its covariance is checked (NEES table)
+    reusable: ClassVar[bool] = False  # `--reuse-upstream` may take its stored track instead of running it
 
     def params(self, cfg: EvalConfig) -> Any:
         """This estimator's parameters from the evaluation configuration (None if it has none)."""
@@ -52,6 +53,11 @@ class Estimator(ABC):
     def in_window(self, frames: pd.DataFrame) -> pd.DataFrame:
         """The paper's error window of this estimator over its per-frame error rows."""
         return frames[frames["has_est"]] if self.window == "valid" else frames
+
+    def complete(self, ctx: TrialContext, track: EstimateTrack) -> EstimateTrack:
+        """What the evaluation adds to a track, computed or reused (e.g. vision: the hand pose's
+        covariance); by default nothing."""
+        return track
 
     @abstractmethod
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:

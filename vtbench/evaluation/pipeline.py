@@ -15,6 +15,7 @@ metrics were computed with the same configuration, seed, runs and estimators is 
 
 from __future__ import annotations
 
+import logging
 import time
 import zlib
 from collections.abc import Callable
@@ -38,9 +39,11 @@ from vtbench.evaluation.estimator import Estimator
 from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save, stored_wrist_file
 from vtbench.groundtruth.io import GroundTruth
 from vtbench.io.derived import DerivedStore
-from vtbench.io.trial import Trial, load_trial
+from vtbench.io.lock import locks_trials
+from vtbench.io.trial import Trial, check_frames_readable, load_trial
 
 METRICS_VERSION = 1
+log = logging.getLogger(__name__)
 
 Progress = Callable[[str, float], None]  # (stage description, fraction done of this trial)
 
@@ -56,11 +59,12 @@ def needed_estimators(requested: list[str]) -> list[str]:
     return [e.name for e in registry.resolve(requested)]
 
 
-def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> None:
-    """Annotate ``trial`` unless its ground truth is up to date; an external wrist pose given
-    to ``vtbench annotate --wrist`` is used again."""
+def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> GroundTruth:
+    """Annotate ``trial`` unless its ground truth is up to date (an external wrist pose given
+    to ``vtbench annotate --wrist`` is used again); returns it."""
     annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps,
                                              wrist_file=stored_wrist_file(trial)))
+    return DerivedStore.of(trial).load_groundtruth(trial)
 
 
 @dataclass
@@ -100,9 +104,12 @@ def compute(
     runs: int = 5,
     seed: int = 0,
     progress: Progress | None = None,
+    reuse_upstream: bool = False,
 ) -> TrialEvaluation:
     """Run the needed estimators on one trial and compute the errors. Reads only; see
-    :func:`write_evaluation`."""
+    :func:`write_evaluation`. ``reuse_upstream``: estimators marked ``reusable`` (vision,
+    tactile) take each run's track from ``derived/estimates/`` where an earlier evaluation left
+    it (the fusions are cheap; iterate on them without re-running the estimators)."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
     wanted = registry.resolve(estimators)
@@ -119,7 +126,10 @@ def compute(
         for est in wanted:
             report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
             t0 = time.perf_counter()
-            tr = est.run(ctx, {r: done[r] for r in est.requires}, params[est.name], s)
+            if reuse_upstream and est.reusable and ctx.store.has_track(est.name, k):
+                tr = est.complete(ctx, ctx.store.load_track(est.name, k))
+            else:
+                tr = est.complete(ctx, est.run(ctx, {r: done[r] for r in est.requires}, params[est.name], s))
             seconds[est.name] = seconds.get(est.name, 0.0) + time.perf_counter() - t0
             done[est.name] = tr
             tracks[est.name].append(tr)
@@ -127,6 +137,9 @@ def compute(
         if "vision" in done:
             initial.append(_initial_detection(done["vision"], ctx.groundtruth, k))
 
+    warnings = no_pose_warnings(tracks)
+    if all(not any(tr.valid.any() for tr in runs_) for runs_ in tracks.values()):
+        raise VtbenchError("no pose from any estimator: " + "; ".join(warnings), ctx.trial.path)
     report("errors", 1.0)
     return evaluation_from_tracks(ctx, tracks, cfg, runs=runs, seed=seed, initial=initial, stage_seconds=seconds)
 
@@ -161,9 +174,27 @@ def evaluation_from_tracks(
         "stage_seconds": times,
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
+        "warnings": no_pose_warnings(tracks),
+        "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
         "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }
     return TrialEvaluation(ctx.trial.path, tracks, frames, _finite(metrics))
+
+
+def no_pose_warnings(tracks: dict[str, list[EstimateTrack]]) -> list[str]:
+    """One line per estimator that gave no pose in some run: its own reason
+    (``diagnostics["warning"]``) or "no pose in N samples", with the runs it applies to."""
+    out = []
+    for name, runs_ in tracks.items():
+        lines: dict[str, list[int]] = {}
+        for k, tr in enumerate(runs_):
+            if tr.valid.any():
+                continue
+            line = tr.diagnostics.get("warning") or f"{name}: no pose in {len(tr)} samples"
+            lines.setdefault(str(line), []).append(k)
+        for line, ks in lines.items():
+            out.append(line if len(runs_) == 1 else f"{line} (runs {', '.join(map(str, ks))})")
+    return out
 
 
 def write_evaluation(ev: TrialEvaluation) -> None:
@@ -232,6 +263,7 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
+@locks_trials("eval")
 def evaluate_many(
     trial_dirs: list[Path],
     *,
@@ -244,6 +276,7 @@ def evaluate_many(
     dask_address: str | None = None,
     on_done: Callable[[Path, dict[str, Any] | None, str | None], None] | None = None,
     progress: Callable[[Path], Progress] | None = None,
+    reuse_upstream: bool = False,
 ) -> dict[Path, dict[str, Any]]:
     """Evaluate trials serially, in ``workers`` local processes, or as tasks on a Dask cluster.
 
@@ -252,6 +285,8 @@ def evaluate_many(
     back to this process, which writes them. Results are identical whichever way (seeds derive
     from the trial id and run index). A trial that fails with a VtbenchError is reported
     through ``on_done`` and skipped.
+    Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
+    another run fails the call before anything is computed.
     """
     results: dict[Path, dict[str, Any]] = {}
 
@@ -266,18 +301,19 @@ def evaluate_many(
     for p in trial_dirs:
         old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
         if old is not None:
+            log.info("%s: evaluated with these settings already; skipped (--force re-evaluates)", p)
             results[p] = old
             if on_done:
                 on_done(p, old, None)
             continue
         try:
-            ensure_groundtruth(load_trial(p), cfg)
+            ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfg)  # unreadable frame: before any work
             todo.append(p)
         except VtbenchError as e:
             if on_done:
                 on_done(p, None, str(e))
 
-    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed)
+    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed, reuse_upstream=reuse_upstream)
     if dask_address or (workers > 1 and len(todo) > 1):
         for p, (ev, error) in map_tasks(partial(compute_safe, kw=kw), todo, workers=workers,
                                         dask_address=dask_address):

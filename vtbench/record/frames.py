@@ -111,10 +111,10 @@ def read_hand_csv(path: str | Path, contact_threshold: float = 20.0) -> dict[str
         contact = block(CONTACT_COLUMNS)
         if not np.all(np.isin(contact, (0.0, 1.0))):
             raise VtbenchError("contact columns c_* must hold 0 or 1", path)
-        contact = contact.astype(bool)
+        flags = contact.astype(bool)
     else:
-        contact = pressure > contact_threshold
-    return {"t_ns": t, "joints": joints, "pressure": pressure, "contact": contact}
+        flags = pressure > contact_threshold
+    return {"t_ns": t, "joints": joints, "pressure": pressure, "contact": flags}
 
 
 def import_frames(
@@ -186,6 +186,9 @@ def import_frames(
                     progress(i, n_known)
             if i == 0:
                 raise VtbenchError("no frames could be read", src)
+            if getattr(source, "ended_early", False):  # the one unreadable-frame rule (trial-format.md)
+                raise VtbenchError(f"the video's header says {n_known} frames but only {i} could be decoded"
+                                   " (truncated or corrupt file); nothing imported", src)
             if times is not None and i != len(times):
                 raise VtbenchError(f"{len(times)} timestamps for {i} frames", timestamps)
             if hand is not None:

@@ -6,6 +6,7 @@ colours: GT light blue, tactile red, vision dark blue, fusion green)."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,10 @@ from vtbench.report.tables import EvaluatedTrial
 
 GT_STYLE = dict(color="#7ec8e3", lw=2.4, label="GT")
 PHASE_COLOURS = {"pre-grasp": "#ffffff", "grasp": "#f2f2f2", "release": "#e6f0e6"}
+
+
+def _savefig(fig: Any, ext: str, path: Path, dpi: int = 200) -> None:
+    fig.savefig(path, dpi=dpi, format=ext)
 
 
 def style(name: str) -> dict[str, Any]:
@@ -93,12 +98,18 @@ def fig5(et: EvaluatedTrial, out_dir: Path, run: int = 0) -> list[Path]:
     fig.legend(handles=handles, loc="outside lower center", ncol=8, fontsize=7, frameon=False)
     fig.suptitle(f"{trial.meta.object.name} / {trial.trial_id}: estimates vs AprilTag ground truth (run {run})",
                  fontsize=10)
+    paths = save_figure(fig, out_dir, f"fig5_{trial.trial_id}", dpi=200)
+    plt.close(fig)
+    return paths
+
+
+def save_figure(fig: Any, out_dir: Path, stem: str, dpi: int) -> list[Path]:
+    """Write ``out_dir/stem.png`` and ``.pdf`` of a matplotlib figure atomically; returns the
+    two paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
-
     for ext in ("png", "pdf"):
-        p = out_dir / f"fig5_{trial.trial_id}.{ext}"
-        atomic.write_with(p, lambda tmp, ext=ext: fig.savefig(tmp, dpi=200, format=ext))
+        p = out_dir / f"{stem}.{ext}"
+        atomic.write_with(p, partial(_savefig, fig, ext, dpi=dpi))
         paths.append(p)
-    plt.close(fig)
     return paths

@@ -5,15 +5,16 @@ hand stream, truth); :func:`generate_trial` renders the frames and writes the fo
 :class:`vtbench.io.trial.TrialWriter` in time order, exactly as a recording would, then the
 truth files ``truth/frames.csv``, ``truth/hand.csv`` and ``truth/camera.json``.
 
-World frame: z up, table top z = 0. Random sub-streams (``SeedSequence(seed).spawn``): tremor,
-calibration error, sensor offsets/noise, image noise, settling, clutter, clocks.
+World frame: z up, table top z = 0. Every random choice comes from a named sub-stream of the
+trial seed (:data:`SEED_STREAMS`, child ``k`` of ``SeedSequence(seed)``): tremor, calibration
+error, sensor offsets/noise, image noise, settling, clutter, clocks, appearance, the per-frame
+render seeds and the camera noise seed.
 """
 
 from __future__ import annotations
 
 import math
-import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -55,17 +56,21 @@ from vtbench.sim.camera import (
 from vtbench.sim.grasp import PAD_LINKS, GraspSolver, ObjectSDF, pad_samples
 from vtbench.sim.motion import HandPath, Segment, Tremor, camera_look_at, look_rotation, min_jerk
 from vtbench.sim.scenario import Scenario
+from vtbench.tactile.sdf import o3d_tensor, raycasting_scene
 
 Array = NDArray[np.float64]
 Progress = Callable[[int, int], None]  # (done, total) frames
 
-_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance")
+# the trial seed's sub-streams, in spawn order (an index never changes: same seed, same trial)
+SEED_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance",
+                "frame_render", "camera_noise", "light", "realism")
+_GENERATORS = SEED_STREAMS[:8]  # the streams drawn from as numpy Generators
 TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
 
 
-def named_rng(seed: int, name: str) -> np.random.Generator:
-    """A random stream of its own for ``name``, from the trial seed."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), zlib.crc32(name.encode())]))
+def seed_stream(seed: int, name: str) -> np.random.SeedSequence:
+    """The sub-stream ``name`` of the trial seed: ``SeedSequence(seed).spawn(...)[k]``, by name."""
+    return np.random.SeedSequence(int(seed), spawn_key=(SEED_STREAMS.index(name),))
 
 
 def mounting_error(rng: np.random.Generator, shift_m: float, rot_deg: float) -> Array:
@@ -79,8 +84,7 @@ def mounting_error(rng: np.random.Generator, shift_m: float, rot_deg: float) -> 
 
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
-    ss = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))
-    return {n: np.random.default_rng(s) for n, s in zip(_STREAMS, ss)}
+    return {n: np.random.default_rng(seed_stream(seed, n)) for n in _GENERATORS}
 
 
 @dataclass
@@ -142,13 +146,9 @@ class TrialPlan:
 
 def _raycast(trimesh_obj, origins: Array, dirs: Array) -> Array:
     """Distance along each ray (N,) to the first hit on the mesh (inf where none), open3d."""
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene(nthreads=1)
-    scene.add_triangles(o3d.core.Tensor(np.asarray(trimesh_obj.vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(trimesh_obj.faces, np.uint32)))
+    scene = raycasting_scene(trimesh_obj.vertices, trimesh_obj.faces, nthreads=1)
     rays = np.concatenate([origins, dirs], axis=1).astype(np.float32)
-    return scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(float)
+    return scene.cast_rays(o3d_tensor(rays))["t_hit"].numpy().astype(float)
 
 
 def resting_pose(vertices: Array, xy: Array, rpy_deg: Array) -> Array:
@@ -161,26 +161,129 @@ def resting_pose(vertices: Array, xy: Array, rpy_deg: Array) -> Array:
     return pose.make(R, t)
 
 
-def object_top_tag(trimesh_obj, T_world_object: Array, size_m: float) -> Array:
-    """``T_object_tag`` for a tag stuck on the object's top surface (the face that is up when
-    it rests at ``T_world_object``): centred above the bounding-box centre, z into the object."""
+TAG_BORDER_CELLS = 10  # tag36h11 printed square incl. the white border is size * 10 / 8
+TAG_MAX_TILT_DEG = 25.0  # a surface turning more than this under the tag is an edge or a rim
+TAG_GRID_M = 0.001  # ray spacing of the flat-region search
+
+
+def tag_outline_m(size_m: float) -> float:
+    """Side of the printed square of a tag of ``size_m`` (black square), white border included."""
+    return size_m * TAG_BORDER_CELLS / (TAG_BORDER_CELLS - 2)
+
+
+def _flat_windows(trimesh_obj, d: Array, a: Array, side_m: float) -> tuple[Array, Array, Array, float, Array]:
+    """Flat-region search on the face of the object seen along ``-d`` (object frame, unit):
+    rays on a ``TAG_GRID_M`` grid spanned by ``a`` and ``d x a``. A grid point is flat when its
+    ray hits the mesh, the surface normal there is within ``TAG_MAX_TILT_DEG`` of ``d`` and the
+    height map's slope too (a step's wall is never hit from above). Returns the surface points
+    (n, m, 3), the validity (n, m) of a ``side_m`` square window centred at each grid point
+    (every grid point under it flat, heights within 10 % of the side), the clearance (n, m) (m)
+    of each point from the nearest non-flat one, the side of the largest flat square anywhere on
+    the face (m) and the height map (n, m) (m along ``d``, NaN where the ray missed)."""
+    from scipy import ndimage
+
+    b = np.cross(d, a)
+    V = np.asarray(trimesh_obj.vertices, float)
+    pa, pb, pd = V @ a, V @ b, V @ d
+    h = min(TAG_GRID_M, side_m / 20)
+    ca, cb = 0.5 * (pa.min() + pa.max()), 0.5 * (pb.min() + pb.max())  # a grid point at the centre
+    ua = ca + h * np.arange(-np.ceil((ca - pa.min()) / h) - 2, np.ceil((pa.max() - ca) / h) + 3)
+    ub = cb + h * np.arange(-np.ceil((cb - pb.min()) / h) - 2, np.ceil((pb.max() - cb) / h) + 3)
+    A, B = np.meshgrid(ua, ub, indexing="ij")
+    top = pd.max() + 0.05
+    origins = A[..., None] * a + B[..., None] * b + top * d
+    scene = raycasting_scene(V, trimesh_obj.faces, nthreads=1)
+    rays = np.concatenate([origins.reshape(-1, 3), np.broadcast_to(-d, (origins.size // 3, 3))], axis=1)
+    ans = scene.cast_rays(o3d_tensor(rays.astype(np.float32)))
+    t = ans["t_hit"].numpy().astype(float).reshape(A.shape)
+    n = ans["primitive_normals"].numpy().astype(float).reshape(*A.shape, 3)
+    hit = np.isfinite(t)
+    S = np.where(hit, top - t, np.nan)  # height along d
+    cos_n = np.abs(n @ d)  # winding-independent
+    gy, gx = np.gradient(np.where(hit, S, -1.0), h)
+    slope = np.hypot(gx, gy)
+    tilt = np.tan(np.radians(TAG_MAX_TILT_DEG))
+    flat = hit & (cos_n >= np.cos(np.radians(TAG_MAX_TILT_DEG))) & (slope <= tilt)
+    k = int(np.ceil(side_m / h)) | 1
+    rng_h = ndimage.maximum_filter(np.where(flat, S, -np.inf), k) - ndimage.minimum_filter(np.where(flat, S, np.inf), k)
+    valid = ndimage.minimum_filter(flat.astype(np.uint8), k, mode="constant", cval=0).astype(bool)
+    valid &= rng_h <= 0.1 * side_m
+    clearance = ndimage.distance_transform_cdt(flat, metric="chessboard").astype(float) * h
+    largest = 2.0 * float(clearance.max())
+    P = origins - (np.where(hit, t, 0.0))[..., None] * d
+    return P, valid, clearance, largest, S
+
+
+def object_top_tag(trimesh_obj, T_world_object: Array, size_m: float,
+                   cam_world: Array | None = None) -> Array:
+    """``T_object_tag`` for the object tag where a person would glue it: on the largest flat
+    region of a face the camera sees, never across a rim or an edge (``_flat_windows``). The
+    top face (up when the object rests at ``T_world_object``) is used when it holds the tag's
+    printed square (white border included), else the camera-facing side with the most room. The
+    tag centre is the face's centre if it has (nearly) the most clearance from non-flat
+    surface, else the middle of the region of valid centres holding the point of most
+    clearance (that point itself if the middle is not valid); tag z points into the object, tag x along the object axis most perpendicular to
+    it; the tag sits ``TAG_LIFT_M`` above the highest surface point under it. ``cam_world``
+    (3,): camera position (world) deciding which faces it sees (default: any face but the
+    bottom). Raises VtbenchError when no visible face is flat enough."""
+    from scipy import ndimage
+
     R = T_world_object[:3, :3]
-    up = R.T @ np.array([0.0, 0.0, 1.0])  # world up in the object frame
-    b = np.asarray(trimesh_obj.bounds)
-    c = 0.5 * (b[0] + b[1])
-    far = float(np.linalg.norm(b[1] - b[0])) + 0.1
-    d = _raycast(trimesh_obj, (c + far * up)[None], (-up)[None])[0]
-    if not np.isfinite(d):
-        raise VtbenchError("cannot find the object's top surface for its tag (the ray missed the mesh)")
-    p = c + (far - d) * up
-    z = -up
-    # tag x: the object axis most perpendicular to the tag normal, made orthogonal
-    axes = np.eye(3)
-    a = axes[int(np.argmin(np.abs(axes @ z)))]
-    x = a - z * np.dot(a, z)
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return pose.make(np.stack([x, y, z], axis=1), p - TAG_LIFT_M * z)
+    c_obj = 0.5 * np.sum(np.asarray(trimesh_obj.bounds), axis=0)
+    up = R.T @ np.array([0.0, 0.0, 1.0])
+    cands = [up] + [s * e for e in np.eye(3) for s in (1.0, -1.0)]
+    to_cam = None
+    if cam_world is not None:
+        to_cam = R.T @ (np.asarray(cam_world, float) - pose.apply(T_world_object, c_obj[None])[0])
+        to_cam /= np.linalg.norm(to_cam)
+    seen: list[Any] = []
+    for d in cands:
+        if to_cam is not None and float(d @ to_cam) < 0.1:
+            continue  # the camera does not see this face (or only edge-on)
+        if float((R @ d)[2]) < -0.5:
+            continue  # faces the table
+        if any(float(d @ e) > 0.999 for e in seen):
+            continue
+        seen.append(d)
+    side = tag_outline_m(size_m)
+    best = None
+    largest = []
+    for i, d in enumerate(seen):
+        axes = np.eye(3)
+        a = axes[int(np.argmin(np.abs(axes @ d)))]
+        a = a - d * np.dot(a, d)
+        a /= np.linalg.norm(a)
+        P, valid, clear, big, S = _flat_windows(trimesh_obj, d, a, side)
+        largest.append(big)
+        if not valid.any():
+            continue
+        score = np.where(valid, clear, -1.0)
+        ij = tuple(int(x) for x in np.unravel_index(int(np.argmax(score)), score.shape))
+        mid = tuple(int(x) // 2 for x in score.shape)  # the grid point at the face's centre
+        if score[mid] >= score[ij] - 2 * TAG_GRID_M:
+            ij = mid  # the centre of the face, as a person would glue it, when it has the room
+        lab, _ = ndimage.label(valid)
+        cen = np.rint(np.argwhere(lab == lab[ij]).mean(axis=0)).astype(int)  # middle of its region
+        if valid[tuple(cen)] and ij != mid:
+            ij = tuple(int(x) for x in cen)
+        cand = (float(score[ij]), d, a, P[ij], S, ij)
+        if i == 0 and seen[0] is cands[0]:
+            best = cand
+            break  # the top holds it
+        if best is None or cand[0] > best[0]:
+            best = cand
+    if best is None:
+        raise VtbenchError(
+            f"no face of the object that the camera sees is flat enough for the {size_m * 100:.1f} cm object tag "
+            f"(printed square {tag_outline_m(size_m) * 100:.1f} cm); the largest flat square is "
+            f"{max(largest, default=0.0) * 100:.1f} cm (without rims or edges): use a smaller tags.object_size_m")
+    _, d, a, p, S, (i, j) = best
+    k = int(np.ceil(side / min(TAG_GRID_M, side / 20))) // 2
+    win = S[max(0, i - k): i + k + 1, max(0, j - k): j + k + 1]
+    p = p + (float(np.nanmax(win)) - float(p @ d)) * d  # above the highest point under the tag
+    z = -d
+    y = np.cross(z, a)
+    return pose.make(np.stack([a, y, z], axis=1), p - TAG_LIFT_M * z)
 
 
 def hand_top_tag(hand, T_world_wrist: Array, surface: str, size_m: float) -> tuple[Array, str]:
@@ -198,8 +301,7 @@ def hand_top_tag(hand, T_world_wrist: Array, surface: str, size_m: float) -> tup
             return out[2]
         name = max(surfs.items(), key=upness)[0]
     T_ws, (w, h) = surfs[name]
-    nb = 10  # tag36h11 printed square incl. white border is size * 10 / 8
-    if size_m * nb / (nb - 2) > min(w, h) + 1e-9:
+    if tag_outline_m(size_m) > min(w, h) + 1e-9:
         raise VtbenchError(f"hand tag of {size_m} m does not fit on surface {name!r} ({w:.3f} x {h:.3f} m);"
                            " use a smaller tags.hand_size_m")
     return T_ws @ pose.make(np.eye(3), [0.0, 0.0, -TAG_LIFT_M]), name
@@ -208,6 +310,37 @@ def hand_top_tag(hand, T_world_wrist: Array, surface: str, size_m: float) -> tup
 # --------------------------------------------------------------------------------------------
 # planning
 # --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class HeldObject:
+    """The physics state of the object: resting at ``T_world_rest`` until the grasp holds it
+    (``attach``), then carried by the wrist with its settling, until it is let go
+    (``let_go``: a fall or a pull-out path ``release(t) -> T_world_object``)."""
+
+    T_world_rest: Array  # (4, 4)
+    t_settle_from: float  # settling runs from the lift start (the scenario's attach time)
+    settle_fraction: Callable[[float], float]
+    settle: Callable[[float], Array]
+    attached: bool | None = None  # None: not decided yet; False: the grasp never held it
+    t_attach: float | None = None
+    T_wrist_object_attach: Array | None = None  # (4, 4)
+    t_release: float | None = None
+    release: Callable[[float], Array] | None = None
+
+    def attach(self, t: float, T_wrist_object: Array) -> None:
+        self.attached, self.t_attach, self.T_wrist_object_attach = True, t, T_wrist_object
+
+    def let_go(self, t: float, path: Callable[[float], Array]) -> None:
+        self.t_release, self.release = t, path
+
+    def world(self, t: float, T_world_wrist: Array) -> Array:
+        """``T_world_object`` at time ``t`` (once the physics loop has run up to it)."""
+        if not self.attached or self.t_attach is None or self.T_wrist_object_attach is None or t < self.t_attach:
+            return self.T_world_rest
+        if self.release is not None and self.t_release is not None and t >= self.t_release:
+            return self.release(t)
+        return T_world_wrist @ self.settle(self.settle_fraction(t - self.t_settle_from)) @ self.T_wrist_object_attach
 
 
 def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = None) -> TrialPlan:
@@ -225,7 +358,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     rng = _rngs(seed)
     hand = ReflexHand()
     tm = obj.trimesh()
-    sdf = _object_sdf(obj)
+    sdf = ObjectSDF(obj.trimesh())  # its exact-distance grid fills lazily where the contacts search
     verts = np.asarray(tm.vertices, dtype=float)
 
     # ---- world layout
@@ -272,7 +405,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     Rz = pose.make(Rotation.from_euler("z", sc.hand.move_yaw_deg, degrees=True).as_matrix(), [0, 0, 0])
     T_move = pose.make(np.eye(3), [sc.hand.move_m[0], sc.hand.move_m[1], 0.0]) @ pivot @ Rz @ pose.invert(pivot) @ T_lift
     tr = Tremor(rng["tremor"], sc.hand.tremor_amp_m, math.radians(sc.hand.tremor_rot_deg),
-                tuple(sc.hand.tremor_freq_hz), sc.hand.drift_amp_m, sc.hand.drift_freq_hz)
+                (float(sc.hand.tremor_freq_hz[0]), float(sc.hand.tremor_freq_hz[1])), sc.hand.drift_amp_m, sc.hand.drift_freq_hz)
     T = sc.t
     t_attach = T("lift_start")
     t_open = T("open")
@@ -321,16 +454,8 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     path = HandPath(T_start, segs, tr)
 
     # ---- clocks
-    fps = sc.camera.fps
     duration = sc.timing.duration_s * sc.timing.time_scale
-    n_frames = max(1, int(math.floor(duration * fps)))
-    fr = np.arange(n_frames) / fps + rng["clock"].normal(0, sc.camera.frame_jitter_ms * 1e-3, n_frames)
-    frame_t = _monotone(np.maximum(fr, 0.0))
-    rate = sc.sensors.rate_hz
-    n_hand = max(1, int(math.floor(duration * rate)))
-    h0 = rng["clock"].uniform(0, 1.0 / rate)
-    ht = h0 + np.arange(n_hand) / rate + rng["clock"].normal(0, sc.sensors.jitter_ms * 1e-3, n_hand)
-    hand_t = _monotone(np.clip(ht, 0.0, None))
+    frame_t, hand_t = _clocks(sc, duration, rng["clock"])
     t0_ns = int(sc.timing.clock_start_ns)
     frame_t_ns = t0_ns + np.round(frame_t * 1e9).astype(np.int64)
     hand_t_ns = t0_ns + np.round(hand_t * 1e9).astype(np.int64)
@@ -341,8 +466,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     phys_t = np.unique(np.concatenate([frame_t, hand_t, grid, [t_attach]]))
     W_world_wrist = path(phys_t)
 
-    attached: dict[str, Any] = {"ok": None}
-    grasp_state: dict[str, Any] = {}
+    held = HeldObject(T_wo0, t_attach, settle_fraction, settle)
 
     # grasp solve
     solver = GraspSolver(hand, sdf, sc.grasp, sc.hand.preshape)
@@ -352,14 +476,6 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     v, vo, mmax = sc.grasp.close_velocity, sc.grasp.open_velocity, sc.grasp.max_motor
     m_open = min(mmax, v * max(0.0, t_open - T("close")))
     T_world_obj_phys = np.repeat(T_wo0[None], len(phys_t), axis=0)
-    def obj_world(ti: float, Tww: Array) -> Array:
-        """Object pose in the world at time ``ti`` (after the physics loop has run up to it)."""
-        if not attached["ok"] or ti < grasp_state["t_attach"]:
-            return T_wo0
-        if ti >= grasp_state.get("t_release", np.inf):
-            return grasp_state["T_release"](ti)
-        return Tww @ settle(settle_fraction(ti - t_attach)) @ grasp_state["T_rel_attach"]
-
     for i, ti in enumerate(phys_t):
         if ti < T("close"):
             cmd = 0.0
@@ -367,41 +483,37 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
             cmd = min(mmax, v * (ti - T("close")))
         else:
             cmd = max(0.0, m_open - vo * (ti - t_open))
-        if attached["ok"] is None and ti < t_open:
+        if held.attached is None and ti < t_open:
             # the object is held (and slides with the hand) once all three fingers touch it;
             # at the lift it is carried if at least two do
             n_touch = sum(any(c is not None for c in f.contact_t) for f in solver.fingers)
             if n_touch == 3 or (ti >= t_attach and n_touch >= 2):
-                attached["ok"] = True
-                grasp_state["t_attach"] = float(ti)
-                grasp_state["T_rel_attach"] = pose.invert(W_world_wrist[i]) @ T_wo0
+                held.attach(float(ti), pose.invert(W_world_wrist[i]) @ T_wo0)
             elif ti >= t_attach:
-                attached["ok"] = False
-        if (attached["ok"] and sc.timing.slip_s >= 0 and ti >= T("slip") and ti < t_open
-                and "T_release" not in grasp_state):
+                held.attached = False
+        if (held.attached and sc.timing.slip_s >= 0 and ti >= T("slip") and ti < t_open
+                and held.release is None):
             # the object is pulled up out of the closed hand (the scene makes touch lose it)
-            grasp_state["t_release"] = float(phys_t[i - 1])
-            grasp_state["T_release"] = _pull_up(T_world_obj_phys[i - 1], float(phys_t[i - 1]), 0.22, 0.5 * ts)
-        if attached["ok"] and ti >= t_open and "T_release" not in grasp_state:
+            held.let_go(float(phys_t[i - 1]), _pull_up(T_world_obj_phys[i - 1], float(phys_t[i - 1]), 0.22, 0.5 * ts))
+        if held.attached and ti >= t_open and held.release is None:
             # the hand opens; the object drops once no pad touches it any more
             c = solver.compression(pose.invert(pose.invert(W_world_wrist[i - 1]) @ T_world_obj_phys[i - 1]),
                                    joints[i - 1, 1:4][None], joints[i - 1, 4:7][None], exact=False)
             if max(float(v.max()) for v in c.values()) < 0.0:
-                grasp_state["t_release"] = float(phys_t[i - 1])
-                grasp_state["T_release"] = _fall(T_world_obj_phys[i - 1], verts, float(phys_t[i - 1]))
-        T_world_obj_phys[i] = obj_world(float(ti), W_world_wrist[i])
+                held.let_go(float(phys_t[i - 1]), _fall(T_world_obj_phys[i - 1], verts, float(phys_t[i - 1])))
+        T_world_obj_phys[i] = held.world(float(ti), W_world_wrist[i])
         T_rel = pose.invert(W_world_wrist[i]) @ T_world_obj_phys[i]
         prox, dist_, mot = solver.step(float(ti), T_rel, np.full(3, cmd))
         joints[i, 1:4], joints[i, 4:7], motor[i] = prox, dist_, mot
-    if "T_release" not in grasp_state:
-        grasp_state["T_release"] = (lambda t: T_world_obj_phys[-1])
+    if held.release is None:  # still in the hand at the end: it stays where the physics left it
+        held.release = (lambda t: T_world_obj_phys[-1])
 
     def interp_at(ts: Array) -> tuple[Array, Array, Array]:
         idx = np.searchsorted(phys_t, ts)
         idx = np.clip(idx, 0, len(phys_t) - 1)
         exact = np.isclose(phys_t[idx], ts, atol=1e-12)
         if not np.all(exact):
-            raise AssertionError("sample time missing from the physics timeline")
+            raise RuntimeError("sample time missing from the physics timeline")
         return joints[idx], motor[idx], T_world_obj_phys[idx]
 
     fj, _, fTo = interp_at(frame_t)
@@ -412,11 +524,11 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
 
     # ---- hand stream: pressures from pad compression (spring + rubber spreading)
     comp = solver.compression
-    pen_all = []
+    pen_rows = []
     for i in range(len(hand_t)):
         c = comp(pose.invert(hand_T_wo[i]), hj[i, 1:4][None], hj[i, 4:7][None])
-        pen_all.append(np.concatenate([c[n][0] for n in PAD_LINKS]))
-    pen_all = np.array(pen_all)
+        pen_rows.append(np.concatenate([c[n][0] for n in PAD_LINKS]))
+    pen_all = np.array(pen_rows)
     sample_xyz = np.concatenate([samples[n] for n in PAD_LINKS])
     link_ids = [hand.link_index(n) for n in PAD_LINKS]
     sample_group = np.concatenate([np.full(len(samples[n]), li) for n, li in zip(PAD_LINKS, link_ids)])
@@ -425,27 +537,17 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     noise = sens.SensorNoise.draw(sc.sensors, rng["sensors"])
     pressure, contact = noise.measure(p_true, rng["sensors"], hand_t, np.asarray(hand.sensor_link))
     contact_true = noise.truth(p_true)
-    realism = named_rng(seed, "realism")  # its own stream: clean trials keep their numbers
+    realism = np.random.default_rng(seed_stream(seed, "realism"))  # its own stream: clean trials keep their numbers
     enc_offset = realism.normal(0.0, sc.sensors.encoder_offset_rad, 3) if sc.sensors.encoder_offset_rad > 0 else 0.0
     prox_meas = sens.quantise(hj[:, 1:4] + enc_offset, sc.sensors.encoder_bits)
     motor_meas = sens.quantise(hm, sc.sensors.encoder_bits)
     dist_meas = sens.distal_approx(motor_meas, prox_meas)
 
     # ---- events as the driver/recorder logs them
-    events = [(int(hand_t_ns[0] if hand_t_ns[0] < frame_t_ns[0] else frame_t_ns[0]), "start")]
-    t_close_ns = t0_ns + int(round(T("close") * 1e9))
-    events.append((t_close_ns, "close_command"))
-    hits = np.flatnonzero(contact.any(axis=1) & (hand_t_ns >= t_close_ns))
-    if len(hits):
-        events.append((int(hand_t_ns[hits[0]]), "first_contact"))
-    t_open_ns = t0_ns + int(round(t_open * 1e9))
-    if t_open < duration:
-        events.append((t_open_ns, "open_command"))
-    events.append((int(max(hand_t_ns[-1], frame_t_ns[-1])), "stop"))
-    events.sort(key=lambda e: e[0])
+    events = _events(frame_t_ns, hand_t_ns, contact, t0_ns, T("close"), t_open, duration)
 
     # ---- tags
-    T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m)
+    T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m, cam_world=T_world_cam[:3, 3])
     T_wrist_tag, surf = hand_top_tag(hand, T_grasp, sc.tags.hand_surface, sc.tags.hand_size_m)
     T_wrist_tag_true = T_wrist_tag @ mounting_error(realism, sc.tags.hand_mount_error_m, sc.tags.hand_mount_error_deg)
     tags = [TagSpec(sc.tags.hand_id, sc.tags.hand_size_m, "hand", T_wrist_tag, sc.tags.family),
@@ -455,12 +557,12 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
 
     def object_path(ts: Array) -> Array:
         Tww = path(ts)
-        return np.stack([obj_world(float(ti), Tww[i]) for i, ti in enumerate(np.atleast_1d(ts))])
+        return np.stack([held.world(float(ti), Tww[i]) for i, ti in enumerate(np.atleast_1d(ts))])
 
     info = {
-        "grasped": bool(attached["ok"]),
-        "t_attach_s": grasp_state.get("t_attach"),
-        "t_release_s": grasp_state.get("t_release"),
+        "grasped": bool(held.attached),
+        "t_attach_s": held.t_attach,
+        "t_release_s": held.t_release,
         "hand_tag_surface": surf,
         "encoder_offset_rad": np.broadcast_to(enc_offset, (3,)).tolist(),
         "T_world_cam": T_world_cam.tolist(),
@@ -486,19 +588,36 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     )
 
 
-_SDF_CACHE: dict[str, ObjectSDF] = {}
+def _clocks(sc: Scenario, duration: float, rng: np.random.Generator) -> tuple[Array, Array]:
+    """Sample times (s) of the camera frames (F,) and the hand stream (N,): nominal rates with
+    the scenario's jitter (the "clock" stream; frames first, then the hand's phase and jitter)."""
+    fps = sc.camera.fps
+    n_frames = max(1, int(math.floor(duration * fps)))
+    fr = np.arange(n_frames) / fps + rng.normal(0, sc.camera.frame_jitter_ms * 1e-3, n_frames)
+    frame_t = _monotone(np.maximum(fr, 0.0))
+    rate = sc.sensors.rate_hz
+    n_hand = max(1, int(math.floor(duration * rate)))
+    h0 = rng.uniform(0, 1.0 / rate)
+    ht = h0 + np.arange(n_hand) / rate + rng.normal(0, sc.sensors.jitter_ms * 1e-3, n_hand)
+    return frame_t, _monotone(np.clip(ht, 0.0, None))
 
 
-def _object_sdf(obj) -> ObjectSDF:
-    """The object's SDF, shared by plans of the same model in this process (its lazily filled
-    grid is pure data derived from the mesh, keyed by the model's content hash)."""
-    key = obj.content_hash
-    sdf = _SDF_CACHE.get(key)
-    if sdf is None:
-        if len(_SDF_CACHE) >= 4:
-            _SDF_CACHE.pop(next(iter(_SDF_CACHE)))
-        sdf = _SDF_CACHE[key] = ObjectSDF(obj.trimesh())
-    return sdf
+def _events(frame_t_ns: NDArray[np.int64], hand_t_ns: NDArray[np.int64], contact: NDArray[np.bool_], t0_ns: int,
+            t_close: float, t_open: float, duration: float) -> list[tuple[int, str]]:
+    """The events as the driver/recorder logs them, in time order: start, close_command,
+    first_contact (the first hand sample reporting contact after the close), open_command
+    (if within the trial), stop."""
+    events = [(int(hand_t_ns[0] if hand_t_ns[0] < frame_t_ns[0] else frame_t_ns[0]), "start")]
+    t_close_ns = t0_ns + int(round(t_close * 1e9))
+    events.append((t_close_ns, "close_command"))
+    hits = np.flatnonzero(contact.any(axis=1) & (hand_t_ns >= t_close_ns))
+    if len(hits):
+        events.append((int(hand_t_ns[hits[0]]), "first_contact"))
+    if t_open < duration:
+        events.append((t0_ns + int(round(t_open * 1e9)), "open_command"))
+    events.append((int(max(hand_t_ns[-1], frame_t_ns[-1])), "stop"))
+    events.sort(key=lambda e: e[0])
+    return events
 
 
 def _state(pre: float, prox: Array, dist: Array):
@@ -601,9 +720,9 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
     return SceneAssets(
         camera=plan.camera_true, bodies=bodies, static=static,
         light_cam=light_in_camera(sc.scene, plan.T_world_cam), ambient=sc.scene.ambient,
-        diffuse=sc.scene.diffuse, background=tuple(int(c) for c in sc.scene.background),
+        diffuse=sc.scene.diffuse, background=(int(sc.scene.background[0]), int(sc.scene.background[1]), int(sc.scene.background[2])),
         noise_sigma=sc.camera.noise_sigma, shot_noise=sc.camera.shot_noise, ssaa=sc.camera.ssaa,
-        noise_seed=int(np.random.SeedSequence(int(plan.seed)).spawn(len(_STREAMS) + 2)[-1].generate_state(1)[0]),
+        noise_seed=int(seed_stream(plan.seed, "camera_noise").generate_state(1)[0]),
         specular=sc.appearance.object_specular, shininess=sc.appearance.object_shininess, glossy=("object",),
     )
 
@@ -615,6 +734,8 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
 
     sc = plan.scenario
     n = sc.camera.motion_blur_samples
+    if plan.path is None or plan.object_path is None or plan.phys_t is None or plan.phys_joints is None:
+        raise ValueError("frame_poses needs a plan from plan_trial (with its paths and physics samples)")
     if n <= 1:
         items = [(plan.frame_T_world_wrist[i], plan.frame_T_world_object[i], plan.frame_joints[i])]
     else:
@@ -748,9 +869,8 @@ def generate_trial(
     meta = build_meta(plan, trial_id or out.name, str(model_dir) if model_dir else None, model_hash)
     assets = scene_assets(plan)
     n = len(plan.frame_t_ns)
-    seeds = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS) + 1)[-1].generate_state(n)
-    gains = light_gains(plan.frame_t, scenario.camera.light_change,
-                        np.random.default_rng(np.random.SeedSequence(int(seed)).spawn(len(_STREAMS) + 3)[-1]))
+    seeds = seed_stream(seed, "frame_render").generate_state(n)
+    gains = light_gains(plan.frame_t, scenario.camera.light_change, np.random.default_rng(seed_stream(seed, "light")))
     jobs = ((i, frame_poses(plan, i), int(seeds[i]), float(gains[i])) for i in range(n))
     # merged timeline: frames, hand samples, events in time order
     timeline = ([(int(t), 0, i) for i, t in enumerate(plan.frame_t_ns)]
@@ -758,6 +878,7 @@ def generate_trial(
                 + [(int(t), 2, i) for i, (t, _) in enumerate(plan.events)])
     timeline.sort()
     pool = None
+    frames: Iterator[tuple[int, bytes]]
     try:
         if workers > 1:
             import multiprocessing as mp
@@ -778,7 +899,8 @@ def generate_trial(
             for t_ns, kind, i in timeline:
                 if kind == 0:
                     j, png = next(frames)
-                    assert j == i
+                    if j != i:
+                        raise RuntimeError(f"frame {j} rendered where frame {i} was due")
                     w.add_frame_png(t_ns, png)
                     done += 1
                     if progress is not None:

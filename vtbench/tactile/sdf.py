@@ -35,9 +35,30 @@ Array = NDArray[np.float64]
 GRID_FORMAT_VERSION = 2
 
 
+def o3d_tensor(a: NDArray[Any]) -> Any:
+    """An open3d tensor copy of the array ``a`` (its dtype kept)."""
+    import open3d as o3d
+
+    return o3d.core.Tensor(np.ascontiguousarray(a))  # type: ignore[call-overload]  # the stub omits dtype/device defaults
+
+
+def raycasting_scene(vertices: NDArray[Any], faces: NDArray[Any], nthreads: int = 0) -> Any:
+    """An open3d ``RaycastingScene`` holding one triangle mesh: vertices (V, 3), faces (F, 3)
+    (float32 / uint32 copies); the one place vtbench builds exact-distance scenes."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene(nthreads=nthreads)
+    scene.add_triangles(o3d_tensor(np.asarray(vertices, dtype=np.float32)),
+                        o3d_tensor(np.asarray(faces, dtype=np.uint32)))
+    return scene
+
+
 def as_trimesh(object_model: Any) -> Any:
-    """A watertight ``trimesh.Trimesh`` from an ``ObjectModel`` (``.trimesh()``) or a Trimesh."""
+    """A closed ``trimesh.Trimesh`` (every edge used by an even number of faces, see
+    ``vtbench.objects.repair``) from an ``ObjectModel`` (``.trimesh()``) or a Trimesh."""
     import trimesh
+
+    from vtbench.objects.repair import is_closed
 
     if isinstance(object_model, trimesh.Trimesh):
         mesh = object_model
@@ -47,10 +68,10 @@ def as_trimesh(object_model: Any) -> Any:
         raise VtbenchError(f"cannot build a signed distance from {type(object_model).__name__}: need an ObjectModel or trimesh.Trimesh")
     if len(mesh.faces) == 0:
         raise VtbenchError("object mesh has no triangles")
-    if not mesh.is_watertight:
+    if not is_closed(mesh.faces):
         raise VtbenchError(
-            f"object mesh {getattr(object_model, 'name', '')!r} is not watertight; signed distances need a closed"
-            " surface (repair it, e.g. with trimesh.repair or a Poisson reconstruction)"
+            f"object mesh {getattr(object_model, 'name', '')!r} is not closed; signed distances need a closed"
+            " surface (load it through vtbench.objects, which repairs small holes and windings)"
         )
     if mesh.volume < 0:  # inward winding: flip so that normals point out
         mesh = mesh.copy()
@@ -112,20 +133,12 @@ class Open3dSDF(SignedDistance):
 
     name = "open3d"
 
-    def __init__(self, mesh: Any) -> None:
-        import open3d as o3d
-
-        self._o3d = o3d
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(
-            o3d.core.Tensor(np.asarray(mesh.vertices, dtype=np.float32)),
-            o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)),
-        )
+    def __init__(self, mesh: Any, nthreads: int = 0) -> None:
+        self.scene = raycasting_scene(mesh.vertices, mesh.faces, nthreads=nthreads)
         self.face_normals = np.asarray(mesh.face_normals, dtype=np.float64)
 
     def _q(self, points: Array) -> Any:
-        p = np.ascontiguousarray(np.asarray(points, dtype=np.float32).reshape(-1, 3))
-        return self._o3d.core.Tensor(p)
+        return o3d_tensor(np.asarray(points, dtype=np.float32).reshape(-1, 3))
 
     def signed_distance(self, points: Array) -> Array:
         if len(points) == 0:
@@ -227,9 +240,9 @@ class GridSDF(SignedDistance):
     """Precomputed SDF on a regular grid with trilinear lookup.
 
     ``values`` (nx, ny, nz) float32 are the exact signed distances at the grid nodes
-    ``origin + resolution * (i, j, k)``. For speed the 8 corner values of every cell are kept
-    side by side (one 32-byte gather per query) and the lookup is a compiled loop
-    (:mod:`vtbench.tactile.kernels`, numba) in float64: the result is the trilinear
+    ``origin + resolution * (i, j, k)``. The lookup is a compiled loop
+    (:mod:`vtbench.tactile.kernels`, numba) reading the 8 corners of a cell from the node
+    table (4 bytes a node: the nodes around one point's particles stay in cache), in float64: the result is the trilinear
     interpolant of the stored values. ``surface_normal`` is the normalised gradient of the
     interpolant. Outside the grid the distance is extended by the distance to the grid's box
     (never an underestimate of how far outside a point is) and the normal points away from it.
@@ -249,13 +262,10 @@ class GridSDF(SignedDistance):
         if min(nx, ny, nz) < 2:
             raise VtbenchError(f"SDF grid needs at least 2 nodes per axis, got {self.values.shape}")
         self.shape = np.array(self.values.shape, dtype=np.int64)
-        v = self.values
-        corners = [v[a:nx - 1 + a, b:ny - 1 + b, c:nz - 1 + c] for a in (0, 1) for b in (0, 1) for c in (0, 1)]
-        #: (cells, 8) corner values, corner order (x, y, z) bits = 000, 001, 010, ..., 111: the
-        #: lookup reads one 32-byte record per query
-        self._v8 = np.ascontiguousarray(np.stack(corners, axis=-1).reshape(-1, 8))
-        self._cell_strides = np.array([(ny - 1) * (nz - 1), nz - 1, 1], dtype=np.int64)
-        self._top = (self.shape - 1).astype(np.float64)  # (3,) last node index per axis
+        #: the compiled kernels' view of the table: node values (nodes,) float32 in C order,
+        #: node strides (3,), last node index per axis (3,), resolution
+        self.table = (self.values.reshape(-1), np.array([ny * nz, nz, 1], dtype=np.int64),
+                      (self.shape - 1).astype(np.float64), self.resolution)
 
     @staticmethod
     def build(mesh: Any, resolution: float, padding: float) -> GridSDF:
@@ -277,24 +287,29 @@ class GridSDF(SignedDistance):
         return GridSDF(lo, resolution, values)
 
     # -- lookups -----------------------------------------------------------------------
+    def index_frames(self, R: Array, t: Array) -> Array:
+        """Poses ``R`` (N, 3, 3), ``t`` (N, 3) as the kernels take them: F (12, N), rows 0-8
+        A_n = R_n^T / resolution (row-major), rows 9-11 off_n = (R_n^T t_n + origin) / resolution,
+        so that wrist point p lies at grid-index coordinates A_n p - off_n."""
+        from vtbench.tactile.kernels import index_frames
+
+        R = np.ascontiguousarray(R, dtype=np.float64)
+        F = np.empty((12, len(R)))
+        index_frames(R, np.ascontiguousarray(t, dtype=np.float64).reshape(-1, 3), self.origin, 1.0 / self.resolution, F)
+        return F
+
     def _lookup(self, R: Array, t: Array, points: Array, cols: NDArray[np.int64]) -> tuple[Array, Array]:
         """The compiled lookup (:func:`vtbench.tactile.kernels.lookup`) of ``points`` (P, 3)
         at poses ``R`` (N, 3, 3), ``t`` (N, 3): distances (N, P), normals (N, len(cols), 3)."""
         from vtbench.tactile.kernels import lookup
 
         n, P = len(t), len(points)
-        inv = 1.0 / self.resolution
-        R = np.asarray(R, dtype=np.float64)
-        Rt = R.transpose(0, 2, 1)
-        A = np.ascontiguousarray(Rt * inv)
-        off = np.ascontiguousarray((np.einsum("nkj,nj->nk", Rt, np.asarray(t, dtype=np.float64)) + self.origin) * inv)
         slot = np.full(P, -1, dtype=np.int64)
         slot[cols] = np.arange(len(cols))
         d = np.empty((P, n))
         nrm = np.empty((len(cols), n, 3))
         if n and P:
-            lookup(A, off, np.ascontiguousarray(points, dtype=np.float64), self._v8, self._cell_strides, self._top,
-                   self.resolution, slot, d, nrm)
+            lookup(self.index_frames(R, t), np.ascontiguousarray(points, dtype=np.float64), *self.table, slot, d, nrm)
         return d.T, nrm.transpose(1, 0, 2)
 
     _IDENTITY = (np.eye(3)[None], np.zeros((1, 3)))
