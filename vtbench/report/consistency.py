@@ -20,8 +20,9 @@ import pandas as pd
 
 from vtbench.evaluation import errors as err
 from vtbench.evaluation import registry
+from vtbench.hand.events import PHASES
 
-WINDOWS = ("trial", *err.PHASES, "common")
+WINDOWS = ("trial", *PHASES, "common")
 
 
 def _ordered(names) -> list[str]:
@@ -42,7 +43,7 @@ def _windows(df: pd.DataFrame, estimators: list[str]) -> dict[str, pd.DataFrame]
     keys = pd.MultiIndex.from_arrays([df["run"], df["frame"]])
     in_common = common.reindex(keys).fillna(False).to_numpy(bool)
     out = {"trial": df}
-    for ph in err.PHASES:
+    for ph in PHASES:
         out[ph] = df[df["phase"] == ph]
     out["common"] = df[in_common]
     return out

@@ -205,7 +205,7 @@ class FrameRenderer:
                 acc = sub if k == 0 else acc + sub
             img = acc / len(poses_list)  # type: ignore[assignment]  # float until quantised below
         if gain != 1.0:
-            img = np.clip(np.asarray(img, np.float32) * np.float32(gain), 0, 255)  # type: ignore[assignment]
+            img = np.clip(np.asarray(img, np.float32) * np.float32(gain), 0, 255)
         rng = np.random.default_rng(noise_seed)
         n = img.size
         off = int(rng.integers(0, len(self._bank) - n + 1))
