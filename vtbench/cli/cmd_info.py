@@ -124,6 +124,9 @@ def register(app: typer.Typer) -> None:
                                            "(as vtbench eval --config would use it)."),
         overrides: list[str] = typer.Option([], "--set", help="section.key=value, as for vtbench eval (repeatable)."),
     ) -> None:
+        from vtbench.evaluation.config import load_config
+
+        load_config(config, overrides)  # a bad --config/--set is one line, before any table
         if path is None:
             _versions()
             _config(config, overrides)
