@@ -83,7 +83,8 @@ class Tactile(Estimator):
                    else "no vision pose to start from (the prior is the last vision pose before contact)")
             log.warning("%s: tactile not run: %s", ctx.trial.path, why)
             return EstimateTrack.empty(self.name, f"tactile: not run: {why}")
-        return run_tactile(ctx.trial, ctx.obj, prior=prior, params=params, seed=seed)
+        return run_tactile(ctx.trial, ctx.obj, prior=prior, params=params, seed=seed, hand=ctx.hand,
+                           stop_t_ns=ctx.open_command_ns)
 
 
 class Fusion(Estimator):

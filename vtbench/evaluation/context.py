@@ -8,7 +8,7 @@ kept.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -16,21 +16,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from vtbench.evaluation.errors import phase_of
 from vtbench.fusion.ekf import FingerMotion
 from vtbench.fusion.inputs import finger_motion, hand_tag_covariance
 from vtbench.groundtruth.io import GroundTruth, load_groundtruth
+from vtbench.hand.contact import ContactDetection, ContactRule
+from vtbench.hand.events import GraspEvents, MotionRule, grasp_contacts, grasp_events, phase_of
 from vtbench.io.derived import DerivedStore
-from vtbench.io.trial import Trial, Truth, load_trial, load_truth
+from vtbench.io.trial import HandStream, Trial, Truth, load_trial, load_truth
 from vtbench.objects import ObjectModel, get_object
-
-
-def first_contact_ns(trial: Trial) -> int | None:
-    """First hand sample with a contact flag (what the hand reports), else the event."""
-    c = trial.hand.contact.any(axis=1)
-    if c.any():
-        return int(trial.hand.t_ns[np.flatnonzero(c)[0]])
-    return trial.event_t_ns("first_contact")
 
 
 @dataclass
@@ -63,17 +56,42 @@ class TrialContext:
         return get_object(self.trial.meta.object.name, model_dir=self.trial.meta.object.model_dir)
 
     @cached_property
+    def _grasp(self) -> tuple[GraspEvents, ContactDetection]:
+        rule = ContactRule(threshold=float(self.trial.meta.hand.contact_threshold))
+        return grasp_events(self.trial.hand, self.trial.events, rule, MotionRule())
+
+    @property
+    def events(self) -> GraspEvents:
+        """The grasp events: recorded commands or inferred from the hand stream, and the first
+        robust contact after the close command (``vtbench.hand.events``)."""
+        return self._grasp[0]
+
+    @property
+    def contacts(self) -> ContactDetection:
+        """Robust per-sensor contacts of the whole hand stream (``vtbench.hand.contact``)."""
+        return self._grasp[1]
+
+    @property
     def first_contact_ns(self) -> int | None:
-        return first_contact_ns(self.trial)
+        return self.events.first_contact_ns
+
+    @property
+    def open_command_ns(self) -> int | None:
+        return self.events.open_command_ns
 
     @cached_property
-    def open_command_ns(self) -> int | None:
-        return self.trial.event_t_ns("open_command")
+    def hand(self) -> HandStream:
+        """What the tactile filter and the fusion see: the hand stream with the robust contacts
+        of the grasp (``[first_contact, open_command)``) as its contact flags and the pressures
+        spike-filtered and measured from each sensor's baseline (the forces of eq. 9)."""
+        h = self.trial.hand
+        c = self.contacts
+        return replace(h, contact=grasp_contacts(h.t_ns, c, self.events), pressure=c.filtered - c.baseline)
 
     @cached_property
     def finger_motion(self) -> FingerMotion:
         """The fusion's input ``U_t`` per hand sample (eq. 7)."""
-        return finger_motion(self.trial.hand)
+        return finger_motion(self.hand)
 
     @cached_property
     def hand_tag_covariance(self) -> Any:
@@ -83,7 +101,7 @@ class TrialContext:
     @cached_property
     def phases(self) -> NDArray[np.str_]:
         """Grasp phase at each ground-truth frame (F,)."""
-        return phase_of(self.groundtruth.frame_t_ns, self.first_contact_ns, self.open_command_ns)
+        return phase_of(self.groundtruth.frame_t_ns, self.events)
 
     @cached_property
     def references(self) -> list[Reference]:

@@ -22,24 +22,11 @@ from vtbench.estimates import EstimateTrack
 if TYPE_CHECKING:
     from vtbench.evaluation.context import TrialContext
 
-PHASES = ("pre-grasp", "grasp", "release")
 ERROR_COLUMNS = [
     "frame", "t_ns", "phase", "has_ref", "has_est", "pos_err_m", "rot_err_deg",
     "ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad", "nees",
 ]
 ERRORS_CSV_COLUMNS = ["estimator", "run", "reference", *ERROR_COLUMNS]
-
-
-def phase_of(t_ns: NDArray[np.int64], first_contact_ns: int | None, open_command_ns: int | None) -> NDArray[np.str_]:
-    """Grasp phase (Table 1) at each time: pre-grasp before the first contact, grasp until the
-    open command, release after it."""
-    t = np.asarray(t_ns, dtype=np.int64)
-    out = np.full(len(t), "pre-grasp", dtype=object)
-    if first_contact_ns is not None:
-        out[t >= first_contact_ns] = "grasp"
-    if open_command_ns is not None:
-        out[t >= open_command_ns] = "release"
-    return out.astype(str)
 
 
 def frame_errors(

@@ -36,7 +36,7 @@ from vtbench.evaluation.config import EvalConfig
 from vtbench.evaluation.context import TrialContext, load_context
 from vtbench.evaluation.distributed import map_tasks
 from vtbench.evaluation.estimator import Estimator
-from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save
+from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save, stored_wrist_file
 from vtbench.groundtruth.io import GroundTruth
 from vtbench.io.derived import DerivedStore
 from vtbench.io.lock import locks_trials
@@ -60,8 +60,10 @@ def needed_estimators(requested: list[str]) -> list[str]:
 
 
 def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> GroundTruth:
-    """Annotate ``trial`` unless its ground truth is up to date; returns it."""
-    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps))
+    """Annotate ``trial`` unless its ground truth is up to date (an external wrist pose given
+    to ``vtbench annotate --wrist`` is used again); returns it."""
+    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps,
+                                             wrist_file=stored_wrist_file(trial)))
     return DerivedStore.of(trial).load_groundtruth(trial)
 
 
@@ -167,6 +169,7 @@ def evaluation_from_tracks(
         "runs": runs,
         "first_contact_ns": ctx.first_contact_ns,
         "open_command_ns": ctx.open_command_ns,
+        "events": ctx.events.to_json(),  # where the grasp events came from, and how
         "duration_s": duration_s,
         "stage_seconds": times,
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},

@@ -23,6 +23,7 @@ from vtbench.errors import VtbenchError
 from vtbench.evaluation import errors as err
 from vtbench.evaluation import registry
 from vtbench.evaluation.context import TrialContext, load_context
+from vtbench.hand.events import PHASES
 from vtbench.io.derived import DerivedStore
 from vtbench.io.trial import Trial, load_trial
 
@@ -101,7 +102,7 @@ def phase_table(trials: list[EvaluatedTrial], reference: str = "gt") -> pd.DataF
         df = et.errors[et.errors["reference"] == reference]
         for est in _ordered(df["estimator"].unique()):
             sub = registry.get(est).in_window(df[df["estimator"] == est])
-            for ph in err.PHASES:
+            for ph in PHASES:
                 s = err.summarize(sub[sub["phase"] == ph])
                 rows.append({"object": et.trial.meta.object.name, "trial": et.trial.trial_id, "estimator": est,
                              "phase": ph, "pos_mean_cm": s["pos_mean_cm"], "rot_mean_deg": s["rot_mean_deg"],

@@ -46,6 +46,7 @@ from vtbench.sim.camera import (
     SceneAssets,
     clutter_texture,
     degrade_texture,
+    light_gains,
     light_in_camera,
     patterned,
     recorded_camera,
@@ -62,7 +63,7 @@ Progress = Callable[[int, int], None]  # (done, total) frames
 
 # the trial seed's sub-streams, in spawn order (an index never changes: same seed, same trial)
 SEED_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance",
-                "frame_render", "camera_noise")
+                "frame_render", "camera_noise", "light", "realism")
 _GENERATORS = SEED_STREAMS[:8]  # the streams drawn from as numpy Generators
 TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
 
@@ -70,6 +71,16 @@ TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
 def seed_stream(seed: int, name: str) -> np.random.SeedSequence:
     """The sub-stream ``name`` of the trial seed: ``SeedSequence(seed).spawn(...)[k]``, by name."""
     return np.random.SeedSequence(int(seed), spawn_key=(SEED_STREAMS.index(name),))
+
+
+def mounting_error(rng: np.random.Generator, shift_m: float, rot_deg: float) -> Array:
+    """``T_tag_tag'``: a tag glued by hand, shifted in its own plane (x, y; 1 sigma ``shift_m``)
+    and turned about its normal (z; 1 sigma ``rot_deg``). Identity when both are 0."""
+    if shift_m <= 0 and rot_deg <= 0:
+        return np.eye(4)
+    dx, dy = rng.normal(0.0, shift_m, 2) if shift_m > 0 else (0.0, 0.0)
+    a = np.radians(rng.normal(0.0, rot_deg)) if rot_deg > 0 else 0.0
+    return pose.make(Rotation.from_euler("z", a).as_matrix(), [dx, dy, 0.0])
 
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
@@ -108,6 +119,7 @@ class TrialPlan:
     contact_true: NDArray[np.bool_]  # (N, 38)
     events: list[tuple[int, str]]
     info: dict[str, Any] = field(default_factory=dict)
+    T_wrist_hand_tag_true: Array | None = None  # (4, 4) the hand tag as glued (meta.json: as declared)
     # for motion blur: dense physics timeline
     phys_t: Array | None = None
     phys_joints: Array | None = None  # (P, 7)
@@ -523,9 +535,11 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     p_true = sens.spring_pressures(pen_all, sample_xyz, sample_group, np.asarray(hand.sensor_positions_local),
                                    np.asarray(hand.sensor_link), sc.sensors.stiffness_per_m, sc.sensors.rubber_spread_m)
     noise = sens.SensorNoise.draw(sc.sensors, rng["sensors"])
-    pressure, contact = noise.measure(p_true, rng["sensors"])
+    pressure, contact = noise.measure(p_true, rng["sensors"], hand_t, np.asarray(hand.sensor_link))
     contact_true = noise.truth(p_true)
-    prox_meas = sens.quantise(hj[:, 1:4], sc.sensors.encoder_bits)
+    realism = np.random.default_rng(seed_stream(seed, "realism"))  # its own stream: clean trials keep their numbers
+    enc_offset = realism.normal(0.0, sc.sensors.encoder_offset_rad, 3) if sc.sensors.encoder_offset_rad > 0 else 0.0
+    prox_meas = sens.quantise(hj[:, 1:4] + enc_offset, sc.sensors.encoder_bits)
     motor_meas = sens.quantise(hm, sc.sensors.encoder_bits)
     dist_meas = sens.distal_approx(motor_meas, prox_meas)
 
@@ -535,6 +549,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     # ---- tags
     T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m, cam_world=T_world_cam[:3, 3])
     T_wrist_tag, surf = hand_top_tag(hand, T_grasp, sc.tags.hand_surface, sc.tags.hand_size_m)
+    T_wrist_tag_true = T_wrist_tag @ mounting_error(realism, sc.tags.hand_mount_error_m, sc.tags.hand_mount_error_deg)
     tags = [TagSpec(sc.tags.hand_id, sc.tags.hand_size_m, "hand", T_wrist_tag, sc.tags.family),
             TagSpec(sc.tags.object_id, sc.tags.object_size_m, "object", T_object_tag, sc.tags.family)]
     if sc.tags.hand_id == sc.tags.object_id:
@@ -549,6 +564,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         "t_attach_s": held.t_attach,
         "t_release_s": held.t_release,
         "hand_tag_surface": surf,
+        "encoder_offset_rad": np.broadcast_to(enc_offset, (3,)).tolist(),
         "T_world_cam": T_world_cam.tolist(),
         "T_world_object_rest": T_wo0.tolist(),
         "T_world_wrist_grasp": T_grasp.tolist(),
@@ -567,6 +583,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         hand_proximal=prox_meas, hand_distal=dist_meas, hand_true_proximal=hj[:, 1:4],
         hand_true_distal=hj[:, 4:7], pressure=pressure, contact=contact, pressure_true=p_true,
         contact_true=contact_true, events=events, info=info, phys_t=phys_t, phys_joints=joints,
+        T_wrist_hand_tag_true=T_wrist_tag_true,
         path=path, object_path=object_path,
     )
 
@@ -706,6 +723,7 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
         diffuse=sc.scene.diffuse, background=(int(sc.scene.background[0]), int(sc.scene.background[1]), int(sc.scene.background[2])),
         noise_sigma=sc.camera.noise_sigma, shot_noise=sc.camera.shot_noise, ssaa=sc.camera.ssaa,
         noise_seed=int(seed_stream(plan.seed, "camera_noise").generate_state(1)[0]),
+        specular=sc.appearance.object_specular, shininess=sc.appearance.object_shininess, glossy=("object",),
     )
 
 
@@ -737,7 +755,8 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
         Tcam_o = Tcw @ To
         d = {"object": Tcam_o,
              "tag_object": Tcam_o @ tag_of["object"].T_mount_tag,
-             "tag_hand": Tcam_w @ tag_of["hand"].T_mount_tag}
+             "tag_hand": Tcam_w @ (tag_of["hand"].T_mount_tag if plan.T_wrist_hand_tag_true is None
+                                   else plan.T_wrist_hand_tag_true)}
         for k, name in enumerate(LINKS):
             d[f"hand_{name}"] = Tcam_w @ pose.make(R[0, k], t[0, k])
         out.append(d)
@@ -851,7 +870,8 @@ def generate_trial(
     assets = scene_assets(plan)
     n = len(plan.frame_t_ns)
     seeds = seed_stream(seed, "frame_render").generate_state(n)
-    jobs = ((i, frame_poses(plan, i), int(seeds[i])) for i in range(n))
+    gains = light_gains(plan.frame_t, scenario.camera.light_change, np.random.default_rng(seed_stream(seed, "light")))
+    jobs = ((i, frame_poses(plan, i), int(seeds[i]), float(gains[i])) for i in range(n))
     # merged timeline: frames, hand samples, events in time order
     timeline = ([(int(t), 0, i) for i, t in enumerate(plan.frame_t_ns)]
                 + [(int(t), 1, i) for i, t in enumerate(plan.hand_t_ns)]
@@ -873,7 +893,7 @@ def generate_trial(
             from vtbench.sim.camera import FrameRenderer
 
             fr = FrameRenderer(assets, nthreads=1)
-            frames = ((i, encode_png(fr.render(p, s))) for i, p, s in jobs)
+            frames = ((i, encode_png(fr.render(p, s, g))) for i, p, s, g in jobs)
         done = 0
         with TrialWriter(out, meta) as w:
             for t_ns, kind, i in timeline:

@@ -76,6 +76,7 @@ class CameraCfg:
     motion_blur_samples: int = 1
     exposure_ms: float = 12.0
     ssaa: int = 1
+    light_change: float = 0.0  # relative change of the light over the trial (0.15: +-15 %, slow); 0: steady
 
 
 @dataclass
@@ -155,6 +156,13 @@ class SensorCfg:
     threshold: float = 20.0
     encoder_bits: int = 14
     pad_samples_per_m: float = 1000.0  # pad surface sampling density along a link
+    # TakkTile imperfections (docs/sim.md, "Sensor imperfections"); 0 / false turns each off
+    drift_max: float = 0.0  # largest zero-offset drift over a trial per sensor [counts] (datasheet: 16 = 1 kPa)
+    spike_rate_hz: float = 0.0  # bad I2C reads per sensor per second (absurd values, one sample)
+    saturation: float = 0.0  # offset-subtracted reading at which the 10-bit ADC clips [counts]; 0: never
+    dead_sensors: int = 0  # sensors that read a constant (stuck) value for the whole trial
+    crosstalk: float = 0.0  # fraction of each neighbour's pressure (same link) added to a sensor
+    encoder_offset_rad: float = 0.0  # 1-sigma zero error of each proximal encoder's calibration
 
 
 @dataclass
@@ -167,6 +175,8 @@ class AppearanceCfg:
     texture_jpeg_quality: int = 75
     finger_pattern: bool = False  # print a high-contrast pattern on the finger links
     hand_gain: float = 1.0
+    object_specular: float = 0.0  # glossy wrapper: Blinn-Phong highlight strength on the object (0: matte)
+    object_shininess: float = 40.0  # Blinn-Phong exponent of the highlight (larger: smaller, sharper)
 
 
 @dataclass
@@ -177,6 +187,10 @@ class TagsCfg:
     object_id: int = 1
     object_size_m: float = 0.036
     family: str = "tag36h11"
+    # the hand tag as glued by hand: its true pose differs from the declared T_mount_tag by a
+    # shift in the tag plane (1 sigma per axis, m) and a rotation about its normal (1 sigma, deg)
+    hand_mount_error_m: float = 0.0
+    hand_mount_error_deg: float = 0.0
 
 
 @dataclass

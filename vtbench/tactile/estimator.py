@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
+from vtbench.io.trial import HandStream
 from vtbench.tactile.contacts import contact_displacements, extract_contacts
 from vtbench.tactile.filter import ParticleFilter
 from vtbench.tactile.measurement import LinkBoxes, Measurement, MeasurementModel
@@ -140,6 +141,8 @@ def run_tactile(
     seed: int = 0,
     sdf: SignedDistance | None = None,
     hand_model: Any | None = None,
+    hand: HandStream | None = None,
+    stop_t_ns: int | None = None,
 ) -> EstimateTrack:
     """Tactile estimate of ``T_wrist_object`` at every hand sample of ``trial``.
 
@@ -148,13 +151,19 @@ def run_tactile(
     first contact sample (None -> the track is all invalid with mode "no_prior"). ``params``
     a :class:`TactileParams` or a dict of overrides (the ``[tactile]`` config section).
     ``sdf`` overrides the backend built from ``params.sdf_backend``. Returns an
-    :class:`EstimateTrack` named "tactile" with extra columns ``ess`` and ``n_contacts``."""
+    :class:`EstimateTrack` named "tactile" with extra columns ``ess`` and ``n_contacts``.
+    ``hand`` replaces the trial's hand stream (the evaluation passes the one with robust grasp
+    contacts, ``TrialContext.hand``) and then ``stop_t_ns`` is the open command; without it the
+    trial's own stream and its recorded ``open_command`` are used."""
     p = params if isinstance(params, TactileParams) else TactileParams.from_dict(params or {})
     if hand_model is None:
         from vtbench.hand.reflex import ReflexHand
 
         hand_model = ReflexHand()
-    h = trial.hand
+    if hand is None:
+        h, stop_t_ns = trial.hand, trial.event_t_ns("open_command")
+    else:
+        h = hand
     if len(h) == 0:
         return EstimateTrack.empty(ESTIMATOR_NAME)
     if sdf is None:
@@ -167,6 +176,6 @@ def run_tactile(
         convex = make_fcl_convex(mesh if mesh.is_convex else mesh.convex_hull)
     return run_tactile_stream(
         h.t_ns, geom.positions, geom.normals, geom.link, h.pressure, flags, sdf, prior,
-        params=p, seed=seed, stop_t_ns=trial.event_t_ns("open_command"),
+        params=p, seed=seed, stop_t_ns=stop_t_ns,
         boxes=geom.boxes, convex=convex,
     )
