@@ -30,6 +30,13 @@ def test_usage_error_is_exit_2_one_line(
     assert "internal error" not in lines[0] and "Traceback" not in lines[0]
 
 
+def test_info_refuses_a_bad_setting_before_any_table(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", "--set", "tactile.n_particles=abc"]) == 2
+    out = capsys.readouterr()
+    lines = [ln for ln in (out.out + out.err).splitlines() if ln.strip()]
+    assert lines == ["vtbench: error: --set tactile.n_particles=abc: tactile.n_particles must be an integer, got 'abc'"]
+
+
 def test_bare_command_prints_help_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert main([]) == 2
     out = capsys.readouterr()
