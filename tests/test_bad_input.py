@@ -795,10 +795,10 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "t_ns", "'abc'"]
 
 
-@case("annotate: no object tag")
+@case("annotate: no hand tag and no --wrist")
 def _(tmp, t):
-    _meta(t, lambda d: d.update(tags=d["tags"][:1]))
-    return ["annotate", str(t)], ["object"]
+    _meta(t, lambda d: d.update(tags=d["tags"][1:]))
+    return ["annotate", str(t)], ["no tag on the hand", "--wrist"]
 
 
 @case("annotate: missing path")
@@ -831,10 +831,10 @@ def _(tmp, t):
 # --------------------------------------------------------------------------------------------
 
 
-@case("eval: a trial without an object tag (no empty table)")
+@case("eval: a trial without a hand tag (no empty table)")
 def _(tmp, t):
-    _meta(t, lambda d: d.update(tags=d["tags"][:1]))
-    return ["eval", str(t), "--runs", "1", "-e", "vision"], ["object"]
+    _meta(t, lambda d: d.update(tags=d["tags"][1:]))
+    return ["eval", str(t), "--runs", "1", "-e", "vision"], ["no tag on the hand", "--wrist"]
 
 
 @case("eval: long path, no hard wrap")

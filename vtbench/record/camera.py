@@ -85,9 +85,20 @@ class FrameSource:
     when it was delivered (files, paced at ``fps`` if ``realtime``)."""
 
     mode: CameraMode
+    _period_ns: int = 0
+    _next_ns: int | None = None
 
     def read(self) -> tuple[int, NDArray[np.uint8]] | None:  # pragma: no cover - interface
         raise NotImplementedError
+
+    def _pace(self) -> None:
+        """Replay at the source's rate: wait for this frame's slot, then book the next one."""
+        now = time.monotonic_ns()
+        if self._next_ns is None:
+            self._next_ns = now
+        if self._next_ns > now:
+            time.sleep((self._next_ns - now) / 1e9)
+        self._next_ns += self._period_ns
 
     def close(self) -> None:
         pass
@@ -165,13 +176,8 @@ class CaptureSource(FrameSource):
             img = grabbed
             t = self._t_grab
         if self._realtime:
-            now = time.monotonic_ns()
-            if self._next_ns is None:
-                self._next_ns = now
-            if self._next_ns > now:
-                time.sleep((self._next_ns - now) / 1e9)
+            self._pace()
             t = time.monotonic_ns()
-            self._next_ns += self._period_ns
         self.delivered += 1
         return t, img
 
@@ -219,12 +225,7 @@ class FolderSource(FrameSource):
         self._first = None
         self._i += 1
         if self._realtime:
-            now = time.monotonic_ns()
-            if self._next_ns is None:
-                self._next_ns = now
-            if self._next_ns > now:
-                time.sleep((self._next_ns - now) / 1e9)
-            self._next_ns += self._period_ns
+            self._pace()
         return time.monotonic_ns(), img
 
 
