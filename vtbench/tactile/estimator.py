@@ -169,7 +169,13 @@ def run_tactile(
     if sdf is None:
         sdf = make_sdf(p.sdf_backend, obj, resolution=p.grid_resolution, padding=p.grid_padding)
     geom = HandGeometry(hand_model, h.preshape, h.proximal, h.distal)
-    flags = h.contact if p.contact_threshold is None else (h.pressure > p.contact_threshold)
+    flags = h.contact
+    if p.contact_threshold is not None:
+        # a plain threshold instead; with the evaluation's stream (``hand``: contacts only in the
+        # grasp, pressures from each sensor's baseline) kept to the grasp: from its first contact
+        flags = h.pressure > p.contact_threshold
+        if hand is not None:
+            flags &= np.logical_or.accumulate(h.contact.any(axis=1))[:, None]
     convex = None
     if p.collision == "fcl":
         mesh = as_trimesh(obj)

@@ -47,7 +47,9 @@ class TactileParams:
     anneal_stages: int = 5
     """At most this many stages per update (the last one takes the rest of the exponent)."""
     contact_threshold: float | None = None
-    """Pressure above which a sensor is in contact; None uses the hand's flags (meta: 20)."""
+    """Pressure above which a sensor is in contact; None uses the contacts of
+    ``vtbench.hand.contact`` (the trial's ``hand.contact_threshold``, default 20, above each
+    sensor's baseline, within the grasp)."""
     interpolate_contacts: bool = True
     """Eq. 9: merge neighbouring pressed sensors of one link into one force-weighted contact."""
     collision: str = "sdf"
