@@ -874,7 +874,7 @@ def repair_trial(trial_dir: str | Path) -> Trial:
     """Close a trial left by a killed recorder (:func:`vtbench.record.repair.repair_recording`:
     every complete frame on disk listed, torn lines dropped, a ``stop`` event, ``ended_by:
     repair``). Returns the loaded trial."""
-    from vtbench.record.repair import repair_recording
+    from vtbench.record.repair import repair_recording  # cycle: record.repair imports io.trial
 
     return repair_recording(trial_dir).trial
 
