@@ -44,6 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from vtbench import metrics, pose
 from vtbench.errors import VtbenchError
+from vtbench.groundtruth.detector import AprilTagDetector
 from vtbench.groundtruth.io import (
     DETECTION_COLUMNS,
     SUMMARY_FILE,
@@ -63,7 +64,7 @@ from vtbench.io.trial import (
     load_truth,
     pose_columns,
 )
-from vtbench.render.tags import tag_corners
+from vtbench.render.tags import bits_per_side, tag_corners, tag_image
 
 APRILTAG_PIXEL_OFFSET = 0.5  # AprilTag's pixel centres are at (0.5, 0.5); OpenCV's at (0, 0)
 
@@ -236,8 +237,6 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
     template only."""
     import cv2
 
-    from vtbench.render.tags import bits_per_side, tag_image
-
     nb = bits_per_side(family)
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
     ppb = int(np.clip(round(side / (nb - 2)), 3, 16))
@@ -344,8 +343,6 @@ class TagDetector:
                          borderValue=128)
 
     def _make_detector(self, quad_decimate: float) -> Any:
-        from vtbench.groundtruth.detector import AprilTagDetector
-
         o = self.options
         return AprilTagDetector(families=" ".join(self.families), nthreads=int(o.nthreads), quad_decimate=quad_decimate,
                                 quad_sigma=float(o.quad_sigma), refine_edges=1, decode_sharpening=float(o.decode_sharpening))

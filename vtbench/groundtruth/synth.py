@@ -17,7 +17,22 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
-from vtbench.io.trial import CameraInfo
+from vtbench import pose
+from vtbench.io import atomic
+from vtbench.io.trial import (
+    TRUTH_CAMERA_FILE,
+    TRUTH_FRAME_COLUMNS,
+    TRUTH_FRAMES_FILE,
+    TRUTH_HAND_COLUMNS,
+    TRUTH_HAND_FILE,
+    CameraInfo,
+    HandInfo,
+    ObjectRef,
+    TagSpec,
+    TrialMeta,
+    TrialWriter,
+)
+from vtbench.render.tags import bits_per_side, tag_image
 
 
 @dataclass(frozen=True)
@@ -33,8 +48,6 @@ class Plane:
 def tag_plane(tag_id: int, size_m: float, T_cam_tag: NDArray[np.float64], *, family: str = "tag36h11",
               pixels_per_bit: int = 12) -> Plane:
     """The official tag image (with white border) as a :class:`Plane` in the tag frame."""
-    from vtbench.render.tags import bits_per_side, tag_image
-
     nb = bits_per_side(family)
     h = 0.5 * size_m * nb / (nb - 2)
     return Plane(tag_image(tag_id, family=family, pixels_per_bit=pixels_per_bit, bgr=True),
@@ -155,16 +168,6 @@ def write_truth(trial_dir, frame_t_ns, T_cam_wrist, T_cam_object, camera: Camera
     for a fixture trial (the columns of :mod:`vtbench.io.trial`)."""
     from pathlib import Path
 
-    from vtbench import pose
-    from vtbench.io import atomic
-    from vtbench.io.trial import (
-        TRUTH_CAMERA_FILE,
-        TRUTH_FRAME_COLUMNS,
-        TRUTH_FRAMES_FILE,
-        TRUTH_HAND_COLUMNS,
-        TRUTH_HAND_FILE,
-    )
-
     root = Path(trial_dir)
     T_wo = pose.invert(T_cam_wrist) @ T_cam_object
     lines = [",".join(TRUTH_FRAME_COLUMNS)]
@@ -207,10 +210,6 @@ def make_tag_trial(
     ids into the metadata than the ones drawn (a wrong layout); ``hide_object`` lists frames
     without the object tag. Returns the true poses."""
     import cv2
-
-    from vtbench import pose
-    from vtbench.io.trial import HandInfo, ObjectRef, TagSpec, TrialMeta, TrialWriter
-    from vtbench.render.tags import tag_image  # noqa: F401  (documents the texture source)
 
     rng = np.random.default_rng(seed)
     if camera is None:
@@ -285,8 +284,6 @@ def board_views(camera: CameraInfo, pattern, n_views: int, *, seed: int = 0, noi
     """``n_views`` images of a board at random poses (tilted up to ~40 degrees, fully inside
     the image) through ``camera`` with its distortion; seeded."""
     import cv2
-
-    from vtbench import pose
 
     rng = np.random.default_rng(seed)
     sq = pattern.square_m

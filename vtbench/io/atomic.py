@@ -10,6 +10,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from vtbench.errors import VtbenchError
+
 
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -67,8 +69,6 @@ def check_writable_dir(path: str | Path, what: str = "") -> Path:
     Permission bits alone do not decide (root ignores them; ``/proc`` refuses new files even
     to root), so a temporary file is created and removed in the nearest existing folder.
     """
-    from vtbench.errors import VtbenchError
-
     path = Path(path)
     label = f"{what} " if what else ""
     base = _existing_ancestor(path.absolute())
@@ -86,8 +86,6 @@ def check_writable_dir(path: str | Path, what: str = "") -> Path:
 def check_writable_file(path: str | Path, what: str = "") -> Path:
     """Like :func:`check_writable_dir` for a file to be written at ``path`` (which must not be
     a folder)."""
-    from vtbench.errors import VtbenchError
-
     path = Path(path)
     if path.is_dir():
         label = f"{what} " if what else ""

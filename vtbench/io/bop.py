@@ -60,7 +60,13 @@ from vtbench.evaluation import registry
 from vtbench.evaluation.context import load_context
 from vtbench.evaluation.estimator import ImportedEstimator
 from vtbench.evaluation.pipeline import refresh_errors
+from vtbench.groundtruth.io import load_groundtruth
+from vtbench.hand.reflex import LINKS, HandState, ReflexHand, interpolate_states
 from vtbench.io import atomic
+from vtbench.io.trial import CameraInfo, find_trials, load_meta, load_trial, load_truth, read_json
+from vtbench.objects import get_object
+from vtbench.objects.model import weld_vertices
+from vtbench.render.raycast import Renderer
 
 MAPPING_FILE = "vtbench_bop.json"
 MAPPING_VERSION = 1
@@ -114,8 +120,6 @@ def write_ply_model(model, path: Path, texture_name: str | None) -> dict[str, An
     welded by position and split only where a texture seam needs two UVs. Returns the
     ``models_info.json`` entry (mm)."""
     import trimesh
-
-    from vtbench.objects.model import weld_vertices
 
     mesh = model.mesh
     V, F = weld_vertices(mesh.vertices, mesh.faces)
@@ -180,9 +184,6 @@ class _Visibility:
     ``scene_gt_info.json`` and the ``mask/``, ``mask_visib/`` images."""
 
     def __init__(self, trial, model) -> None:  # trial: Trial, model: ObjectModel
-        from vtbench.hand.reflex import LINKS, ReflexHand
-        from vtbench.io.trial import CameraInfo
-        from vtbench.render.raycast import Renderer
 
         cam = trial.meta.camera
         self.renderer = Renderer(CameraInfo(cam.width, cam.height, np.asarray(cam.K, float), np.zeros(5), cam.fps),
@@ -196,8 +197,6 @@ class _Visibility:
     def masks(self, i: int, T_cam_object: NDArray[np.float64], T_cam_wrist: NDArray[np.float64]
               ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
         """(H, W) silhouette of the object and (H, W) its part not hidden by the hand at frame i."""
-        from vtbench.hand.reflex import HandState, interpolate_states
-
         full = self.renderer.render({self.obj: T_cam_object}, shade=False).body == self.obj
         poses = {self.obj: T_cam_object}
         if np.all(np.isfinite(T_cam_wrist)) and len(self.trial.hand):
@@ -268,10 +267,6 @@ def export_bop(
     Raises :class:`VtbenchError` for a trial without ground truth.
     """
     import cv2
-
-    from vtbench.groundtruth.io import load_groundtruth
-    from vtbench.io.trial import load_trial, load_truth
-    from vtbench.objects import get_object
 
     out = Path(out)
     if not re.fullmatch(r"[A-Za-z0-9_]+", split):
@@ -519,8 +514,6 @@ def read_bop_results(path: str | Path, *, rot_tol: float = 1e-3) -> list[BopResu
 
 def load_mapping(export_dir: str | Path) -> dict[str, Any]:
     """The ``vtbench_bop.json`` of a BOP export folder."""
-    from vtbench.io.trial import read_json
-
     export_dir = Path(export_dir)
     p = export_dir / MAPPING_FILE
     if not p.is_file():
@@ -533,8 +526,6 @@ def load_mapping(export_dir: str | Path) -> dict[str, Any]:
 
 
 def _resolve_trial(entry: dict[str, Any], export_dir: Path, trials_root: Path | None) -> Path:
-    from vtbench.io.trial import find_trials, load_meta
-
     cands = [Path(entry["trial_path"]), (export_dir / entry["trial_relpath"])]
     for c in cands:
         if (c / "meta.json").is_file() and load_meta(c).trial_id == entry["trial_id"]:

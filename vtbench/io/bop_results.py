@@ -29,8 +29,11 @@ from pathlib import Path
 import numpy as np
 
 from vtbench.errors import VtbenchError
+from vtbench.estimates import EstimateTrack
+from vtbench.groundtruth.io import load_groundtruth
 from vtbench.io import atomic
 from vtbench.io.bop import RESULTS_HEADER, load_mapping
+from vtbench.io.trial import load_trial, read_json
 from vtbench.io.tum import stored_runs
 
 RESULTS_DIR = "results"
@@ -73,10 +76,6 @@ def write_estimator_results(export_dir: str | Path, *, dataset_name: str | None 
                             max_age_s: float = 0.05) -> BopResultsExport:
     """Write the BOP result CSVs of every estimator run of the trials in the BOP export
     ``export_dir`` (written by :func:`vtbench.io.bop.export_bop`)."""
-    from vtbench.estimates import EstimateTrack
-    from vtbench.groundtruth.io import load_groundtruth
-    from vtbench.io.trial import load_trial, read_json
-
     export_dir = Path(export_dir)
     name = check_dataset_name(dataset_name if dataset_name is not None else export_dir.resolve().name)
     if not (max_age_s >= 0 and np.isfinite(max_age_s)):

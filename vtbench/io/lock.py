@@ -24,14 +24,13 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from vtbench.errors import VtbenchError
+from vtbench.io.trial import DERIVED_DIR
 
 LOCK_FILE = ".lock"
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def _derived(trial_dir: str | Path) -> Path:
-    from vtbench.io.trial import DERIVED_DIR
-
     return Path(trial_dir) / DERIVED_DIR
 
 

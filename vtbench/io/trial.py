@@ -22,8 +22,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vtbench import pose
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.objects.registry import is_known_name, list_objects
+from vtbench.render.tags import FAMILIES
 
 SCHEMA_VERSION = 1
 META_FILE = "meta.json"
@@ -126,8 +129,6 @@ class TagSpec:
 
     @staticmethod
     def from_json(d: dict[str, Any], where: str | Path = "tags") -> TagSpec:
-        from vtbench.render.tags import FAMILIES
-
         if not isinstance(d, dict):
             raise VtbenchError(f"each tag must be an object with id, size_m, mount, T_mount_tag; got {d!r}", where)
         tag_id = _req(d, "id", where)
@@ -572,8 +573,6 @@ def check_frames_readable(trial: Trial, *, crc: bool = False) -> Trial:
 def check_trial_object(trial: Trial) -> None:
     """The object of ``trial``'s metadata must be one the registry knows (``vtbench objects
     list``) or have its ``model_dir``; a VtbenchError naming meta.json otherwise."""
-    from vtbench.objects.registry import is_known_name, list_objects
-
     o = trial.meta.object
     if not is_known_name(o.name, o.model_dir):
         known = ", ".join(i.name for i in list_objects())
@@ -913,8 +912,6 @@ class Truth:
 
 def load_truth(trial: Trial) -> Truth | None:
     """The synthetic rig's truth for ``trial``, or None for a real recording."""
-    from vtbench import pose
-
     if not trial.has_truth:
         return None
     root = trial.path

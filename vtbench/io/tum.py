@@ -30,7 +30,10 @@ from numpy.typing import NDArray
 
 from vtbench import pose
 from vtbench.errors import VtbenchError
+from vtbench.estimates import EstimateTrack
+from vtbench.groundtruth.io import load_groundtruth
 from vtbench.io import atomic
+from vtbench.io.trial import load_trial, load_truth
 
 SAMPLINGS = ("native", "gt")
 GT_FILE = "groundtruth.tum"
@@ -120,10 +123,6 @@ def export_tum(trial_dirs: list[Path], out: str | Path, *, sampling: str = "nati
                max_age_s: float = 0.05) -> TumExport:
     """Write the TUM files of the trials (each with ground truth from ``vtbench annotate``; the
     estimate tracks of ``vtbench eval`` / ``vtbench import bop`` where present) under ``out``."""
-    from vtbench.estimates import EstimateTrack
-    from vtbench.groundtruth.io import load_groundtruth
-    from vtbench.io.trial import load_trial, load_truth
-
     if sampling not in SAMPLINGS:
         raise VtbenchError(f"--sampling must be one of {', '.join(SAMPLINGS)}, got {sampling!r}")
     if not (max_age_s >= 0 and np.isfinite(max_age_s)):

@@ -63,7 +63,7 @@ def _memoized(key: tuple, build) -> ObjectModel:
 
 
 def _load_path(path: Path, name: str | None) -> ObjectModel:
-    from vtbench.objects.ycb import find_mesh_file, load_model_dir  # cycle: objects/__init__ imports this module
+    from vtbench.objects.ycb import find_mesh_file, load_model_dir  # cycle: objects/__init__
 
     mesh_file, _ = find_mesh_file(path)
     st = mesh_file.stat()
@@ -80,7 +80,7 @@ def get_object(name: str, *, model_dir: str | Path | None = None) -> ObjectModel
     if model_dir is not None:
         return _load_path(Path(model_dir).expanduser(), name or None)
     if name in STANDIN_NAMES:
-        from vtbench.objects.procedural import STANDINS  # cycle: objects/__init__ imports this module
+        from vtbench.objects.procedural import STANDINS  # cycle: objects/__init__ imports us
 
         return _memoized(("standin", name), STANDINS[name])
     cached = _cached_model_dir(name)

@@ -251,7 +251,7 @@ def open_camera(src: str | Path, *, width: int = 640, height: int = 480, fps: fl
     (:class:`vtbench.record.live_sim.SyntheticCamera`)."""
     src = str(src)
     if src.startswith(SYNTHETIC_SCHEME):
-        from vtbench.record.live_sim import SyntheticCamera  # cycle: record.live_sim imports this module
+        from vtbench.record.live_sim import SyntheticCamera  # cycle: live_sim imports us
 
         return SyntheticCamera.from_url(src)
     kind = camera_kind(src)

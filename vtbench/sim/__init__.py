@@ -11,7 +11,7 @@ __all__ = ["Scenario", "builtin_scenarios", "load_scenario", "generate_trial", "
 
 def __getattr__(name: str):  # lazy: the rig imports open3d
     if name in ("generate_trial", "plan_trial"):
-        from vtbench.sim import rig  # imports cv2, numba; cycle: rig imports vtbench.sim
+        from vtbench.sim import rig  # cv2, numba; cycle via rig
 
         return getattr(rig, name)
     raise AttributeError(name)

@@ -11,11 +11,11 @@ __all__ = ["TactileParams", "run_tactile", "run_tactile_stream", "make_sdf"]
 
 def __getattr__(name: str):  # lazy: keep `import vtbench.tactile` light
     if name in ("run_tactile", "run_tactile_stream"):
-        from vtbench.tactile import estimator  # imports numba; cycle: estimator imports vtbench.tactile
+        from vtbench.tactile import estimator  # numba; cycle via estimator
 
         return getattr(estimator, name)
     if name == "make_sdf":
-        from vtbench.tactile.sdf import make_sdf  # imports numba; keeps the package light
+        from vtbench.tactile.sdf import make_sdf  # numba: package stays light
 
         return make_sdf
     raise AttributeError(name)

@@ -16,7 +16,7 @@ __all__ = ["VisionParams", "run_vision", "run_frames", "camera_poses"]
 
 def __getattr__(name: str):  # lazy: the estimator imports the renderer
     if name in ("run_vision", "run_frames", "camera_poses"):
-        from vtbench.vision import estimator  # imports cv2; cycle: estimator imports vtbench.vision
+        from vtbench.vision import estimator  # cv2; cycle via estimator
 
         return getattr(estimator, name)
     raise AttributeError(name)
