@@ -34,8 +34,13 @@ from numpy.typing import NDArray
 from vtbench import pose
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
+from vtbench.groundtruth.io import load_groundtruth
+from vtbench.hand.reflex import interpolate_states
 from vtbench.io.trial import CameraInfo, pose_columns
+from vtbench.vision.detector import Detector
+from vtbench.vision.features import get_feature_model
 from vtbench.vision.params import VisionParams
+from vtbench.vision.tracker import HandOccluder, Tracker
 
 log = logging.getLogger(__name__)
 ESTIMATOR_NAME = "vision"
@@ -63,10 +68,6 @@ class VisionPipeline:
 
     def __init__(self, obj: Any, camera: CameraInfo, params: VisionParams | None = None, *,
                  seed: int = 0, use_cache: bool = True, hand_occluder: Any = None) -> None:
-        from vtbench.vision.detector import Detector
-        from vtbench.vision.features import get_feature_model
-        from vtbench.vision.tracker import Tracker
-
         self.params = params or VisionParams()
         self.camera = camera
         self.features = get_feature_model(obj, self.params, use_cache=use_cache, camera=camera)
@@ -194,8 +195,6 @@ def run_frames(
             raise VtbenchError(f"T_cam_wrist must be ({F}, 4, 4) for {F} frames, got {T_cam_wrist.shape}")
     occluder = None
     if hand_joints is not None and T_cam_wrist is not None:
-        from vtbench.vision.tracker import HandOccluder
-
         occluder = HandOccluder(camera, params)
     pipe = (pipeline or VisionPipeline)(obj, camera, params, seed=seed, use_cache=use_cache)
     pre, prox, dist = hand_joints if hand_joints is not None else (None, None, None)
@@ -303,8 +302,6 @@ def run_vision(
     for the finger mask are interpolated from the hand stream at the frame times."""
     F = trial.n_frames
     if T_cam_wrist is None:
-        from vtbench.groundtruth.io import load_groundtruth
-
         try:
             T_cam_wrist = load_groundtruth(trial).T_cam_wrist
         except VtbenchError as e:
@@ -313,8 +310,6 @@ def run_vision(
             T_cam_wrist = None
     joints = None
     if T_cam_wrist is not None and len(trial.hand) > 0:
-        from vtbench.hand.reflex import interpolate_states
-
         joints = interpolate_states(trial.hand, trial.frame_t_ns)
     frames = (trial.frame(i) for i in range(F))
     return run_frames(frames, trial.frame_t_ns, obj, trial.meta.camera, params=params, seed=seed,

@@ -22,9 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench import pose
+from vtbench.config import cache_dir
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
 from vtbench.io.trial import CameraInfo
+from vtbench.render.raycast import Renderer
 from vtbench.vision.params import VisionParams
 
 FORMAT_VERSION = 2
@@ -229,8 +231,6 @@ def build_feature_model(obj: Any, params: VisionParams | None = None,
     scaled for (:func:`view_poses`). Deterministic (no random choices)."""
     import cv2
 
-    from vtbench.render.raycast import Renderer
-
     params = params or VisionParams()
     f_cam = view_focal(camera)
     T_views, cam = view_poses(obj.mesh.bounds, params, f_cam)
@@ -286,8 +286,6 @@ def feature_cache_path(obj: Any, params: VisionParams, camera: CameraInfo | None
     (and the camera's gridded focal length), this code's format version and the OpenCV
     version (whose SIFT builds the descriptors)."""
     import cv2
-
-    from vtbench.config import cache_dir
 
     safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in str(obj.name))[:40]
     code = f"v{FEATURE_MODEL_VERSION}_cv{cv2.__version__.replace('.', '')}"

@@ -24,8 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench import pose
+from vtbench.hand.reflex import LINKS, HandState, ReflexHand
 from vtbench.io.trial import CameraInfo
 from vtbench.render.mesh import TexturedMesh
+from vtbench.render.raycast import Renderer
 from vtbench.vision.detector import pnp_covariance, project
 from vtbench.vision.params import VisionParams
 
@@ -104,8 +106,6 @@ class HandOccluder:
     hand), used to mask finger pixels. One renderer per image scale, built on first use."""
 
     def __init__(self, camera: CameraInfo, params: VisionParams | None = None, hand=None) -> None:
-        from vtbench.hand.reflex import LINKS, ReflexHand
-
         self.params = params or VisionParams()
         self.hand = hand or ReflexHand()
         self.full_camera = camera
@@ -116,8 +116,6 @@ class HandOccluder:
     def _level(self, scale: float):
         lv = self._levels.get(scale)
         if lv is None:
-            from vtbench.render.raycast import Renderer
-
             r = Renderer(scaled_camera(self.full_camera, scale), nthreads=int(self.params.render_threads))
             ids = [r.add_body(self.meshes[n], n) for n in self.links]
             lv = self._levels[scale] = (r, ids)
@@ -130,8 +128,6 @@ class HandOccluder:
         empty; only ``roi`` rendered), dilated by ``hand_margin_px`` (min filter), for the hand
         at ``T_cam_wrist`` (4, 4) with the joint angles (rad)."""
         import cv2
-
-        from vtbench.hand.reflex import HandState
 
         renderer, ids = self._level(float(scale))
         Tl = self.hand.link_poses(HandState(float(preshape), np.asarray(proximal), np.asarray(distal)))
@@ -176,8 +172,6 @@ class Tracker:
     def _level(self, scale: float) -> _Level:
         lv = self._levels.get(scale)
         if lv is None:
-            from vtbench.render.raycast import Renderer
-
             cam = scaled_camera(self.full_camera, scale)
             r = Renderer(cam, nthreads=int(self.params.render_threads))
             body = r.add_body(self.mesh, "object")
