@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
+from vtbench.hand.reflex import ReflexHand
 from vtbench.io.trial import HandStream
 from vtbench.tactile.contacts import contact_displacements, extract_contacts
 from vtbench.tactile.filter import ParticleFilter
@@ -157,8 +158,6 @@ def run_tactile(
     trial's own stream and its recorded ``open_command`` are used."""
     p = params if isinstance(params, TactileParams) else TactileParams.from_dict(params or {})
     if hand_model is None:
-        from vtbench.hand.reflex import ReflexHand
-
         hand_model = ReflexHand()
     if hand is None:
         h, stop_t_ns = trial.hand, trial.event_t_ns("open_command")

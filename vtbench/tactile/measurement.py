@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import log_ndtr
 
 from vtbench.tactile.contacts import Contacts
+from vtbench.tactile.kernels import assemble_log_likelihood, grid_log_likelihood
 from vtbench.tactile.params import TactileParams
 from vtbench.tactile.sdf import GridSDF, SignedDistance, to_object_frame  # noqa: F401  (re-exported)
 
@@ -193,8 +194,6 @@ class MeasurementModel:
         ll = np.zeros(n)
         pts = np.concatenate([free, c.points, cen], axis=0)  # (M + K + S, 3)
         if len(pts):
-            from vtbench.tactile.kernels import assemble_log_likelihood, grid_log_likelihood
-
             # eqs. 2-4 summed over the sensors (eq. 5), and the paper's idea 2: the floating
             # penalty (a culled free sensor is farther than 8 sigma_nc for every particle, so it
             # cannot be the nearest one within float_tolerance unless float_tolerance > 8

@@ -29,7 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vtbench.config import cache_dir
 from vtbench.errors import VtbenchError
+from vtbench.objects.repair import is_closed
+from vtbench.tactile.kernels import index_frames, lookup
 
 Array = NDArray[np.float64]
 GRID_FORMAT_VERSION = 2
@@ -57,8 +60,6 @@ def as_trimesh(object_model: Any) -> Any:
     """A closed ``trimesh.Trimesh`` (every edge used by an even number of faces, see
     ``vtbench.objects.repair``) from an ``ObjectModel`` (``.trimesh()``) or a Trimesh."""
     import trimesh
-
-    from vtbench.objects.repair import is_closed
 
     if isinstance(object_model, trimesh.Trimesh):
         mesh = object_model
@@ -291,8 +292,6 @@ class GridSDF(SignedDistance):
         """Poses ``R`` (N, 3, 3), ``t`` (N, 3) as the kernels take them: F (12, N), rows 0-8
         A_n = R_n^T / resolution (row-major), rows 9-11 off_n = (R_n^T t_n + origin) / resolution,
         so that wrist point p lies at grid-index coordinates A_n p - off_n."""
-        from vtbench.tactile.kernels import index_frames
-
         R = np.ascontiguousarray(R, dtype=np.float64)
         F = np.empty((12, len(R)))
         index_frames(R, np.ascontiguousarray(t, dtype=np.float64).reshape(-1, 3), self.origin, 1.0 / self.resolution, F)
@@ -301,8 +300,6 @@ class GridSDF(SignedDistance):
     def _lookup(self, R: Array, t: Array, points: Array, cols: NDArray[np.int64]) -> tuple[Array, Array]:
         """The compiled lookup (:func:`vtbench.tactile.kernels.lookup`) of ``points`` (P, 3)
         at poses ``R`` (N, 3, 3), ``t`` (N, 3): distances (N, P), normals (N, len(cols), 3)."""
-        from vtbench.tactile.kernels import lookup
-
         n, P = len(t), len(points)
         slot = np.full(P, -1, dtype=np.int64)
         slot[cols] = np.arange(len(cols))
@@ -350,7 +347,6 @@ def grid_sdf(object_model: Any, resolution: float = 0.002, padding: float = 0.04
     mesh = as_trimesh(object_model)
     if not cache:
         return GridSDF.build(mesh, resolution, padding)
-    from vtbench.config import cache_dir
 
     key = f"{content_hash(object_model, mesh)[:32]}_r{resolution * 1e3:.3f}mm_p{padding * 1e3:.1f}mm_v{GRID_FORMAT_VERSION}.npz"
     path = cache_dir("sdf") / key
