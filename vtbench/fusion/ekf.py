@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from vtbench import pose
 from vtbench.estimates import EstimateTrack
+from vtbench.vision.estimator import camera_poses
 
 VARIANTS = ("paper", "adaptive")
 TACTILE_COVS = ("posterior", "divided", "inflated")
@@ -252,8 +253,6 @@ def _camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
     """Per vision row (N, 3): the vector from the camera to the object, in the wrist frame
     (``R_wrist_cam t_cam_object``; NaN where unknown): the direction and length along which a
     wrong model scale moves the vision pose."""
-    from vtbench.vision.estimator import camera_poses
-
     out = np.full((len(vision), 3), np.nan)
     try:
         T_co, ok = camera_poses(vision)

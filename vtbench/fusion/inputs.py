@@ -25,7 +25,13 @@ from scipy.spatial.transform import Rotation
 
 from vtbench import pose
 from vtbench.fusion.ekf import FingerMotion
+from vtbench.groundtruth.io import load_detections
+from vtbench.hand.reflex import ReflexHand
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream
+from vtbench.render.tags import tag_corners
+from vtbench.vision.detector import pnp_covariance
+from vtbench.vision.estimator import camera_poses
+from vtbench.vision.params import VisionParams
 
 
 def finger_points(positions: NDArray[np.float64], contact: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
@@ -91,8 +97,6 @@ def motion_from_points(t_ns: NDArray[np.int64], prev: NDArray[np.float64], cur: 
 def finger_motion(hand_stream: HandStream, hand=None) -> FingerMotion:  # hand: ReflexHand
     """``U_t`` per hand sample of a hand stream: the rigid motion of the fingers in contact
     (eq. 7), averaged per finger."""
-    from vtbench.hand.reflex import ReflexHand
-
     hand = hand or ReflexHand()
     pos, _ = hand.sensors_batch(hand_stream.preshape, hand_stream.proximal, hand_stream.distal)
     prev, cur, used = finger_points(pos, np.asarray(hand_stream.contact, bool))
@@ -112,11 +116,6 @@ def hand_tag_covariance(trial, gt, *, min_sigma_px: float = 0.1) -> NDArray[np.f
     of one PnP over the corners of the frame's reliable hand tags (their layout in the wrist
     frame), ``sigma^2 (J^T J)^-1``, with the corner noise ``sigma^2 = sum r^2 / (2M - 6)`` from
     the M corners' reprojection residuals (at least ``min_sigma_px``)."""
-    from vtbench.groundtruth.io import load_detections
-    from vtbench.render.tags import tag_corners
-    from vtbench.vision.detector import pnp_covariance
-    from vtbench.vision.params import VisionParams
-
     F = len(gt.frame_t_ns)
     out = np.full((F, 6, 6), np.nan)
     det = load_detections(trial)
@@ -150,8 +149,6 @@ def vision_wrist_covariance(vision, T_cam_wrist: NDArray[np.float64], cov_cam_wr
     poses and their camera-frame covariances at the vision rows. ``scale_sigma`` adds the
     unknown model scale (relative sigma): the object moves along the camera ray,
     ``scale_sigma^2 v v^T``, ``v = R_wc t_co``. NaN rows where a part is unknown."""
-    from vtbench.vision.estimator import camera_poses
-
     n = len(vision)
     out = np.array(vision.cov, dtype=float, copy=True)
     T_co, cam_ok = camera_poses(vision)
