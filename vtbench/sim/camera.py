@@ -19,8 +19,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from vtbench.io.trial import CameraInfo
+from vtbench.io.trial import CameraInfo, encode_png
 from vtbench.render.mesh import TexturedMesh
+from vtbench.render.raycast import Renderer
 from vtbench.sim.scenario import AppearanceCfg, CameraCfg, SceneCfg
 
 if TYPE_CHECKING:  # the renderer imports cv2
@@ -149,8 +150,6 @@ class FrameRenderer:
     """
 
     def __init__(self, assets: SceneAssets, nthreads: int = 1) -> None:
-        from vtbench.render.raycast import Renderer
-
         self.assets = assets
         self.r = Renderer(assets.camera, background=assets.background, nthreads=nthreads)
         self.ids: dict[str, int] = {}
@@ -274,8 +273,6 @@ def _worker_init(assets: SceneAssets) -> None:
 
 def _worker_render(job: tuple[int, list[dict[str, Array]], int, float]) -> tuple[int, bytes]:
     """Render frame ``i`` and encode it as PNG in the worker (encoding is a third of the cost)."""
-    from vtbench.io.trial import encode_png
-
     i, poses_list, seed, gain = job
     assert _WORKER is not None
     return i, encode_png(_WORKER.render(poses_list, seed, gain))

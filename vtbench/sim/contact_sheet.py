@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.io.trial import load_trial
 
 
 def sheet_frames(trial) -> list[tuple[int, str]]:
@@ -66,8 +67,6 @@ def contact_sheet(trial, cols: int = 3, width: int = 640) -> NDArray[np.uint8]:
 def save_contact_sheet(trial_dir: str | Path, out_png: str | Path) -> Path:
     """Write the contact sheet PNG of the trial at ``trial_dir`` to ``out_png``."""
     import cv2
-
-    from vtbench.io.trial import load_trial
 
     out_png = Path(out_png)
     if out_png.suffix.lower() != ".png":

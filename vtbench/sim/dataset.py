@@ -30,6 +30,8 @@ from typing import Any
 from vtbench.config import read_toml
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.sim.rig import generate_trial
+from vtbench.sim.scenario import load_scenario, with_duration
 
 
 @dataclass
@@ -112,9 +114,6 @@ def generate_dataset(manifest_path: str | Path, out_dir: str | Path, *, workers:
                      progress: Any = None) -> list[Path]:
     """Generate every trial of the manifest under ``out_dir``; returns the trial folders.
     ``progress``: a ``rich.progress.Progress`` (one task per trial) or None."""
-    from vtbench.sim.rig import generate_trial
-    from vtbench.sim.scenario import load_scenario, with_duration
-
     m = load_manifest(manifest_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -26,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from vtbench import pose
 from vtbench.errors import VtbenchError
+from vtbench.hand.reflex import LINKS, HandState, ReflexHand
 from vtbench.io import atomic
 from vtbench.io.trial import (
     TRUTH_CAMERA_FILE,
@@ -39,11 +40,18 @@ from vtbench.io.trial import (
     TagSpec,
     TrialMeta,
     TrialWriter,
+    encode_png,
 )
-from vtbench.render.mesh import box_mesh
+from vtbench.objects import get_object
+from vtbench.objects.model import ObjectModel
+from vtbench.render.mesh import TexturedMesh, box_mesh
+from vtbench.render.tags import tag_mesh
 from vtbench.sim import sensors as sens
 from vtbench.sim.camera import (
+    FrameRenderer,
     SceneAssets,
+    _worker_init,
+    _worker_render,
     clutter_texture,
     degrade_texture,
     light_gains,
@@ -347,8 +355,6 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     """Compute the trial (everything but the images). ``obj`` is an ``ObjectModel``."""
     import dataclasses
 
-    from vtbench.hand.reflex import ReflexHand
-
     ts = scenario.timing.time_scale
     # time_scale compresses the whole trial: the grasp's speeds scale with it
     g = scenario.grasp
@@ -621,8 +627,6 @@ def _events(frame_t_ns: NDArray[np.int64], hand_t_ns: NDArray[np.int64], contact
 
 
 def _state(pre: float, prox: Array, dist: Array):
-    from vtbench.hand.reflex import HandState
-
     return HandState(float(pre), np.asarray(prox, float), np.asarray(dist, float))
 
 
@@ -671,15 +675,11 @@ def _fall(T_release: Array, verts: Array, t_open: float) -> Callable[[float], Ar
 
 def scene_assets(plan: TrialPlan) -> SceneAssets:
     """Meshes of the scene (moving bodies and the static table/clutter) for the renderer."""
-    from vtbench.hand.reflex import ReflexHand
-    from vtbench.render.tags import tag_mesh
-
     sc = plan.scenario
     rng = _rngs(plan.seed)
     hand = ReflexHand()
     obj = plan.object_model
     m = obj.mesh
-    from vtbench.render.mesh import TexturedMesh
 
     obj_mesh = TexturedMesh(m.vertices, m.faces, m.uv, degrade_texture(np.array(m.texture), sc.appearance))
     bodies: list[tuple[str, TexturedMesh]] = [("object", obj_mesh)]
@@ -730,8 +730,6 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
 def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
     """Camera-frame poses of the moving bodies at frame ``i``: one dict per motion-blur
     sub-sample (one dict without motion blur)."""
-    from vtbench.hand.reflex import LINKS
-
     sc = plan.scenario
     n = sc.camera.motion_blur_samples
     if plan.path is None or plan.object_path is None or plan.phys_t is None or plan.phys_joints is None:
@@ -765,8 +763,6 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
 
 @lru_cache(maxsize=1)
 def _hand():
-    from vtbench.hand.reflex import ReflexHand
-
     return ReflexHand()
 
 
@@ -778,9 +774,6 @@ def _hand():
 def scaled_object(obj, scale: list[float]):  # -> ObjectModel
     """The real object of the scene: the model scaled by ``scale`` (3,) about its origin (the
     model itself when the scale is 1)."""
-    from vtbench.objects.model import ObjectModel
-    from vtbench.render.mesh import TexturedMesh
-
     s = np.asarray(scale, dtype=float)
     if s.shape != (3,) or np.any(s <= 0):
         raise VtbenchError(f"scene.object_scale needs 3 positive factors, got {list(scale)}")
@@ -857,8 +850,6 @@ def generate_trial(
     ``progress(done, total)`` is called after every frame. ``workers > 1`` renders frames in
     that many processes (the writing stays in this process, in time order).
     """
-    from vtbench.objects import get_object
-
     if isinstance(obj, str):
         object_name = object_name or obj
         obj = get_object(obj, model_dir=model_dir)
@@ -883,15 +874,10 @@ def generate_trial(
         if workers > 1:
             import multiprocessing as mp
 
-            from vtbench.sim.camera import _worker_init, _worker_render
-
             ctx = mp.get_context("spawn")
             pool = ctx.Pool(int(workers), initializer=_worker_init, initargs=(assets,))
             frames = pool.imap(_worker_render, jobs, chunksize=2)
         else:
-            from vtbench.io.trial import encode_png
-            from vtbench.sim.camera import FrameRenderer
-
             fr = FrameRenderer(assets, nthreads=1)
             frames = ((i, encode_png(fr.render(p, s, g))) for i, p, s, g in jobs)
         done = 0
