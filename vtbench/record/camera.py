@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
+from vtbench.io.trial import read_image
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 SYNTHETIC_SCHEME = "synthetic://"  # a rig-free live camera (vtbench.record.live_sim.SyntheticCamera)
@@ -207,8 +208,6 @@ class FolderSource(FrameSource):
 
     def _load(self, i: int) -> NDArray[np.uint8]:
         import cv2
-
-        from vtbench.io.trial import read_image
 
         p = self.files[i]
         out = _to_bgr(read_image(p, f"image {i}", flags=cv2.IMREAD_UNCHANGED), str(p))

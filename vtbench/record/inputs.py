@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vtbench.config import read_toml
 from vtbench.errors import VtbenchError
 from vtbench.io.trial import (
     CameraInfo,
@@ -16,6 +17,7 @@ from vtbench.io.trial import (
     load_events,
     read_json,
 )
+from vtbench.objects import get_object
 
 
 def load_calibration(path: str | Path) -> tuple[CameraInfo, dict[str, Any]]:
@@ -35,8 +37,6 @@ def load_tag_layout(path: str | Path | None) -> list[TagSpec]:
         return []
     path = Path(path)
     if path.suffix.lower() == ".toml":
-        from vtbench.config import read_toml
-
         d: Any = read_toml(path)
     else:
         d = read_json(path)
@@ -53,7 +53,7 @@ def load_tag_layout(path: str | Path | None) -> list[TagSpec]:
 def check_object(name: str) -> ObjectRef:
     """Check ``name`` against the object registry; unknown -> VtbenchError (from the registry)."""
     try:
-        from vtbench.objects import get_object
+        pass
     except ImportError as e:  # the registry is part of vtbench; this only happens in a broken install
         raise VtbenchError(f"cannot check object {name!r}: the object registry failed to import ({e})") from None
     obj = get_object(name)

@@ -27,6 +27,7 @@ from vtbench.errors import VtbenchError
 from vtbench.io.trial import HAND_FILE, N_SENSORS, HandStream, load_hand, load_meta
 from vtbench.record.bridge import BridgeSender, hand_message
 from vtbench.record.camera import CameraMode, FrameSource
+from vtbench.sim.camera import add_noise
 
 
 def load_replay_stream(trial_dir: str | Path) -> HandStream:
@@ -174,8 +175,6 @@ class SyntheticCamera(FrameSource):
     def __init__(self, width: int = 640, height: int = 480, fps: float = 30.0, *, seed: int = 0,
                  log: str | Path | None = None, read_noise: float = 2.0, shot_noise: float = 0.02,
                  n_bank: int = 16) -> None:
-        from vtbench.sim.camera import add_noise
-
         if not (width >= INDEX_BITS * _BIT_PX and height >= 2 * _BIT_PX and fps > 0):
             raise VtbenchError(f"synthetic camera needs width >= {INDEX_BITS * _BIT_PX}, height >= {2 * _BIT_PX},"
                                f" fps > 0; got {width}x{height}@{fps}")

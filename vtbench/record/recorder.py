@@ -42,6 +42,7 @@ from vtbench.record.inputs import (
     load_calibration,
     load_tag_layout,
 )
+from vtbench.record.live_sim import HandReplay, load_replay_stream
 from vtbench.record.protocol import GraspProtocol
 from vtbench.record.repair import RepairReport, repair_recording
 
@@ -169,8 +170,6 @@ class Recorder:
             m = self.source.mode
             check_calibration_matches(self.calib, m.width, m.height, opts.calibration)
             if opts.hand.startswith("replay://"):
-                from vtbench.record.live_sim import HandReplay, load_replay_stream
-
                 stream = load_replay_stream(opts.hand[len("replay://"):])
                 self.bridge = HandBridge("udp://127.0.0.1:0", contact_threshold=opts.contact_threshold)
                 self._replay = HandReplay(stream, f"udp://127.0.0.1:{self.bridge.port}", loop=True)
