@@ -26,7 +26,9 @@ from collections.abc import Callable, Iterator
 from pathlib import Path, PurePosixPath
 from urllib.parse import urlsplit
 
+from vtbench.config import cache_dir
 from vtbench.errors import VtbenchError
+from vtbench.objects.ycb import load_model_dir
 
 DEFAULT_YCB_BASE = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/"
 RESOLUTIONS = ("google_16k", "google_64k", "google_512k")
@@ -194,9 +196,6 @@ def fetch_object(
     download resumes where it stopped on the next call. Raises a one-line
     :class:`VtbenchError` naming the URL on failure."""
     import pooch
-
-    from vtbench.config import cache_dir
-    from vtbench.objects.ycb import load_model_dir
 
     if not name or "/" in name or "\\" in name or name.startswith("."):
         raise VtbenchError(f"bad object name {name!r}: give a YCB id such as 003_cracker_box")

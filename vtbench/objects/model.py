@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
+from vtbench.objects.repair import is_closed, repair_mesh
 from vtbench.render.mesh import TexturedMesh
 
 VALID_SOURCES = ("procedural", "ycb", "obj")
@@ -124,8 +125,6 @@ class ObjectModel:
         tm = self._cache.get("trimesh")
         if tm is None:
             import trimesh
-
-            from vtbench.objects.repair import is_closed, repair_mesh
 
             v, f = weld_vertices(self.mesh.vertices, self.mesh.faces)
             if not is_closed(f):

@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from vtbench.errors import VtbenchError
 from vtbench.objects import textures as tx
 from vtbench.objects.model import ObjectModel, weld_vertices
 from vtbench.render.mesh import TexturedMesh
@@ -210,8 +211,6 @@ def top_tag_mount(name: str, size_m: float, lift_m: float = 0.0) -> NDArray[np.f
     (into the tag) = object -z; pupil-apriltags' tag frame). ``lift_m`` raises it off the face
     (e.g. 0.0002 so a renderer's tag quad does not z-fight the box). Raises VtbenchError if the
     tag does not fit."""
-    from vtbench.errors import VtbenchError
-
     if name not in TOP_TAG_MAX_SIZE_M:
         raise VtbenchError(f"top_tag_mount: {name!r} is not a stand-in; known: {sorted(TOP_TAG_MAX_SIZE_M)}")
     if not 0 < size_m <= TOP_TAG_MAX_SIZE_M[name]:

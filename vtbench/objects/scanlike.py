@@ -34,6 +34,7 @@ from vtbench.objects.procedural import (
     box_faces,
     packaging_images,
 )
+from vtbench.objects.ycb import export_obj_folder
 from vtbench.render.mesh import TexturedMesh
 
 TARGET_TRIANGLES = 16000  # as the YCB google_16k scans
@@ -199,8 +200,6 @@ def scan_can(name: str, diameter: float, height: float, *, seed: int = 0, segmen
 def write_scan_folder(model: ObjectModel, root: str | Path) -> Path:
     """``root/<model.name>/google_16k/textured.obj`` (+ .mtl, texture) as a YCB download;
     returns the object folder."""
-    from vtbench.objects.ycb import export_obj_folder
-
     folder = Path(root) / model.name
     export_obj_folder(model.mesh, folder / "google_16k")
     return folder

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from vtbench.io.trial import CameraInfo
 from vtbench.objects.model import ObjectModel
+from vtbench.render.raycast import Renderer
 
 #: (azimuth_deg, elevation_deg) of the preview viewpoints: azimuth from +x toward +y (object
 #: frame), elevation above the xy plane. The first one is the one keypoints are counted on.
@@ -77,8 +78,6 @@ def render_views(model: ObjectModel, *, distance: float = 0.5,
     """Render ``model`` from each (azimuth, elevation) at ``distance`` metres and count SIFT
     keypoints on the object pixels (mask eroded by 2 px so silhouette corners do not count)."""
     import cv2
-
-    from vtbench.render.raycast import Renderer
 
     cam = camera or default_camera()
     r = Renderer(cam, background=background)
