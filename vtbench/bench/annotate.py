@@ -19,12 +19,12 @@ from typing import Any
 
 import numpy as np
 
+from vtbench.groundtruth.annotate import AnnotateOptions, TagDetector, annotate_trial
+from vtbench.groundtruth.synth import make_tag_trial
+from vtbench.io.trial import CameraInfo, load_trial
+
 
 def bench_annotate(n_frames: int = 30, seed: int = 0, quick: bool = False, distorted: bool = True) -> dict[str, Any]:
-    from vtbench.groundtruth.annotate import AnnotateOptions, TagDetector, annotate_trial
-    from vtbench.groundtruth.synth import make_tag_trial
-    from vtbench.io.trial import CameraInfo, load_trial
-
     n = 8 if quick else int(n_frames)
     K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
     dist = np.array([-0.25, 0.08, 0.0, 0.0, 0.0]) if distorted else np.zeros(5)

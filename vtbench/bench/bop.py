@@ -15,28 +15,30 @@ from typing import Any
 
 import numpy as np
 
+from vtbench import pose
+from vtbench.groundtruth.io import (
+    DETECTION_COLUMNS,
+    GroundTruth,
+    groundtruth_frame,
+    write_groundtruth,
+)
+from vtbench.io.bop import _write_image, export_bop, import_bop_results, write_ply_model
+from vtbench.io.trial import (
+    N_SENSORS,
+    CameraInfo,
+    HandInfo,
+    ObjectRef,
+    TagSpec,
+    TrialMeta,
+    TrialWriter,
+    load_trial,
+)
+from vtbench.objects import get_object
+
 
 def _trial(root: Path, n_frames: int, distorted: bool, seed: int) -> Path:
     import pandas as pd
     from scipy.spatial.transform import Rotation
-
-    from vtbench import pose
-    from vtbench.groundtruth.io import (
-        DETECTION_COLUMNS,
-        GroundTruth,
-        groundtruth_frame,
-        write_groundtruth,
-    )
-    from vtbench.io.trial import (
-        N_SENSORS,
-        CameraInfo,
-        HandInfo,
-        ObjectRef,
-        TagSpec,
-        TrialMeta,
-        TrialWriter,
-        load_trial,
-    )
 
     rng = np.random.default_rng(seed)
     K = np.array([[615.0, 0, 322.0], [0, 615.0, 238.0], [0, 0, 1]])
@@ -67,9 +69,6 @@ def bench_bop(n_frames: int = 60, seed: int = 0) -> dict[str, Any]:
     import json
 
     import open3d  # noqa: F401  (its import, about 5 s, stays outside the timings)
-
-    from vtbench.io.bop import _write_image, export_bop, import_bop_results, write_ply_model
-    from vtbench.objects import get_object
 
     get_object("cracker_box")  # build the model outside the timings
     out: dict[str, Any] = {"n_frames": n_frames}

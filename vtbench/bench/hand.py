@@ -8,12 +8,12 @@ from typing import Any
 
 import numpy as np
 
+from vtbench.hand import HandState, ReflexHand
+
 
 def bench_hand(n_states: int = 5000, repeats: int = 5, seed: int = 0) -> dict[str, Any]:
     """Figures: states/s of ``sensors_batch`` and ``collision_boxes_batch`` for ``n_states``
     random states (best of ``repeats``), and ms per single ``sensors`` and ``collision_objects``."""
-    from vtbench.hand import HandState, ReflexHand
-
     hand = ReflexHand()
     rng = np.random.default_rng(seed)
     pre = rng.uniform(0, 1.75, n_states)

@@ -8,16 +8,16 @@ import time
 from pathlib import Path
 from typing import Any
 
+from vtbench.objects.procedural import STANDINS
+from vtbench.objects.views import render_views
+from vtbench.objects.ycb import export_obj_folder, load_model_dir
+
 
 def bench_objects(n_points: int = 100_000, seed: int = 0, render: bool = True) -> dict[str, Any]:
     """Figures: seconds to generate each stand-in, to write+load it as an OBJ folder, to sample
     ``n_points`` surface points; SIFT keypoints on 640x480 views at 0.4/0.5/0.6 m (first preview
     viewpoint) when ``render``."""
     import numpy as np
-
-    from vtbench.objects.procedural import STANDINS
-    from vtbench.objects.views import render_views
-    from vtbench.objects.ycb import export_obj_folder, load_model_dir
 
     out: dict[str, Any] = {}
     for name, make in STANDINS.items():

@@ -12,14 +12,15 @@ from typing import Any
 
 import numpy as np
 
+from vtbench.io.trial import CameraInfo, HandInfo, ObjectRef, TrialMeta, TrialWriter, encode_png
+from vtbench.record.bridge import BridgeSender, HandBridge, hand_message, parse_hand_message
+from vtbench.record.camera import FrameSpool
+
 
 def bench_record(n_messages: int = 2000, n_frames: int = 30, rate_hz: float = 1000.0, seed: int = 0) -> dict[str, Any]:
     """Figures: messages/s of ``parse_hand_message``; UDP loopback at ``rate_hz`` (accepted
     fraction, latency median/p99 in ms from send to arrival); frames/s of ``add_frame`` for
     640x480 BGR noise+gradient images (PNG level 1, incl. the CSV flush)."""
-    from vtbench.io.trial import CameraInfo, HandInfo, ObjectRef, TrialMeta, TrialWriter
-    from vtbench.record.bridge import BridgeSender, HandBridge, hand_message, parse_hand_message
-
     rng = np.random.default_rng(seed)
     msgs = [json.dumps(hand_message(rng.uniform(0, 1, 3), rng.uniform(0, 1, 3), rng.normal(0, 20, 38),
                                     rng.uniform(size=38) > 0.8, seq=i)) for i in range(n_messages)]
@@ -95,9 +96,6 @@ def bench_write_policy(n_lines: int = 40000, n_frames: int = 30, n_fsync: int = 
     flushed every 0.5 s (the old policy); one ``fsync`` of a CSV; a raw 640x480 frame written to
     the spool and removed (``FrameSpool``) vs. the PNG level-1 encoding it protects."""
     import os
-
-    from vtbench.io.trial import encode_png
-    from vtbench.record.camera import FrameSpool
 
     rng = np.random.default_rng(seed)
     row = [str(10**12)] + ["0.0"] * 7 + [repr(float(v)) for v in rng.integers(-5, 2, 38)] + ["0"] * 38

@@ -16,7 +16,8 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from vtbench.io.trial import CameraInfo
-from vtbench.render.mesh import TexturedMesh
+from vtbench.render.mesh import TexturedMesh, box_mesh
+from vtbench.render.raycast import Renderer, RenderOutput
 from vtbench.tactile.sdf import o3d_tensor
 
 
@@ -65,8 +66,6 @@ def textured_sphere(radius: float, n_faces: int = 16000, seed: int = 0,
 def textured_box(extents: NDArray[np.float64] | tuple[float, float, float], seed: int = 0,
                  tex_size: int = 128) -> TexturedMesh:
     """Box (12 triangles) with each face mapping the whole texture."""
-    from vtbench.render.mesh import box_mesh
-
     return box_mesh(np.asarray(extents, dtype=float), noise_texture((tex_size, tex_size), seed, cells=4))
 
 
@@ -136,8 +135,6 @@ def _rebuild_frame(renderer, meshes: list[TexturedMesh], poses: dict[int, NDArra
     the full frame once, then shade with the renderer's own shading code."""
     import open3d as o3d
 
-    from vtbench.render.raycast import RenderOutput
-
     nt = renderer.nthreads
     scene = o3d.t.geometry.RaycastingScene(nthreads=nt)
     gid_to_body = []
@@ -169,8 +166,6 @@ def bench_render(n_frames: int = 20, nthreads: int = 1, seed: int = 0) -> dict[s
     """640x480 frame of one 16k-triangle textured object at 0.5 m, ``nthreads`` open3d threads
     (and OpenCV limited to the same). Figures in ms (medians) and the speed-up ratios."""
     import cv2
-
-    from vtbench.render.raycast import Renderer
 
     prev = cv2.getNumThreads()
     cv2.setNumThreads(max(1, nthreads) if nthreads > 0 else prev)
@@ -226,8 +221,6 @@ def bench_scene(n_frames: int = 10, nthreads: int = 1, seed: int = 0, ssaa: int 
     """The 12-body simulator-like scene (:func:`sim_like_scene`): culled render vs no culling vs
     rebuild-per-frame, plus an anti-aliased (``ssaa``) frame. Checks that all three agree."""
     import cv2
-
-    from vtbench.render.raycast import Renderer
 
     prev = cv2.getNumThreads()
     cv2.setNumThreads(max(1, nthreads) if nthreads > 0 else prev)

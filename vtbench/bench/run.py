@@ -32,7 +32,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vtbench.bench.bop import bench_bop
+from vtbench.bench.hand import bench_hand
+from vtbench.bench.objects import bench_objects
+from vtbench.bench.record import bench_record
+from vtbench.bench.render import bench_render, bench_scene
+from vtbench.bench.tactile import bench_tactile
+from vtbench.bench.vision import bench_vision
 from vtbench.errors import VtbenchError
+from vtbench.evaluation.config import ESTIMATORS, load_config
+from vtbench.evaluation.pipeline import compute_trial, ensure_groundtruth
+from vtbench.groundtruth.annotate import AnnotateOptions, annotate_trial
+from vtbench.io.trial import load_trial
+from vtbench.sim import load_scenario
+from vtbench.sim.rig import generate_trial
+from vtbench.sim.scenario import with_duration
 
 SECTIONS = ("pf", "vision", "render", "eval", "hand", "objects", "bop", "record", "sim", "annotate")
 CORE_SECTIONS = ("pf", "vision", "render", "eval")
@@ -261,8 +275,6 @@ class Ctx:
 
 
 def section_pf(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.tactile import bench_tactile
-
     ns = PF_N_QUICK if ctx.quick else PF_N
     with one_core(ctx.pin):
         res = bench_tactile(particles=ns, backends=BACKENDS, steps=2 if ctx.quick else 30,
@@ -287,8 +299,6 @@ def section_pf(ctx: Ctx) -> dict[str, float]:
 
 
 def section_vision(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.vision import bench_vision
-
     with one_core(ctx.pin):
         res = bench_vision(n_frames=6 if ctx.quick else 40, repeats=1 if ctx.quick else 3, seed=ctx.seed)
     figs = flatten("vision", res)
@@ -318,8 +328,6 @@ def _call_quick(fn: Callable[..., Any], quick: bool, seed: int) -> Any:
 
 
 def section_render(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.render import bench_render, bench_scene
-
     with one_core(ctx.pin):
         one = bench_render(n_frames=3 if ctx.quick else 20, nthreads=1, seed=ctx.seed)
         scene = bench_scene(n_frames=3 if ctx.quick else 10, nthreads=1, seed=ctx.seed)
@@ -343,19 +351,11 @@ def eval_trial_overrides(quick: bool) -> tuple[list[str], list[str]]:
 
 def make_eval_trial(out_dir: Path, duration_s: float, seed: int, quick: bool) -> Path:
     """Generate the side-grasp synthetic trial lasting ``duration_s`` at ``out_dir``."""
-    from vtbench.sim import load_scenario
-    from vtbench.sim.rig import generate_trial
-    from vtbench.sim.scenario import with_duration
-
     sc = with_duration(load_scenario("side-grasp", eval_trial_overrides(quick)[0]), duration_s)
     return generate_trial(sc, sc.object, seed, out_dir)
 
 
 def section_eval(ctx: Ctx) -> dict[str, float]:
-    from vtbench.evaluation.config import ESTIMATORS, load_config
-    from vtbench.evaluation.pipeline import compute_trial, ensure_groundtruth
-    from vtbench.io.trial import load_trial
-
     duration = min(ctx.duration_s, 4.0) if ctx.quick else ctx.duration_s
     cfg = load_config(None, eval_trial_overrides(ctx.quick)[1])
     with tempfile.TemporaryDirectory(prefix="vtbench-bench-") as tmp:
@@ -394,7 +394,6 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
             t_gt, c_gt = time.perf_counter() - t0, time.process_time() - c0
             stage_rss["annotate"] = rss_mb() or float("nan")
             # baseline in the same run: every whole frame searched at quad_decimate (nothing written)
-            from vtbench.groundtruth.annotate import AnnotateOptions, annotate_trial
 
             ctx.progress("eval: ground truth baseline (whole-frame tag search)")
             c0 = time.process_time()
@@ -449,31 +448,23 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
 
 
 def section_hand(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.hand import bench_hand
-
     with one_core(ctx.pin):
         return flatten("hand", bench_hand(n_states=500 if ctx.quick else 5000, repeats=1 if ctx.quick else 5,
                                           seed=ctx.seed))
 
 
 def section_objects(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.objects import bench_objects
-
     with one_core(ctx.pin):
         return flatten("objects", bench_objects(n_points=5000 if ctx.quick else 100_000, seed=ctx.seed,
                                                 render=not ctx.quick))
 
 
 def section_bop(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.bop import bench_bop
-
     with one_core(ctx.pin):
         return flatten("bop", bench_bop(n_frames=5 if ctx.quick else 60, seed=ctx.seed))
 
 
 def section_record(ctx: Ctx) -> dict[str, float]:
-    from vtbench.bench.record import bench_record
-
     with one_core(ctx.pin):
         return flatten("record", bench_record(n_messages=200 if ctx.quick else 2000, n_frames=3 if ctx.quick else 30,
                                               seed=ctx.seed))

@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from vtbench.objects import get_object
+from vtbench.sim.camera import FrameRenderer
+from vtbench.sim.rig import frame_poses, generate_trial, plan_trial, scene_assets
+from vtbench.sim.scenario import load_scenario, with_duration
+
 
 def bench_sim(quick: bool = False, seed: int = 0, n_frames: int = 60) -> dict[str, float]:
     import cv2
-
-    from vtbench.objects import get_object
-    from vtbench.sim.camera import FrameRenderer
-    from vtbench.sim.rig import frame_poses, plan_trial, scene_assets
-    from vtbench.sim.scenario import load_scenario
 
     sc = load_scenario("side-grasp", ["timing.time_scale=0.5"] if quick else [])
     obj = get_object(sc.object)
@@ -61,9 +61,6 @@ def bench_sim(quick: bool = False, seed: int = 0, n_frames: int = 60) -> dict[st
 
 def bench_generate(workers: int = 2, duration_s: float = 16.0, seed: int = 0) -> dict[str, float]:
     """Wall-clock time of a whole default trial (plan, render, write, truth)."""
-    from vtbench.sim.rig import generate_trial
-    from vtbench.sim.scenario import load_scenario, with_duration
-
     sc = with_duration(load_scenario("side-grasp"), duration_s)
     with tempfile.TemporaryDirectory(prefix="vtbench-simbench-") as tmp:
         t0 = time.perf_counter()

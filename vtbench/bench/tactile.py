@@ -16,7 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from vtbench.tactile.sdf import SignedDistance
+from vtbench import pose
+from vtbench.hand.reflex import ReflexHand
+from vtbench.io.trial import HandStream
+from vtbench.objects import get_object
+from vtbench.sim import load_scenario, plan_trial
+from vtbench.tactile.contacts import extract_contacts
+from vtbench.tactile.estimator import HandGeometry, run_tactile
+from vtbench.tactile.filter import ParticleFilter
+from vtbench.tactile.measurement import Measurement, MeasurementModel
+from vtbench.tactile.params import TactileParams
+from vtbench.tactile.sdf import GridSDF, Open3dSDF, SignedDistance, make_fcl_convex, make_sdf
 
 #: the grid's distances through the generic path (lookup, then assembly; what the grid did before
 #: the fused kernel): the baseline of the grid rows in the same run
@@ -43,13 +53,6 @@ class GenericPath(SignedDistance):
 
 def _scene() -> dict[str, Any]:
     import trimesh
-
-    from vtbench import pose
-    from vtbench.hand.reflex import ReflexHand
-    from vtbench.tactile.contacts import extract_contacts
-    from vtbench.tactile.estimator import HandGeometry
-    from vtbench.tactile.measurement import Measurement
-    from vtbench.tactile.sdf import Open3dSDF
 
     hand = ReflexHand()
     mesh = trimesh.creation.box([0.06, 0.158, 0.21])
@@ -82,11 +85,6 @@ def bench_tactile(
     ``collision_variants`` (same fields), ``build_s``, ``scene``, ``fastest_at_1000`` and the flat
     figures ``pf.<backend>.<N>`` (wall steps/s), ``pf.<backend>.<N>.cpu`` (CPU steps/s),
     ``pf.<backend>.<N>.ratio_to_fcl``."""
-    from vtbench.tactile.filter import ParticleFilter
-    from vtbench.tactile.measurement import MeasurementModel
-    from vtbench.tactile.params import TactileParams
-    from vtbench.tactile.sdf import GridSDF, make_fcl_convex, make_sdf
-
     sc = _scene()
     convex = make_fcl_convex(sc["mesh"])
     sdfs = {}
@@ -177,13 +175,6 @@ def sim_accuracy(
     stand-in for the vision estimate). Returns, per run, the mean absolute error per wrist axis
     while in contact (cm, deg) of the tactile estimate and of the prior held fixed."""
     from types import SimpleNamespace
-
-    from vtbench import pose
-    from vtbench.io.trial import HandStream
-    from vtbench.objects import get_object
-    from vtbench.sim import load_scenario, plan_trial
-    from vtbench.tactile.estimator import run_tactile
-    from vtbench.tactile.params import TactileParams
 
     out = []
     for obj_name, trial_seed in runs:

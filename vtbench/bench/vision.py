@@ -20,14 +20,19 @@ from typing import Any
 import numpy as np
 
 from vtbench import pose
+from vtbench.io.trial import CameraInfo
+from vtbench.objects import get_object
+from vtbench.render.raycast import Renderer
+from vtbench.vision.detector import Detector
+from vtbench.vision.features import get_feature_model
+from vtbench.vision.params import VisionParams
+from vtbench.vision.synthetic import clutter_image, textured_box
+from vtbench.vision.tracker import Tracker
 
 
 def _object(name: str | None):
     if name:
-        from vtbench.objects import get_object
-
         return get_object(name)
-    from vtbench.vision.synthetic import textured_box
 
     m = textured_box(seed=3)
     return SimpleNamespace(name="synthetic_box", mesh=m, content_hash=m.content_hash())
@@ -41,14 +46,6 @@ def bench_vision(n_frames: int = 40, repeats: int = 3, object_name: str | None =
     (robust to other processes sharing the machine), wall-clock figures alongside."""
     import cv2
     from scipy.spatial.transform import Rotation
-
-    from vtbench.io.trial import CameraInfo
-    from vtbench.render.raycast import Renderer
-    from vtbench.vision.detector import Detector
-    from vtbench.vision.features import get_feature_model
-    from vtbench.vision.params import VisionParams
-    from vtbench.vision.synthetic import clutter_image
-    from vtbench.vision.tracker import Tracker
 
     prev_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
