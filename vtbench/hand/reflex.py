@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, N_PALM_SENSORS, N_SENSORS, SENSOR_NAMES
+from vtbench.render.mesh import TexturedMesh, box_mesh
 
 if TYPE_CHECKING:  # pragma: no cover
     from vtbench.io.trial import HandStream
@@ -448,8 +449,6 @@ class ReflexHand:
     def render_meshes(self) -> dict[str, TexturedMesh]:
         """A textured box mesh per link, in the link frame: dark grey plastic bodies, black
         finger mounts, silver raised pads over the sensors. Keys: :data:`LINKS`."""
-        from vtbench.render.mesh import TexturedMesh
-
         atlas = _atlas()
         parts: dict[str, list[tuple[Array, Array, int]]] = {n: [] for n in LINKS}
         w = FINGER_WIDTH / 2
@@ -548,8 +547,6 @@ def _atlas() -> NDArray[np.uint8]:
 def _box_mesh(extents: ArrayLike, T: Array, patch: int) -> tuple[Array, NDArray[np.int64], Array]:
     """Vertices (24, 3), faces (12, 3) CCW from outside, uv (12, 3, 2) of a box centred in
     frame ``T``; each face maps to the inner part of atlas patch ``patch``."""
-    from vtbench.render.mesh import box_mesh
-
     rect = ((patch * _PATCH + 2) / (3 * _PATCH), 2 / _PATCH, ((patch + 1) * _PATCH - 2) / (3 * _PATCH),
             1 - 2 / _PATCH)
     m = box_mesh(np.asarray(extents, dtype=float), np.zeros((1, 1, 3), np.uint8), T, uv_rect=rect)
