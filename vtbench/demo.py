@@ -14,6 +14,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from vtbench.errors import VtbenchError
+from vtbench.evaluation.config import ESTIMATORS, load_config, write_config
+from vtbench.evaluation.pipeline import evaluate_many
+from vtbench.evaluation.tune import noise_study, tuned_config
+from vtbench.io.trial import find_trials
+from vtbench.report.build import build_report
+from vtbench.sim.dataset import generate_dataset, resolve_dataset
+from vtbench.sim.rig import generate_trial
+from vtbench.sim.scenario import load_scenario, with_duration
 
 QUICK_TRIALS = (
     # (trial id, object, scenario, seed, overrides): the real objects a few percent larger than
@@ -46,11 +54,6 @@ def run_demo(
 ) -> DemoResult:
     """Generate, annotate, tune (full only), evaluate and report into ``out``; returns paths
     and the time of each stage. An existing dataset under ``out/dataset`` is reused."""
-    from vtbench.evaluation.config import ESTIMATORS, load_config, write_config
-    from vtbench.evaluation.pipeline import evaluate_many
-    from vtbench.io.trial import find_trials
-    from vtbench.report.build import build_report
-
     out = Path(out)
     data = out / "dataset"
     res = DemoResult(report_dir=out, dataset_dir=data)
@@ -69,7 +72,6 @@ def run_demo(
     if not quick:
         t0 = time.perf_counter()
         say("2/4 noise study (vtbench tune): vision and tactile once per trial with a separate seed ...")
-        from vtbench.evaluation.tune import noise_study, tuned_config
 
         errs: list[str] = []
         evaluate_many(trials, cfg=cfg, estimators=["vision", "tactile"], runs=1, seed=seed + 1000, force=False,
@@ -113,13 +115,9 @@ def _quick_done(data: Path, quick: bool) -> bool:
 
 
 def _generate(data: Path, quick: bool, workers: int, progress) -> None:
-    from vtbench.sim.dataset import generate_dataset, resolve_dataset
-
     if not quick:
         generate_dataset(resolve_dataset("paper-sim"), data, workers=workers, progress=progress)
         return
-    from vtbench.sim.rig import generate_trial
-    from vtbench.sim.scenario import load_scenario, with_duration
 
     data.mkdir(parents=True, exist_ok=True)
     for tid, obj, scenario, s, overrides in QUICK_TRIALS:
