@@ -33,8 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import log_ndtr
 
+from vtbench.tactile import kernels
 from vtbench.tactile.contacts import Contacts
-from vtbench.tactile.kernels import assemble_log_likelihood, grid_log_likelihood
 from vtbench.tactile.params import TactileParams
 from vtbench.tactile.sdf import GridSDF, SignedDistance, to_object_frame  # noqa: F401  (re-exported)
 
@@ -205,11 +205,11 @@ class MeasurementModel:
                       len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
                       p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
             if isinstance(self.sdf, GridSDF):  # lookup and assembly fused: no distance arrays
-                grid_log_likelihood(self.sdf.index_frames(Rc, t), np.ascontiguousarray(pts, dtype=np.float64), M, K,
-                                    *self.sdf.table, *shared)  # type: ignore[arg-type]  # numba Dispatcher's stub
+                kernels.grid_log_likelihood(self.sdf.index_frames(Rc, t), np.ascontiguousarray(pts, dtype=np.float64), M, K,
+                                            *self.sdf.table, *shared)  # type: ignore[arg-type]  # numba Dispatcher's stub
             else:
                 d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
-                assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), *shared)
+                kernels.assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), *shared)
         if m.boxes is not None and len(m.boxes) and p.collision == "fcl":
             depth = self.penetration(R, t, m.boxes, ref)  # (N, B)
             ll -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)  # idea 2: no collision
