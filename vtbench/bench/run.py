@@ -394,7 +394,6 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
             t_gt, c_gt = time.perf_counter() - t0, time.process_time() - c0
             stage_rss["annotate"] = rss_mb() or float("nan")
             # baseline in the same run: every whole frame searched at quad_decimate (nothing written)
-
             ctx.progress("eval: ground truth baseline (whole-frame tag search)")
             c0 = time.process_time()
             base_gt = annotate_trial(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps,

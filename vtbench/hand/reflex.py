@@ -30,18 +30,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, N_PALM_SENSORS, N_SENSORS, SENSOR_NAMES
+from vtbench.io.trial import (
+    N_FINGER_SENSORS,
+    N_FINGERS,
+    N_PALM_SENSORS,
+    N_SENSORS,
+    SENSOR_NAMES,
+    HandStream,
+)
 from vtbench.render.mesh import TexturedMesh, box_mesh
-
-if TYPE_CHECKING:  # pragma: no cover
-    from vtbench.io.trial import HandStream
-    from vtbench.render.mesh import TexturedMesh
 
 Array = NDArray[np.float64]
 

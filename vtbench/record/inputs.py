@@ -52,10 +52,6 @@ def load_tag_layout(path: str | Path | None) -> list[TagSpec]:
 
 def check_object(name: str) -> ObjectRef:
     """Check ``name`` against the object registry; unknown -> VtbenchError (from the registry)."""
-    try:
-        pass
-    except ImportError as e:  # the registry is part of vtbench; this only happens in a broken install
-        raise VtbenchError(f"cannot check object {name!r}: the object registry failed to import ({e})") from None
     obj = get_object(name)
     sha = getattr(obj, "content_hash", None)
     return ObjectRef(name=str(getattr(obj, "name", name)), model_sha256=str(sha) if sha else None)

@@ -14,18 +14,14 @@ shot noise), optional motion blur (the average of renders across the exposure).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.io.trial import CameraInfo, encode_png
 from vtbench.render.mesh import TexturedMesh
-from vtbench.render.raycast import Renderer
+from vtbench.render.raycast import Renderer, RenderOutput
 from vtbench.sim.scenario import AppearanceCfg, CameraCfg, SceneCfg
-
-if TYPE_CHECKING:  # the renderer imports cv2
-    from vtbench.render.raycast import RenderOutput
 
 Array = NDArray[np.float64]
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,9 +30,6 @@ from vtbench.render.mesh import TexturedMesh
 from vtbench.render.raycast import Renderer
 from vtbench.vision.detector import pnp_covariance, project
 from vtbench.vision.params import VisionParams
-
-if TYPE_CHECKING:
-    from vtbench.render.raycast import Renderer  # open3d: imported where used
 
 _PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}
 
