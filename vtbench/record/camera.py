@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
+from vtbench.io.trial import read_image
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 SYNTHETIC_SCHEME = "synthetic://"  # a rig-free live camera (vtbench.record.live_sim.SyntheticCamera)
@@ -208,8 +209,6 @@ class FolderSource(FrameSource):
     def _load(self, i: int) -> NDArray[np.uint8]:
         import cv2
 
-        from vtbench.io.trial import read_image
-
         p = self.files[i]
         out = _to_bgr(read_image(p, f"image {i}", flags=cv2.IMREAD_UNCHANGED), str(p))
         if hasattr(self, "mode") and out.shape[:2] != (self.mode.height, self.mode.width):
@@ -251,7 +250,7 @@ def open_camera(src: str | Path, *, width: int = 640, height: int = 480, fps: fl
     (:class:`vtbench.record.live_sim.SyntheticCamera`)."""
     src = str(src)
     if src.startswith(SYNTHETIC_SCHEME):
-        from vtbench.record.live_sim import SyntheticCamera
+        from vtbench.record.live_sim import SyntheticCamera  # cycle: live_sim imports us
 
         return SyntheticCamera.from_url(src)
     kind = camera_kind(src)
