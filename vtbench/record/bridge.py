@@ -42,9 +42,9 @@ import queue
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 from urllib.parse import urlparse
 
 import numpy as np
@@ -52,6 +52,8 @@ from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, N_PALM_SENSORS, N_SENSORS
+
+T = TypeVar("T")
 
 HAND_SCHEMA = "vtbench.hand"
 COMMAND_SCHEMA = "vtbench.command"
@@ -378,30 +380,26 @@ class HandBridge:
             with self._lock:
                 self.stats.overflow += 1
 
-    def _udp_loop(self) -> None:
+    def _until_stopped(self, call: Callable[[], T]) -> Iterator[T]:
+        """The results of ``call()`` (a blocking socket call with a time-out) until the bridge
+        stops; time-outs and socket errors are retried."""
         while not self._stop.is_set():
             try:
-                data, addr = self._sock.recvfrom(65535)
+                yield call()
             except TimeoutError:
                 continue
             except OSError:
                 if self._stop.is_set():
                     return
-                continue
+
+    def _udp_loop(self) -> None:
+        for data, addr in self._until_stopped(lambda: self._sock.recvfrom(65535)):
             self._peer = addr
             for line in data.split(b"\n"):
                 self._handle_line(line)
 
     def _tcp_accept_loop(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._sock.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
-                continue
+        for conn, _ in self._until_stopped(self._sock.accept):
             conn.settimeout(0.1)
             self._clients.append(conn)
             t = threading.Thread(target=self._tcp_client_loop, args=(conn,), name="hand-bridge-tcp", daemon=True)
