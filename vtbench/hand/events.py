@@ -29,7 +29,6 @@ from vtbench.hand.contact import ContactDetection, ContactRule, detect_contacts
 from vtbench.io.trial import Event, HandStream
 
 PHASES = ("pre-grasp", "grasp", "release")
-SOURCES = ("recorded", "inferred")
 
 
 @dataclass(frozen=True)
@@ -67,14 +66,6 @@ class GraspEvents:
     """``recorded`` or ``inferred`` (the commands); see the module docstring."""
     how: dict[str, str] = field(default_factory=dict)
     """Per event, one line on how it was found."""
-
-    def as_events(self) -> list[Event]:
-        """The events in time order, in the trial format's names."""
-        named = [
-            ("close_command", self.close_command_ns), ("first_contact", self.first_contact_ns),
-            ("open_command", self.open_command_ns), ("contact_lost", self.contact_lost_ns),
-        ]
-        return sorted((Event(int(t), n) for n, t in named if t is not None), key=lambda e: e.t_ns)
 
     def to_json(self) -> dict[str, Any]:
         return {
