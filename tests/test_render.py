@@ -331,6 +331,31 @@ def test_roi_render_equals_full_inside_roi(rng):
     assert np.all(part.body[outside] == -1)
 
 
+@pytest.mark.parametrize("ssaa", [1, 2])
+def test_cropped_render_is_the_full_render_inside_its_roi(rng, ssaa):
+    r = Renderer(cam(DIST))
+    poses = _random_scene(r, rng)
+    bg = rng.integers(0, 255, (H, W, 3), dtype=np.uint8)
+    full = r.render(poses, background=bg, ssaa=ssaa)
+    roi = (190, 140, 431, 333)
+    crop = r.render(poses, roi=roi, crop=True, background=bg, ssaa=ssaa)
+    sl = (slice(roi[1], roi[3]), slice(roi[0], roi[2]))
+    assert crop.origin == (roi[0], roi[1]) and crop.depth.shape == (roi[3] - roi[1], roi[2] - roi[0])
+    for name in ("color", "depth", "body", "normal", "face", "bary", "rays"):
+        assert np.array_equal(getattr(crop, name), getattr(full, name)[sl]), name
+    assert (crop.body >= 0).sum() > 1000  # bodies are in the roi
+    # depth only: the same depth and ids, nothing else filled in
+    d = r.render(poses, roi=roi, crop=True, depth_only=True)
+    assert np.array_equal(d.depth, full.depth[sl]) and np.array_equal(d.body, full.body[sl])
+    assert np.all(d.face == -1) and not d.normal.any()
+    # a roi reaching out of the frame is clipped; crop without a roi is refused
+    edge = r.render(poses, roi=(-20, -10, 100, 90), crop=True)
+    assert edge.origin == (0, 0) and edge.depth.shape == (90, 100)
+    assert np.array_equal(edge.depth, full.depth[:90, :100])
+    with pytest.raises(VtbenchError, match="roi"):
+        r.render(poses, crop=True)
+
+
 def test_ssaa_antialiases_edges_and_keeps_labels():
     half = 0.0731
     r = Renderer(small_cam())

@@ -26,7 +26,8 @@ _REMAP_COLS = 4096  # cv2.remap needs map sides < SHRT_MAX: sample lists are res
 
 @dataclass
 class RenderOutput:
-    """One rendered frame; H, W = camera height, width.
+    """One rendered frame; H, W = camera height, width (or the ROI's, when rendered with
+    ``crop=True``: then every image covers only the ROI and ``origin`` is its top-left pixel).
 
     ``color`` (H, W, 3) uint8 BGR: texture x Lambertian shading, background where empty.
     ``depth`` (H, W) float32: z of the hit point in the camera frame (m), ``inf`` where empty.
@@ -37,7 +38,9 @@ class RenderOutput:
     ``bary`` (H, W, 2) float32: barycentric ``(b1, b2)`` of the hit in that triangle
     (hit = (1 - b1 - b2) A + b1 B + b2 C), 0 where empty.
     ``rays`` (H, W, 3) float32: the camera ray ``(x, y, 1)`` of every pixel (shared, read-only).
-    ``rois``: body id -> ``(x0, y0, x1, y1)`` pixel box (x1, y1 exclusive) that was cast.
+    ``rois``: body id -> ``(x0, y0, x1, y1)`` pixel box (x1, y1 exclusive) that was cast, in
+    camera pixels (not shifted by ``origin``).
+    ``origin``: camera pixel ``(x, y)`` of the images' pixel (0, 0).
     """
 
     color: NDArray[np.uint8]
@@ -48,6 +51,7 @@ class RenderOutput:
     bary: NDArray[np.float32]
     rays: NDArray[np.float32] = field(repr=False)
     rois: dict[int, tuple[int, int, int, int]] = field(default_factory=dict)
+    origin: tuple[int, int] = (0, 0)
 
     @property
     def mask(self) -> NDArray[np.bool_]:
@@ -296,6 +300,7 @@ class Renderer:
         self.mipmap = bool(mipmap)
         self._bodies: list[_Body] = []
         self._grids: dict[int, CameraRays] = {}
+        self._roi_memo: dict[tuple[int, bytes], tuple[int, int, int, int] | None] = {}
         self._bg_img: NDArray[np.uint8] | None = None
 
     # ---------------------------------------------------------------- bodies
@@ -387,17 +392,27 @@ class Renderer:
         return g
 
     def body_roi(self, body_id: int, T_cam_body: NDArray[np.float64]) -> tuple[int, int, int, int] | None:
-        """Pixel box ``(x0, y0, x1, y1)`` (exclusive ends) that can contain the body, or None."""
+        """Pixel box ``(x0, y0, x1, y1)`` (exclusive ends) that can contain the body, or None.
+        The boxes of the last few poses are remembered (a tracker asks for the same pose's box
+        several times: to choose its scale, its ROI and again inside :meth:`render`)."""
         b = self._bodies[body_id]
         T = _check_pose(T_cam_body, body_id)
-        return self.grid(1).roi_of_points(b.corners @ T[:3, :3].T + T[:3, 3])
+        key = (int(body_id), T.tobytes())
+        if key in self._roi_memo:
+            return self._roi_memo[key]
+        r = self.grid(1).roi_of_points(b.corners @ T[:3, :3].T + T[:3, 3])
+        if len(self._roi_memo) >= 64:
+            self._roi_memo.pop(next(iter(self._roi_memo)))  # the oldest
+        self._roi_memo[key] = r
+        return r
 
     # ---------------------------------------------------------------- rendering
     def render(self, poses: Mapping[int, NDArray[np.float64]], *,
                light_dir_cam: NDArray[np.float64] | None = None, ambient: float = 0.35,
                diffuse: float = 0.65, background: NDArray[np.uint8] | None = None,
                roi: tuple[int, int, int, int] | None = None, ssaa: int = 1,
-               cull: bool = True, shade: bool = True) -> RenderOutput:
+               cull: bool = True, shade: bool = True, depth_only: bool = False,
+               crop: bool = False) -> RenderOutput:
         """Render the bodies in ``poses`` (body id -> T_cam_body (4, 4)); others are not drawn.
 
         ``light_dir_cam`` (3,): direction from the surface toward the light, camera frame
@@ -408,7 +423,10 @@ class Renderer:
         pixel and area-averaged (anti-aliased); depth/body/normal/face/bary always come from the
         pixel-centre rays. ``cull = False`` casts every ray for every body (the naive baseline).
         ``shade = False`` skips texturing and shading (``color`` is then just the background):
-        for callers that need only depth, ids, normals or faces.
+        for callers that need only depth, ids, normals or faces. ``depth_only = True`` also
+        skips the faces, barycentrics and normals (left empty): only ``depth`` and ``body``.
+        ``crop = True`` (with ``roi``) returns images of the ROI's size (``origin`` = its
+        top-left pixel) instead of the whole frame, the same pixels as the full-frame render.
         """
         H, W = self.height, self.width
         k = int(ssaa)
@@ -422,6 +440,17 @@ class Renderer:
         if roi is not None:
             x0, y0, x1, y1 = (int(r) for r in roi)
             roi = (max(0, x0), max(0, y0), min(W, x1), min(H, y1))
+        if crop and roi is None:
+            raise VtbenchError("crop=True needs a roi")
+        if depth_only:
+            shade = False
+        # the images' box in camera pixels: the ROI (crop) or the whole frame
+        box = roi if crop and roi is not None else (0, 0, W, H)
+        if box[2] <= box[0] or box[3] <= box[1]:
+            box = (box[0], box[1], box[0], box[1])
+        oh, ow = box[3] - box[1], box[2] - box[0]
+        if background is not None and crop:
+            background = background[box[1]:box[3], box[0]:box[2]]
         light = self._light(light_dir_cam)
         if not (np.isfinite(ambient) and np.isfinite(diffuse)):
             raise VtbenchError(f"ambient and diffuse must be finite, got {ambient}, {diffuse}")
@@ -442,28 +471,31 @@ class Renderer:
             jobs.append((bid, T, r))
 
         g1 = self.grid(1)
-        depth, body, face, bary, pix = self._cast(g1, jobs, 1)
-        normal = np.zeros((H, W, 3), np.float32)
+        depth, body, face, bary, pix = self._cast(g1, jobs, 1, box, surface=not depth_only)
+        normal = np.zeros((oh, ow, 3), np.float32)
         shade_buf = None
         if k == 1 or not shade:
-            color = self._background_image(background, H, W)
+            color = self._background_image(background, oh, ow)
             shade_buf = color if shade else None
-        for bid, T, r in jobs:
-            if bid in pix:
-                self._fill(bid, T, r, 1, g1.rays, body, face, bary, normal, shade_buf, light,
-                           ambient, diffuse, pix[bid])
+        if not depth_only:
+            for bid, T, r in jobs:
+                if bid in pix:
+                    self._fill(bid, T, r, 1, g1.rays, body, face, bary, normal, shade_buf, light,
+                               ambient, diffuse, pix[bid])
         if k > 1 and shade:
             gk = self.grid(k)
-            d_k, b_k, f_k, y_k, pix_k = self._cast(gk, jobs, k)
-            big = self._background_image(background, H, W)
+            d_k, b_k, f_k, y_k, pix_k = self._cast(gk, jobs, k, box)
+            big = self._background_image(background, oh, ow)
             big = np.repeat(np.repeat(big, k, axis=0), k, axis=1)
             for bid, T, r in jobs:
                 if bid in pix_k:
                     self._fill(bid, T, r, k, gk.rays, b_k, f_k, y_k, None, big, light, ambient,
                                diffuse, pix_k[bid])
-            color = cv2.resize(big, (W, H), interpolation=cv2.INTER_AREA)
+            color = cv2.resize(big, (ow, oh), interpolation=cv2.INTER_AREA)
+        rays = g1.rays if box == (0, 0, W, H) else g1.rays[box[1]:box[3], box[0]:box[2]]
         return RenderOutput(color=color, depth=depth, body=body, normal=normal, face=face,
-                            bary=bary, rays=g1.rays, rois={bid: r for bid, _, r in jobs})
+                            bary=bary, rays=rays, rois={bid: r for bid, _, r in jobs},
+                            origin=(box[0], box[1]))
 
     # ---------------------------------------------------------------- internals
     def _face_lod(self, b: _Body, T: NDArray[np.float64], k: int) -> NDArray[np.float32] | None:
@@ -503,20 +535,25 @@ class Renderer:
             raise VtbenchError(f"light_dir_cam must be a non-zero 3-vector, got {light_dir_cam!r}")
         return (v / n).astype(np.float32)
 
-    def _cast(self, g: CameraRays, jobs: list, k: int):
-        """Z-buffered cast of every job's ROI (pixel box scaled by k) on the ray grid ``g``.
+    def _cast(self, g: CameraRays, jobs: list, k: int, box: tuple[int, int, int, int],
+              surface: bool = True):
+        """Z-buffered cast of every job's ROI (pixel box scaled by k) on the ray grid ``g``,
+        into images covering the pixel box ``box`` (x0, y0, x1, y1; the jobs' ROIs lie in it).
 
-        Returns depth, body, face, bary (full grid) and body id -> flat indices of its pixels.
-        Only depth and body are merged per body; face and barycentrics are copied once at the
-        end for the winning pixels."""
+        Returns depth, body, face, bary (of ``box``, scaled by k) and body id -> flat indices
+        of its pixels in them. Only depth and body are merged per body; face and barycentrics
+        are copied once at the end for the winning pixels (``surface=False``: not at all, they
+        stay empty)."""
         o3d = self._o3d
         rays, rays4 = g.rays, g.rays4
-        Hk, Wk = rays.shape[:2]
+        bx, by = box[0] * k, box[1] * k
+        Hk, Wk = (box[3] - box[1]) * k, (box[2] - box[0]) * k
         depth = np.full((Hk, Wk), np.inf, np.float32)
         body = np.full((Hk, Wk), -1, np.int32)
         hits = {}
         for bid, T, (x0, y0, x1, y1) in jobs:
-            sl = (slice(y0 * k, y1 * k), slice(x0 * k, x1 * k))
+            sl = (slice(y0 * k, y1 * k), slice(x0 * k, x1 * k))  # of the ray grid
+            ol = (slice(y0 * k - by, y1 * k - by), slice(x0 * k - bx, x1 * k - bx))  # of the images
             bd = self._bodies[bid]
             if bd.planar is not None:
                 t, prim, uvs = _cast_planar(bd.planar, rays[sl], T)
@@ -531,25 +568,27 @@ class Renderer:
                 res = bd.scene.cast_rays(o3d.core.Tensor.from_numpy(buf), nthreads=self.nthreads)
                 t = res["t_hit"].numpy()
                 prim, uvs = res["primitive_ids"].numpy(), res["primitive_uvs"].numpy()
-            dsub = depth[sl]
+            dsub = depth[ol]
             closer = t < dsub
             if not closer.any():
                 continue
             np.minimum(dsub, t, out=dsub)
-            np.copyto(body[sl], bid, where=closer)
+            np.copyto(body[ol], bid, where=closer)
             hits[bid] = (prim, uvs)
         face = np.full((Hk, Wk), -1, np.int32)
         bary = np.zeros((Hk, Wk, 2), np.float32)
-        pix = {}
+        pix: dict[int, NDArray[np.intp]] = {}
+        if not surface:
+            return depth, body, face, bary, pix
         for bid, _T, (x0, y0, x1, y1) in jobs:
             if bid not in hits:
                 continue
-            sl = (slice(y0 * k, y1 * k), slice(x0 * k, x1 * k))
-            local = np.flatnonzero(body[sl] == bid)
+            ol = (slice(y0 * k - by, y1 * k - by), slice(x0 * k - bx, x1 * k - bx))
+            local = np.flatnonzero(body[ol] == bid)
             if local.size == 0:
                 continue
             wk = (x1 - x0) * k
-            idx = (local // wk + y0 * k) * Wk + (local % wk + x0 * k)
+            idx = (local // wk + y0 * k - by) * Wk + (local % wk + x0 * k - bx)
             prim, uvs = hits[bid]
             face.ravel()[idx] = np.take(prim.ravel(), local)
             _scatter_rows(bary, idx, np.take(uvs.reshape(-1, 2), local, axis=0))

@@ -127,15 +127,27 @@ class HandOccluder:
         import cv2
 
         renderer, ids = self._level(float(scale))
+        H, W = renderer.height, renderer.width
+        x0, y0, x1, y1 = (0, 0, W, H) if roi is None else (int(v) for v in roi)
+        x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+        d = np.full((H, W), np.inf, np.float32)
+        if x1 <= x0 or y1 <= y0:
+            return d
         Tl = self.hand.link_poses(HandState(float(preshape), np.asarray(proximal), np.asarray(distal)))
         poses = {bid: T_cam_wrist @ Tl[name] for bid, name in zip(ids, self.links)}
-        out = renderer.render(poses, roi=roi, shade=False)  # depth only: no texturing, no shading
-        d = np.asarray(out.depth, np.float32)
+        # depth only (no texturing, shading, normals), in images of the ROI's size
+        crop = np.asarray(renderer.render(poses, roi=(x0, y0, x1, y1), depth_only=True, crop=True).depth, np.float32)
+        if not np.isfinite(crop).any():
+            return d
+        d[y0:y1, x0:x1] = crop
         m = int(self.params.hand_margin_px)
-        if m > 0 and np.isfinite(d).any():
-            big = np.where(np.isfinite(d), d, np.float32(1e6))
+        if m > 0:
+            # the dilation reaches m pixels beyond the ROI: erode the ROI grown by m (empty = 1e6)
+            gx0, gy0, gx1, gy1 = max(0, x0 - m), max(0, y0 - m), min(W, x1 + m), min(H, y1 + m)
+            sub = d[gy0:gy1, gx0:gx1]
+            big = np.where(np.isfinite(sub), sub, np.float32(1e6))
             big = cv2.erode(big, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1)))
-            d = np.where(big < 1e5, big, np.float32(np.inf)).astype(np.float32)
+            d[gy0:gy1, gx0:gx1] = np.where(big < 1e5, big, np.float32(np.inf))
         return d
 
 
@@ -235,13 +247,14 @@ class Tracker:
             if roi is None:
                 return None
             x0, y0, x1, y1 = roi
+            # images of the ROI's size (the same pixels as a full-frame render)
             if p.fit_shading:
-                out = self.renderer.render({self.body: T}, roi=roi, ambient=1.0, diffuse=0.0)  # albedo
+                out = self.renderer.render({self.body: T}, roi=roi, ambient=1.0, diffuse=0.0, crop=True)  # albedo
             else:
-                out = self.renderer.render({self.body: T}, roi=roi)
+                out = self.renderer.render({self.body: T}, roi=roi, crop=True)
             sl = (slice(y0, y1), slice(x0, x1))
-            depth = np.asarray(out.depth[sl], np.float64)
-            sil = np.asarray(out.body[sl]) == self.body
+            depth = np.asarray(out.depth, np.float64)
+            sil = np.asarray(out.body) == self.body
             if depth_hand is not None:
                 occl = sil & (np.asarray(depth_hand[sl]) < depth)
             else:
@@ -250,9 +263,9 @@ class Tracker:
             if visible.sum() < p.min_visible_px:
                 return None
             g_new = gray_full[sl]
-            g_ren = cv2.cvtColor(np.ascontiguousarray(out.color[sl]), cv2.COLOR_BGR2GRAY)
+            g_ren = cv2.cvtColor(out.color, cv2.COLOR_BGR2GRAY)
             if p.fit_shading:
-                g_ren = fit_shading(g_ren, np.asarray(out.normal[sl]), g_new, visible)
+                g_ren = fit_shading(g_ren, np.asarray(out.normal), g_new, visible)
             comp = g_new.copy()
             comp[visible] = g_ren[visible]
             comp = np.ascontiguousarray(comp)
@@ -274,7 +287,7 @@ class Tracker:
             f = fwd[gy, gx].astype(np.float64)
             tx, ty = gx + f[:, 0], gy + f[:, 1]
             # 3D model points of the samples (camera frame via the rendered rays and depth)
-            rays = np.asarray(out.rays[sl][gy, gx], np.float64)
+            rays = np.asarray(out.rays[gy, gx], np.float64)
             X_cam = rays * depth[gy, gx][:, None]
             X_obj = pose.apply(pose.invert(T), X_cam)
             uv_target = np.stack([tx + x0, ty + y0], axis=1)
