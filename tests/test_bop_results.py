@@ -21,6 +21,7 @@ from interopfactory import make_moving_trial
 
 from vtbench.cli.main import main
 from vtbench.groundtruth.io import load_groundtruth
+from vtbench.io.lock import derived_lock
 from vtbench.io.trial import load_trial
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
@@ -129,3 +130,17 @@ def test_rewriting_results_drops_our_stale_files_and_keeps_others(export):
     ours = sorted(p.name for p in res.files)
     assert {"tactile-run0_vtb-test.csv", "vision-run0_vtb-test.csv"} <= set(ours)  # (+ imported estimators)
     assert names == sorted([*ours, "mymethod_vtb-test.csv"])  # the stale run 7 is gone
+
+
+def test_import_fails_at_once_while_a_trial_is_locked(export, capfd: pytest.CaptureFixture[str]) -> None:
+    """import bop writes derived/ like eval: a trial locked by another writer fails the import
+    at once, in one line, before anything is stored."""
+    trial, out = export
+    res = out / "results" / "vision-run0_vtb-test.csv"
+    before = sorted(p.name for p in (trial / "derived").rglob("*"))
+    with derived_lock(trial, "eval"):
+        assert main(["import", "bop", str(res), "--dataset", str(out), "--name", "lockedbop"]) == 2
+    cap = capfd.readouterr()
+    lines = (cap.out + cap.err).splitlines()
+    assert len(lines) == 1 and "in use by vtbench eval" in lines[0], lines
+    assert sorted(p.name for p in (trial / "derived").rglob("*")) == before

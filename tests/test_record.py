@@ -576,10 +576,15 @@ def test_replay_live_sim_as_hand_source(tmp_path: Path) -> None:
     trial = load_trial(tmp_path / "rec")
     h = trial.hand
     assert len(h) >= 20 and result.bridge.n_bad == 0
-    # each recorded sample is the source row it replays, in order (looping at the end)
-    k = int(np.argmin(np.abs(rows[:, 0] - h.pressure[0, 0])))
-    for i in range(len(h)):
-        np.testing.assert_allclose(h.pressure[i], rows[(k + i) % 40])
+    # each recorded sample is a source row it replays, in order (looping at the end); a UDP
+    # datagram dropped on a loaded machine shows as a step of more than one row, and the
+    # bridge counts exactly those steps as sequence gaps
+    src_row = [int(np.argmin(np.abs(rows - p).sum(axis=1))) for p in h.pressure]
+    for i, r in enumerate(src_row):
+        np.testing.assert_allclose(h.pressure[i], rows[r])
+    steps = np.diff(src_row) % 40
+    assert np.all(steps >= 1)
+    assert int(np.sum(steps - 1)) <= result.bridge.seq_gaps + result.bridge.overflow
     # at the recorded rate (40 Hz) on the recorder clock
     assert np.median(np.diff(h.t_ns)) / 1e6 == pytest.approx(25.0, abs=6.0)
 

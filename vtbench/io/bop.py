@@ -63,6 +63,7 @@ from vtbench.evaluation.pipeline import refresh_errors
 from vtbench.groundtruth.io import load_groundtruth
 from vtbench.hand.reflex import LINKS, HandState, ReflexHand, interpolate_states
 from vtbench.io import atomic
+from vtbench.io.lock import derived_locks
 from vtbench.io.trial import CameraInfo, find_trials, load_meta, load_trial, load_truth, read_json
 from vtbench.objects import get_object
 from vtbench.objects.model import weld_vertices
@@ -603,38 +604,45 @@ def import_bop_results(
             continue
         by_scene.setdefault(r.scene_id, []).append(r)
 
-    done: dict[Path, dict[str, int]] = {}
-    for sid in sorted(by_scene):
-        entry = scenes[str(sid)]
-        tdir = _resolve_trial(entry, export_dir, Path(trials_root) if trials_root else None)
-        ctx = load_context(tdir, check_frames=False)
-        trial, gt = ctx.trial, ctx.groundtruth
-        n = trial.n_frames
-        best: dict[int, BopResult] = {}
-        for r in by_scene[sid]:
-            if not 0 <= r.im_id < n:
-                raise VtbenchError(f"line {r.line}: im_id {r.im_id} is not a frame of scene {sid} "
-                                   f"(trial {trial.trial_id!r} has frames 0..{n - 1})", results)
-            if r.im_id not in best or r.score > best[r.im_id].score:
-                best[r.im_id] = r
-        T = np.full((n, 4, 4), np.nan)
-        valid = np.zeros(n, bool)
-        conf = np.zeros(n)
-        tsec = np.full(n, np.nan)
-        has = np.zeros(n, bool)
-        hand_ok = np.all(np.isfinite(gt.T_cam_wrist.reshape(n, -1)), axis=1)
-        for i, r in best.items():
-            has[i] = True
-            tsec[i] = r.time_s
-            conf[i] = r.score
-            if hand_ok[i]:
-                T[i] = pose.invert(gt.T_cam_wrist[i]) @ r.T_cam_object  # T_wrist_object
-                valid[i] = True
-        mode = ["detected" if v else ("no_hand_pose" if h else "lost") for v, h in zip(valid, has)]
-        track = EstimateTrack(name, trial.frame_t_ns.copy(), T, valid, confidence=np.where(valid, conf, 0.0),
-                              mode=mode, extra={"bop_score": np.where(has, conf, np.nan), "bop_time_s": tsec})
-        ctx.store.save_track(name, run, track)
-        refresh_errors(ctx, ImportedEstimator(name, max_age_s))
-        done[trial.path] = {"frames": n, "results": len(by_scene[sid]), "valid": int(valid.sum()),
-                            "no_hand_pose": int((has & ~valid).sum())}
+    tdirs = {sid: _resolve_trial(scenes[str(sid)], export_dir, Path(trials_root) if trials_root else None)
+             for sid in sorted(by_scene)}
+    with derived_locks(tdirs.values(), "import bop"):  # every trial or none, before any work
+        done = dict(_import_scene(tdirs[sid], by_scene[sid], sid, name, run, max_age_s, results)
+                    for sid in sorted(by_scene))
     return BopImport(name, run, done, len(rows), n_other)
+
+
+def _import_scene(tdir: Path, scene_rows: list[BopResult], sid: int, name: str, run: int, max_age_s: float,
+                  results: Path) -> tuple[Path, dict[str, int]]:
+    """Store one scene's results as track ``name`` run ``run`` of trial ``tdir`` and refresh its
+    errors; returns the trial's folder and its counts."""
+    ctx = load_context(tdir, check_frames=False)
+    trial, gt = ctx.trial, ctx.groundtruth
+    n = trial.n_frames
+    best: dict[int, BopResult] = {}
+    for r in scene_rows:
+        if not 0 <= r.im_id < n:
+            raise VtbenchError(f"line {r.line}: im_id {r.im_id} is not a frame of scene {sid} "
+                               f"(trial {trial.trial_id!r} has frames 0..{n - 1})", results)
+        if r.im_id not in best or r.score > best[r.im_id].score:
+            best[r.im_id] = r
+    T = np.full((n, 4, 4), np.nan)
+    valid = np.zeros(n, bool)
+    conf = np.zeros(n)
+    tsec = np.full(n, np.nan)
+    has = np.zeros(n, bool)
+    hand_ok = np.all(np.isfinite(gt.T_cam_wrist.reshape(n, -1)), axis=1)
+    for i, r in best.items():
+        has[i] = True
+        tsec[i] = r.time_s
+        conf[i] = r.score
+        if hand_ok[i]:
+            T[i] = pose.invert(gt.T_cam_wrist[i]) @ r.T_cam_object  # T_wrist_object
+            valid[i] = True
+    mode = ["detected" if v else ("no_hand_pose" if h else "lost") for v, h in zip(valid, has)]
+    track = EstimateTrack(name, trial.frame_t_ns.copy(), T, valid, confidence=np.where(valid, conf, 0.0),
+                          mode=mode, extra={"bop_score": np.where(has, conf, np.nan), "bop_time_s": tsec})
+    ctx.store.save_track(name, run, track)
+    refresh_errors(ctx, ImportedEstimator(name, max_age_s))
+    return trial.path, {"frames": n, "results": len(scene_rows), "valid": int(valid.sum()),
+                        "no_hand_pose": int((has & ~valid).sum())}
