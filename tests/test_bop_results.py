@@ -137,10 +137,10 @@ def test_import_fails_at_once_while_a_trial_is_locked(export, capfd: pytest.Capt
     at once, in one line, before anything is stored."""
     trial, out = export
     res = out / "results" / "vision-run0_vtb-test.csv"
-    before = sorted(p.name for p in (trial / "derived").rglob("*"))
+    before = sorted(p.name for p in (trial / "derived").rglob("*") if p.name != ".lock")
     with derived_lock(trial, "eval"):
         assert main(["import", "bop", str(res), "--dataset", str(out), "--name", "lockedbop"]) == 2
     cap = capfd.readouterr()
     lines = (cap.out + cap.err).splitlines()
     assert len(lines) == 1 and "in use by vtbench eval" in lines[0], lines
-    assert sorted(p.name for p in (trial / "derived").rglob("*")) == before
+    assert sorted(p.name for p in (trial / "derived").rglob("*") if p.name != ".lock") == before
