@@ -151,6 +151,10 @@ class CameraRays:
     _ys: NDArray[np.intp]  # grid rows of the coarse samples
     _xs: NDArray[np.intp]  # grid columns of the coarse samples
     _rays4: NDArray[np.float32] | None = None
+    #: per coarse row the range of its y, per coarse column the range of its x: the rows and
+    #: columns that can hold a coarse sample inside a box, before the exact test on that block
+    _row_y: NDArray[np.float32] | None = None  # (h', 2) min, max
+    _col_x: NDArray[np.float32] | None = None  # (w', 2) min, max
 
     @staticmethod
     def build(camera: CameraInfo, ssaa: int = 1, step: int = 4) -> CameraRays:
@@ -169,7 +173,9 @@ class CameraRays:
         dxy = np.abs(np.diff(coarse[..., 0], axis=0)).max() if coarse.shape[0] > 1 else 0.0
         dyx = np.abs(np.diff(coarse[..., 1], axis=1)).max() if coarse.shape[1] > 1 else 0.0
         pad = np.array([dx + dxy, dy + dyx], dtype=np.float64)
-        return CameraRays(camera, rays, int(ssaa), coarse, s, pad, ys, xs)
+        row_y = np.stack([coarse[..., 1].min(axis=1), coarse[..., 1].max(axis=1)], axis=1)
+        col_x = np.stack([coarse[..., 0].min(axis=0), coarse[..., 0].max(axis=0)], axis=1)
+        return CameraRays(camera, rays, int(ssaa), coarse, s, pad, ys, xs, None, row_y, col_x)
 
     @property
     def rays4(self) -> NDArray[np.float32]:
@@ -206,11 +212,21 @@ class CameraRays:
         lo = np.array([xn.min(), yn.min()]) - self._pad
         hi = np.array([xn.max(), yn.max()]) + self._pad
         c = self._coarse
+        r0 = c0 = 0
+        if self._row_y is not None and self._col_x is not None:
+            # only the block of rows and columns whose ranges meet the box can hold a sample in it
+            rr = np.flatnonzero((self._row_y[:, 1] >= lo[1]) & (self._row_y[:, 0] <= hi[1]))
+            cc = np.flatnonzero((self._col_x[:, 1] >= lo[0]) & (self._col_x[:, 0] <= hi[0]))
+            if rr.size == 0 or cc.size == 0:
+                return None
+            r0, c0 = int(rr[0]), int(cc[0])
+            c = c[r0:int(rr[-1]) + 1, c0:int(cc[-1]) + 1]
         inside = (c[..., 0] >= lo[0]) & (c[..., 0] <= hi[0]) & (c[..., 1] >= lo[1]) & (c[..., 1] <= hi[1])
         rows = np.flatnonzero(inside.any(axis=1))
         if rows.size == 0:
             return None
         cols = np.flatnonzero(inside.any(axis=0))
+        rows, cols = rows + r0, cols + c0
         ys, xs, s = self._ys, self._xs, self._step
         y0 = max(0, int(ys[rows[0]]) - s)
         y1 = min(H, int(ys[rows[-1]]) + s + 1)
