@@ -211,3 +211,42 @@ def test_progressive_correction_keeps_the_free_axis_wide(box_sdf) -> None:
         assert st1 > 1 and ess1 >= 250, res
         assert abs(e1[1]) < 0.003 and 0.006 < sd1[1] < 0.014, res  # y: prior's mean and spread
         assert abs(e1[0]) < 0.001 and sd1[0] < 0.001, res  # x: pinned
+
+
+def test_measurement_power() -> None:
+    from vtbench.tactile.estimator import measurement_power
+
+    t = np.array([0, 25, 50, 75, 175, 1175]) * 1_000_000
+    np.testing.assert_allclose(measurement_power(t, 0.25), [0.1, 0.1, 0.1, 0.1, 0.4, 1.0])  # first: median dt
+    np.testing.assert_array_equal(measurement_power(t, 0.0), np.ones(6))  # the paper's filter
+    assert len(measurement_power(np.zeros(0, np.int64), 0.25)) == 0
+    with pytest.raises(Exception, match="measurement_correlation_s"):
+        TactileParams(measurement_correlation_s=-1.0)
+
+
+def test_tempering_slows_a_persistent_bias_along_the_free_axis() -> None:
+    """A wedge 6 cm wide at y = 0 narrowing by 1 cm per 10 cm of y, squeezed at y = 0 by
+    sensors that all read 1 mm inside it (a persistent model error, as the driver's distal
+    estimate gives): the poses that best explain the contacts have the object 2 cm along +y
+    (the sensors at its narrower part). Counting 20 samples at 40 Hz as 20 independent
+    measurements walks the estimate most of the way there; with a 0.25 s correlation time (2
+    measurements) it moves less than half as far."""
+    hx, hy, hz = BOX[0] / 2, BOX[1] / 2, BOX[2] / 2
+    v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float) * [hx, hy, hz]
+    v[:, 0] *= 1 + v[:, 1] * (0.1 / BOX[0])  # width 6 cm + 0.1 * y
+    wedge = trimesh.convex.convex_hull(v)
+    sdf = make_sdf("grid", wedge, resolution=0.002, cache=False)
+    pos, nrm, link, pr, fl = squeeze(np.eye(4))
+    pos = pos.copy()
+    pos[fl] -= 0.001 * np.sign(pos[fl, 0])[:, None] * [1.0, 0.0, 0.0]  # contacts 1 mm inside
+    pos[fl, 1] *= 0.0  # all at y = 0 (the wedge's nominal width)
+    n = 20
+    args = (np.arange(n) * 25_000_000, np.repeat(pos[None], n, 0), np.repeat(nrm[None], n, 0), link,
+            np.repeat(pr[None], n, 0), np.repeat(fl[None], n, 0), sdf, np.eye(4))
+    dy = {}
+    for tau in (0.0, 0.25):
+        p = TactileParams(n_particles=300, collision="off", measurement_correlation_s=tau)
+        dy[tau] = np.mean([track.T_wrist_object[-1][1, 3]
+                           for track in (run_tactile_stream(*args, params=p, seed=s) for s in range(3))])
+    assert dy[0.0] > 0.01, dy  # walked toward the narrow part
+    assert abs(dy[0.25]) < 0.5 * dy[0.0], dy

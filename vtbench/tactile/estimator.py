@@ -71,6 +71,19 @@ def _prior_at(prior: Prior, t_ns: int) -> Array | None:
     return T
 
 
+def measurement_power(t_ns: NDArray[np.int64], correlation_s: float) -> Array:
+    """(T,) exponent of each hand sample's likelihood: ``min(1, dt / correlation_s)`` with dt
+    the time since the previous sample (the first sample: the median interval); all ones when
+    ``correlation_s`` is 0. Measurement errors that persist for ``correlation_s`` make the
+    samples within it one measurement, not many (``TactileParams.measurement_correlation_s``)."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    if correlation_s <= 0 or len(t) == 0:
+        return np.ones(len(t))
+    dt = np.diff(t).astype(float) / 1e9
+    first = float(np.median(dt)) if len(dt) else correlation_s
+    return np.minimum(1.0, np.r_[first, dt] / correlation_s)
+
+
 def run_tactile_stream(
     t_ns: ArrayLike,
     positions: Array,
@@ -120,11 +133,12 @@ def run_tactile_stream(
     pf = ParticleFilter(model, p, np.random.default_rng(seed))
     pf.initialise(T_prior)
     U = contact_displacements(positions, flags)  # U_t: mean motion of the sensors in contact at t-1 and t
+    power = measurement_power(t, p.measurement_correlation_s)
     for k in range(k0, stop):
         c = extract_contacts(positions[k], normals[k], link, pressure[k], flags[k], interpolate=p.interpolate_contacts)
         m = Measurement(positions[k][~flags[k]], c, boxes(k) if (boxes is not None and p.collision != "off") else None)
         u = U[k] if p.use_input and k > k0 else None
-        T_k, cov_k, ess_k = pf.step(m, u)
+        T_k, cov_k, ess_k = pf.step(m, u, float(power[k]))
         T_out[k], cov[k], ess[k] = T_k, cov_k, ess_k
         valid[k] = len(c) > 0  # no contact: touch has no pose (the filter still runs)
         n_contacts[k] = len(c)

@@ -151,8 +151,10 @@ class ParticleFilter:
             self.q = np.ascontiguousarray(self.q, dtype=np.float64)  # boxplus: rotation on the left (wrist frame)
             kernels.rotate_left(self.q, self.rng.normal(0.0, self.p.process_sigma_r, (n, 3)))
 
-    def update(self, m: Measurement) -> None:
-        """Lines 5-6: weight update in log space and normalisation.
+    def update(self, m: Measurement, power: float = 1.0) -> None:
+        """Lines 5-6: weight update in log space and normalisation; the likelihood raised to
+        ``power`` in (0, 1] (tempering for measurement errors correlated between samples,
+        ``TactileParams.measurement_correlation_s``; 1 = Algorithm 1).
 
         With ``anneal_ess > 0`` a likelihood so sharp that it would leave fewer than
         ``anneal_ess * N_p`` effective particles (typically the first contact, the prior being
@@ -167,6 +169,8 @@ class ParticleFilter:
         self.stages = 0
         for stage in range(stages):
             ll = self.model.log_likelihood(self.R, self.t, m, self.weights)
+            if power != 1.0:
+                ll = power * ll
             beta = remaining if stage == stages - 1 else self._largest_exponent(ll, remaining)
             lw = self.logw + beta * ll
             mx = np.max(lw)
@@ -253,11 +257,12 @@ class ParticleFilter:
         T[:3, 3] = t_m
         return T, cov
 
-    def step(self, m: Measurement, u_t: ArrayLike | None = None) -> tuple[Array, Array, float]:
-        """One hand sample: predict, update, estimate, resample. Returns (T_mean, cov, ESS);
-        the estimate and ESS are those of the weighted set before resampling."""
+    def step(self, m: Measurement, u_t: ArrayLike | None = None, power: float = 1.0) -> tuple[Array, Array, float]:
+        """One hand sample: predict, update (likelihood to ``power``), estimate, resample.
+        Returns (T_mean, cov, ESS); the estimate and ESS are those of the weighted set before
+        resampling."""
         self.predict(u_t)
-        self.update(m)
+        self.update(m, power)
         T, cov = self.estimate()
         e = self.ess()
         self.resample_if_needed()

@@ -38,6 +38,13 @@ class TactileParams:
     """Process noise per hand sample on the rotation vector [rad]."""
     use_input: bool = True
     """Move particles by U_t, the mean displacement of the sensors in contact at t-1 and t."""
+    measurement_correlation_s: float = 0.25
+    """Correlation time [s] of the measurement model's errors (the driver's distal estimate,
+    the pad's compression, the mesh's deviations from the object, eq. 9's contact location stay
+    the same from one hand sample to the next while the grasp holds still). Each sample's
+    likelihood is raised to ``min(1, dt / measurement_correlation_s)`` (dt the time since the
+    previous sample), so a second of samples counts as 1 / correlation_s independent
+    measurements, not as 40. 0 = every sample independent (the paper's Algorithm 1)."""
     resample_threshold: float = 0.5
     """Resample (systematic) when N_eff <= resample_threshold * N_p (Algorithm 1 line 7)."""
     anneal_ess: float = 0.3
@@ -80,7 +87,7 @@ class TactileParams:
             if not getattr(self, name) > 0:
                 raise VtbenchError(f"tactile.{name} must be > 0, got {getattr(self, name)}")
         for name in ("init_sigma_t", "init_sigma_r", "process_sigma_t", "process_sigma_r", "grid_padding",
-                     "float_tolerance", "float_log_penalty"):
+                     "float_tolerance", "float_log_penalty", "measurement_correlation_s"):
             if not getattr(self, name) >= 0:
                 raise VtbenchError(f"tactile.{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.anneal_ess < 1.0:
