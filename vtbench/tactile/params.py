@@ -38,7 +38,7 @@ class TactileParams:
     """Process noise per hand sample on the rotation vector [rad]."""
     use_input: bool = True
     """Move particles by U_t, the mean displacement of the sensors in contact at t-1 and t."""
-    measurement_correlation_s: float = 0.25
+    measurement_correlation_s: float = 0.5
     """Correlation time [s] of the measurement model's errors (the driver's distal estimate,
     the pad's compression, the mesh's deviations from the object, eq. 9's contact location stay
     the same from one hand sample to the next while the grasp holds still). Each sample's
