@@ -250,3 +250,15 @@ def test_tempering_slows_a_persistent_bias_along_the_free_axis() -> None:
                            for track in (run_tactile_stream(*args, params=p, seed=s) for s in range(3))])
     assert dy[0.0] > 0.01, dy  # walked toward the narrow part
     assert abs(dy[0.25]) < 0.5 * dy[0.0], dy
+
+
+@pytest.mark.slow
+def test_seed_spread_on_a_planned_grasp() -> None:
+    """The seed-spread harness on the procedural box (side grasp, 6 s): every run corrects the
+    prior (7.1 mm off) to a smaller mean error over the grasp, and the summary is of its runs."""
+    from vtbench.bench.tactile import seed_spread
+
+    r = seed_spread("cracker_box", trial_seed=41, duration_s=6.0, filter_seeds=(0, 1), prior_seeds=(1,))
+    v = [x["pos_cm"] for x in r["runs"]]
+    assert len(v) == 2 and all(0.0 < x < 0.71 for x in v), r
+    assert r["mean_cm"] == pytest.approx(np.mean(v)) and r["sd_cm"] == pytest.approx(np.std(v, ddof=1))

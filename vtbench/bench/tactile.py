@@ -210,3 +210,63 @@ def sim_accuracy(
             "steps_per_s": float(tr.valid.sum() / run_s),
         })
     return out
+
+
+def seed_spread(
+    obj_name: str = "cracker_box",
+    *,
+    scenario: str = "side-grasp",
+    trial_seed: int = 0,
+    duration_s: float | None = None,
+    overrides: tuple[str, ...] = (),
+    model_dir: str | None = None,
+    filter_seeds: tuple[int, ...] = (0, 1, 2),
+    prior_seeds: tuple[int, ...] = (0, 1),
+    prior_error_m: float = 0.0071,
+    prior_error_deg: float = 1.9,
+    params: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Seed-to-seed spread of the tactile error on one synthetic grasp (no images).
+
+    The scenario is planned (``plan_trial``); the filter sees what the evaluation gives it: the
+    robust contacts of the grasp and the pressures from each sensor's baseline
+    (``vtbench.hand.events``), up to the open command. The prior is the true ``T_wrist_object``
+    at the first contact moved by ``prior_error_m`` in a random direction and
+    ``prior_error_deg`` about a random axis (one direction per prior seed; the defaults are the
+    bench trial's vision error). Returns the per-run mean position error over the contact
+    samples (cm) and the mean, standard error and standard deviation over all
+    ``len(filter_seeds) * len(prior_seeds)`` runs (``docs/tactile.md``, *Correlated measurement
+    errors*)."""
+    from dataclasses import replace
+
+    from vtbench.hand.contact import ContactRule
+    from vtbench.hand.events import MotionRule, grasp_contacts, grasp_events
+    from vtbench.io.trial import Event
+    from vtbench.sim.scenario import with_duration
+
+    sc = load_scenario(scenario, list(overrides))
+    if duration_s is not None:
+        sc = with_duration(sc, duration_s)
+    obj = get_object(obj_name, model_dir=model_dir)
+    plan = plan_trial(sc, obj, trial_seed, obj_name)
+    hs = HandStream(plan.hand_t_ns, plan.hand_preshape, plan.hand_proximal, plan.hand_distal, plan.pressure,
+                    plan.contact)
+    ev, det = grasp_events(hs, [Event(int(t), n) for t, n in plan.events], ContactRule(), MotionRule())
+    hand = replace(hs, contact=grasp_contacts(hs.t_ns, det, ev), pressure=det.filtered - det.baseline)
+    first = int(np.flatnonzero(hand.contact.any(axis=1))[0])
+    p = TactileParams.from_dict(params or {})
+    runs = []
+    for ps in prior_seeds:
+        rng = np.random.default_rng(100 + ps)
+        d, w = rng.normal(size=3), rng.normal(size=3)
+        delta = np.r_[d * prior_error_m / np.linalg.norm(d), w * np.radians(prior_error_deg) / np.linalg.norm(w)]
+        prior = pose.boxplus(plan.hand_T_wrist_object[first], delta)
+        for s in filter_seeds:
+            tr = run_tactile(None, obj, prior=prior, params=p, seed=s, hand=hand, stop_t_ns=ev.open_command_ns)
+            inc = tr.valid & np.array([m == "contact" for m in tr.mode])
+            err = np.linalg.norm(tr.T_wrist_object[inc][:, :3, 3] - plan.hand_T_wrist_object[inc][:, :3, 3], axis=1)
+            runs.append({"prior_seed": ps, "seed": s, "pos_cm": float(err.mean() * 100)})
+    v = np.array([r["pos_cm"] for r in runs])
+    sd = float(v.std(ddof=1)) if len(v) > 1 else float("nan")
+    return {"object": obj_name, "trial_seed": trial_seed, "runs": runs, "mean_cm": float(v.mean()),
+            "se_cm": float(sd / np.sqrt(len(v))), "sd_cm": sd}
