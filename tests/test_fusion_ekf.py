@@ -139,3 +139,26 @@ def test_smoother_gives_every_step_the_batch_estimate():
     assert abs(fwd.T_wrist_object[0, 0, 3]) < 1e-4 and np.isclose(fwd.T_wrist_object[1, 0, 3], 0.01, atol=1e-4)
     assert np.allclose(sm.T_wrist_object[:, 0, 3], 0.01, atol=1e-4)
     assert np.isclose(sm.cov[0][0, 0], 0.5e-4, rtol=0.02)  # both readings' information at step 0
+
+
+def test_tactile_gate_rejects_touch_that_contradicts_vision_beyond_both_covariances():
+    """Touch jumps 3 cm off with a 2 mm posterior sigma at 1.5 s: gated, those readings are not
+    fused and the fused pose stays with vision; without the gate it follows touch."""
+    rng = np.random.default_rng(2)
+    T_true = pose.make(np.eye(3), [0, 0, 0.1])
+    tv = np.arange(0, 3e9, 1e9 / 30).astype(np.int64)
+    tt = np.arange(1e9, 2.5e9, 1e9 / 40).astype(np.int64)
+    vis = _track("vision", tv, T_true, rng, 0, 0.002, cov=np.diag([0.002**2] * 3 + [0.004**2] * 3))
+    bad = tt >= 1.5e9
+    tac = _track("tactile", tt, T_true, rng, 0, 0.001, cov=np.diag([0.002**2] * 3 + [0.004**2] * 3))
+    T_bad = tac.T_wrist_object.copy()
+    T_bad[bad, 0, 3] += 0.03
+    tac = EstimateTrack("tactile", tt, T_bad, np.ones(len(tt), bool), cov=tac.cov)
+    late = lambda f: (f.t_ns > 2.0e9) & (f.t_ns < 2.5e9) & f.valid  # noqa: E731
+    gated = fuse(vis, tac, None, first_contact_ns=int(1e9), open_command_ns=int(2.5e9),
+                 params=FusionParams(variant="adaptive"), tactile_cov=tac.cov)
+    assert "tactile-rejected" in set(np.array(gated.mode)[gated.t_ns >= 1.5e9])
+    assert metrics.translation_error(gated.T_wrist_object[late(gated)], T_true).max() < 0.01
+    open_ = fuse(vis, tac, None, first_contact_ns=int(1e9), open_command_ns=int(2.5e9),
+                 params=FusionParams(variant="adaptive", tactile_gate_prob=0.0), tactile_cov=tac.cov)
+    assert metrics.translation_error(open_.T_wrist_object[late(open_)], T_true).mean() > 0.01

@@ -41,3 +41,28 @@ def test_nees_band_of_the_mean():
     t = cs.nees_table([_trial(_rows("fusion-adaptive", np.arange(100), np.ones(100), v))], "truth")
     row = t[t.window == "trial"].iloc[0]
     assert np.isclose(row.frames_in_95pct, 0.9) and not row.in_band and np.isclose(row.mean_nees, 9.4)
+
+
+def test_autocorrelation_time_of_white_and_of_ar1_series():
+    """White noise: tau ~ 1; an AR(1) series x_k = a x_(k-1) + e: tau = (1 + a) / (1 - a)."""
+    rng = np.random.default_rng(0)
+    assert abs(cs.autocorrelation_time(rng.normal(size=20000)) - 1.0) < 0.1
+    a = 0.9
+    e = rng.normal(size=200000)
+    x = np.empty_like(e)
+    x[0] = e[0]
+    for k in range(1, len(e)):
+        x[k] = a * x[k - 1] + e[k]
+    assert abs(cs.autocorrelation_time(x) / ((1 + a) / (1 - a)) - 1) < 0.15
+    assert cs.autocorrelation_time(np.ones(10)) == 1.0
+
+
+def test_effective_band_is_wider_for_autocorrelated_nees():
+    """The same NEES values in blocks of 20 equal frames: n_eff well below n, and a wider band."""
+    rng = np.random.default_rng(1)
+    v = np.repeat(rng.chisquare(6, 20), 20)
+    t = cs.nees_table([_trial(_rows("fusion-adaptive", np.arange(400), np.ones(400), v))], "truth")
+    row = t[t.window == "trial"].iloc[0]
+    assert row.n_eff < 400 / 5
+    assert row.band_eff_lo < row.band_lo and row.band_eff_hi > row.band_hi
+    assert np.allclose(cs.nees_band(row.n_eff), (row.band_eff_lo, row.band_eff_hi))

@@ -85,6 +85,11 @@ class FusionParams:
     model_scale_sigma: float = 0.03
     depth_bias_state: bool = True
     depth_bias_q_per_sqrt_s: float = 1e-4
+    # adaptive variant: validation gate on touch (Bar-Shalom): a tactile reading whose normalised
+    # innovation squared y^T (P- + P_k)^-1 y (P_k the particle filter's posterior) exceeds the
+    # chi-square(6) quantile `tactile_gate_prob` is not fused; 1 - 1e-4: a false rejection
+    # in about 5 % of trials of ~500 tactile readings; 0 = no gate
+    tactile_gate_prob: float = 0.9999
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -99,6 +104,8 @@ class FusionParams:
             raise ValueError(f"tactile_cov must be one of {TACTILE_COVS}, got {self.tactile_cov!r}")
         if self.model_scale_sigma < 0 or self.depth_bias_q_per_sqrt_s < 0:
             raise ValueError("model_scale_sigma and depth_bias_q_per_sqrt_s must be >= 0")
+        if not 0 <= self.tactile_gate_prob < 1:
+            raise ValueError(f"tactile_gate_prob must be in [0, 1), got {self.tactile_gate_prob}")
         if not 0 <= self.max_coast_free_s <= self.max_coast_s:
             raise ValueError(f"max_coast_free_s must be in [0, max_coast_s = {self.max_coast_s}] s, got {self.max_coast_free_s}")
 
@@ -161,6 +168,19 @@ class PoseEKF:
         Qn[: Q.shape[0], : Q.shape[1]] = Q
         self.kf.predict(F=F, Q=Qn)
         self.last_F = F
+
+    def nis(self, T_meas: NDArray[np.float64], C: NDArray[np.float64], h: NDArray[np.float64] | None = None) -> float:
+        """The normalised innovation squared ``y^T (H P H^T + C)^-1 y`` of one pose reading with
+        covariance ``C`` (6, 6), ``y = z [-] h(x)``, ``H = [I6 | h]`` (``h`` as in :meth:`update`)."""
+        H = np.zeros((6, self.n))
+        H[:, :6] = np.eye(6)
+        pred = self.T
+        if h is not None and self.n > 6:
+            H[:, 6:] = h
+            pred = pose.boxplus(self.T, h @ self.extra)
+        y = pose.boxminus(T_meas, pred)
+        S = H @ np.asarray(self.kf.P, float) @ H.T + C
+        return float(y @ np.linalg.solve(S, y))
 
     def update(self, measurements: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
                sensitivities: list[NDArray[np.float64] | None] | None = None) -> None:
@@ -364,6 +384,16 @@ def fuse(
         h[:3, 0] = rays[i]
         return h
 
+    gate = 0.0
+    if adaptive and params.tactile_gate_prob > 0:
+        from scipy.stats import chi2
+
+        gate = float(chi2.ppf(params.tactile_gate_prob, 6))
+
+    def rejected(T_meas: NDArray[np.float64], C: NDArray[np.float64]) -> bool:
+        """The tactile validation gate: touch disagrees with the state beyond both covariances."""
+        return gate > 0 and ekf.initialized and bool(np.all(np.isfinite(C))) and ekf.nis(T_meas, C) > gate
+
     ekf = PoseEKF(1 if use_bias else 0)
     if use_bias:
         ekf.kf.P[6, 6] = params.model_scale_sigma**2
@@ -402,7 +432,10 @@ def fuse(
         sens: list[NDArray[np.float64] | None] = []
         ci = False
         mode = ""
-        if kind == 1 and vision.valid[i]:
+        if kind == 2 and tactile.valid[i] and in_grasp and rejected(tactile.T_wrist_object[i], tactile.cov[i]):
+            last_tactile = (t, i)
+            mode = "tactile-rejected"
+        elif kind == 1 and vision.valid[i]:
             meas.append((vision.T_wrist_object[i], vision_R(i)))
             sens.append(vision_sens(i))
             last_vision = (t, i)
