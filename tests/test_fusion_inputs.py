@@ -3,8 +3,10 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from vtbench import pose
+from vtbench.estimates import EstimateTrack
 from vtbench.fusion.ekf import PoseEKF
-from vtbench.fusion.inputs import finger_points, motion_from_points
+from vtbench.fusion.inputs import finger_points, hand_tag_mount_covariance, motion_from_points
 from vtbench.io.trial import N_FINGER_SENSORS, N_SENSORS
 
 
@@ -128,3 +130,30 @@ def test_tactile_information_divides_the_prior_out():
     first = 1 / a - 1 / np.array([1e-4] * 3 + [2.5e-3] * 3)  # the initial spread around the vision prior
     seen = first > 0
     assert np.allclose(np.diag(R[0])[seen], 1 / first[seen], rtol=1e-6) and np.diag(R[0])[1] > 1e6
+
+
+def test_hand_tag_mount_covariance_matches_sampled_glue_errors():
+    """A tag glued off its declared T_wrist_tag by M (shift in its plane, turn about its normal):
+    the hand pose from it is T_cam_wrist T_wrist_tag M T_tag_wrist, so the vision pose in the
+    wrist frame is inv(T_wrist_tag M T_tag_wrist) T_wrist_object; the first-order covariance
+    matches the sampled one, and the hand-computed lever-arm term for a tag at the origin."""
+    T_wt = pose.make(Rotation.from_euler("xyz", [20, -30, 40], degrees=True).as_matrix(), [0.02, -0.01, 0.05])
+    T_wo = pose.make(Rotation.from_euler("xyz", [5, 10, 15], degrees=True).as_matrix(), [0.05, 0.08, 0.12])
+    vis = EstimateTrack("vision", np.array([0]), T_wo[None], np.array([True]))
+    s, a = 0.001, np.radians(1.0)
+    C = hand_tag_mount_covariance(vis, T_wt[None], s, a)[0]
+    rng = np.random.default_rng(0)
+    d = []
+    for _ in range(4000):
+        dx, dy = rng.normal(0, s, 2)
+        M = pose.make(Rotation.from_euler("z", rng.normal(0, a)).as_matrix(), [dx, dy, 0.0])
+        E = T_wt @ M @ np.linalg.inv(T_wt)
+        d.append(pose.boxminus(np.linalg.inv(E) @ T_wo, T_wo))
+    C_mc = np.cov(np.array(d).T)
+    assert np.allclose(C, C_mc, atol=0.06 * np.abs(C).max())
+    # hand-computed: tag at the origin, normal z, object 10 cm along x: var(ty) = 0.01 a^2,
+    # var(rz) = a^2, cov(ty, rz) = 0.1 a^2, var(tx) = var(ty from the shift) = s^2
+    vis0 = EstimateTrack("vision", np.array([0]), pose.make(np.eye(3), [0.1, 0, 0])[None], np.array([True]))
+    C0 = hand_tag_mount_covariance(vis0, np.eye(4)[None], s, a)[0]
+    assert np.isclose(C0[0, 0], s**2) and np.isclose(C0[1, 1], s**2 + 0.01 * a**2)
+    assert np.isclose(C0[5, 5], a**2) and np.isclose(C0[1, 5], 0.1 * a**2) and np.isclose(C0[2, 2], 0.0)

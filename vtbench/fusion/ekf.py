@@ -85,6 +85,11 @@ class FusionParams:
     model_scale_sigma: float = 0.03
     depth_bias_state: bool = True
     depth_bias_q_per_sqrt_s: float = 1e-4
+    # adaptive variant: how far a hand tag may sit off its declared mount (shift in its plane
+    # [m], turn about its normal [rad], 1 sigma); it moves every vision pose in the wrist frame
+    # (inputs.hand_tag_mount_covariance). 0 = the declared mount is exact (the clean rig); a rig
+    # with tags glued by eye: [0.001, 0.01745] (1 mm, 1 deg, docs/sim.md)
+    hand_tag_mount_sigma: list[float] = field(default_factory=lambda: [0.0, 0.0])
     # adaptive variant: validation gate on touch (Bar-Shalom): a tactile reading whose normalised
     # innovation squared y^T (P- + P_k)^-1 y (P_k the particle filter's posterior) exceeds the
     # chi-square(6) quantile `tactile_gate_prob` is not fused; 1 - 1e-4: a false rejection
@@ -104,6 +109,8 @@ class FusionParams:
             raise ValueError(f"tactile_cov must be one of {TACTILE_COVS}, got {self.tactile_cov!r}")
         if self.model_scale_sigma < 0 or self.depth_bias_q_per_sqrt_s < 0:
             raise ValueError("model_scale_sigma and depth_bias_q_per_sqrt_s must be >= 0")
+        if len(self.hand_tag_mount_sigma) != 2 or min(self.hand_tag_mount_sigma) < 0:
+            raise ValueError(f"hand_tag_mount_sigma needs 2 values >= 0 (m, rad), got {self.hand_tag_mount_sigma}")
         if not 0 <= self.tactile_gate_prob < 1:
             raise ValueError(f"tactile_gate_prob must be in [0, 1), got {self.tactile_gate_prob}")
         if not 0 <= self.max_coast_free_s <= self.max_coast_s:

@@ -175,6 +175,36 @@ def vision_wrist_covariance(vision, T_cam_wrist: NDArray[np.float64], cov_cam_wr
     return out
 
 
+def hand_tag_mount_covariance(vision, T_wrist_tags: NDArray[np.float64], shift_sigma_m: float,
+                              rot_sigma_rad: float) -> NDArray[np.float64]:  # vision: EstimateTrack
+    """The covariance (N, 6, 6) a hand tag glued off its declared pose adds to each vision pose
+    in the wrist frame (zeros where a row has no pose). A tag sits off ``T_wrist_tag`` by a
+    shift ``s`` in its own plane (1 sigma ``shift_sigma_m`` per in-plane axis) and a turn ``a``
+    about its normal ``n`` (1 sigma ``rot_sigma_rad``): the hand pose from it is off by that
+    motion, and every vision pose reaches the wrist through it, so ``delta = [-s + [t - p]x n a;
+    -n a]`` (``t`` the object's position, ``p`` the tag's, wrist frame; tangent of
+    ``vtbench.pose``). ``T_wrist_tags`` (K, 4, 4): the hand tags; their independent errors are
+    averaged by the hand pose's PnP over all of them, approximated as the mean of their
+    covariances over K."""
+    n_rows = len(vision)
+    out = np.zeros((n_rows, 6, 6))
+    if len(T_wrist_tags) == 0 or (shift_sigma_m <= 0 and rot_sigma_rad <= 0):
+        return out
+    t = np.asarray(vision.T_wrist_object, float)[:, :3, 3]
+    for Tt in np.asarray(T_wrist_tags, float):
+        R, p = Tt[:3, :3], Tt[:3, 3]
+        nrm = R[:, 2]
+        Cs = shift_sigma_m**2 * (R[:, :2] @ R[:, :2].T)  # in-plane shift
+        lever = np.cross(t - p, nrm)  # [t - p]x n, (N, 3)
+        J_a = np.concatenate([lever, np.repeat(-nrm[None], n_rows, 0)], axis=1)  # (N, 6)
+        C = rot_sigma_rad**2 * np.einsum("ni,nj->nij", J_a, J_a)
+        C[:, :3, :3] += Cs
+        out += C
+    out /= len(T_wrist_tags) ** 2  # mean of K independent errors: variance / K, summed K times
+    out[~np.all(np.isfinite(t), axis=1)] = 0.0
+    return _sym(out)
+
+
 def tactile_covariances(tactile, mode: str, *, init_sigma: tuple[float, float], process_sigma: tuple[float, float],
                         inflation: float = 1.0) -> NDArray[np.float64]:  # tactile: EstimateTrack
     """The tactile measurement covariance (N, 6, 6) for the adaptive fusion (NaN where none).
@@ -241,11 +271,19 @@ def with_hand_pose_covariance(vision, gt, hand_cov: NDArray[np.float64]):  # Est
     return replace(vision, cov=cov, extra={**vision.extra, "cov_hand": np.ones(len(vision))})
 
 
-def adaptive_inputs(tactile, fparams, tparams) -> dict[str, NDArray[np.float64]]:  # EstimateTrack, FusionParams, TactileParams
-    """Keyword arguments of :func:`vtbench.fusion.ekf.fuse` for the adaptive variant: the tactile
+def adaptive_inputs(vision, tactile, fparams, tparams, T_wrist_tags: NDArray[np.float64] | None = None
+                    ) -> dict[str, NDArray[np.float64]]:  # EstimateTrack x2, FusionParams, TactileParams
+    """Keyword arguments of :func:`vtbench.fusion.ekf.fuse` for the adaptive variant: the vision
+    covariance plus the hand tags' mount uncertainty (:func:`hand_tag_mount_covariance`,
+    ``fparams.hand_tag_mount_sigma``; ``T_wrist_tags`` (K, 4, 4) the hand tags), and the tactile
     measurement covariance chosen by ``fparams.tactile_cov`` (see :func:`tactile_covariances`)."""
+    out: dict[str, NDArray[np.float64]] = {}
+    shift, rot = fparams.hand_tag_mount_sigma
+    if len(vision) and T_wrist_tags is not None and len(T_wrist_tags) and (shift > 0 or rot > 0):
+        out["vision_cov"] = np.asarray(vision.cov, float) + hand_tag_mount_covariance(vision, T_wrist_tags, shift, rot)
     if fparams.tactile_update == "ci" or len(tactile) == 0:
-        return {}
-    return {"tactile_cov": tactile_covariances(
+        return out
+    out["tactile_cov"] = tactile_covariances(
         tactile, fparams.tactile_cov, init_sigma=(tparams.init_sigma_t, tparams.init_sigma_r),
-        process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation)}
+        process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation)
+    return out
