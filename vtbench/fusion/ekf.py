@@ -19,7 +19,9 @@ Two variants (``FusionParams.variant``):
   other (as the paper does), as long as that reading is not older than ``stale_timeout_s``.
 - ``adaptive``: R taken from each estimator's own uncertainty (the particle filter's covariance;
   the vision covariance, or the vision R scaled by the tracker's reliability), so the axes the
-  contacts cannot observe are left to vision; each reading is fused once (no stale re-use).
+  contacts cannot observe are left to vision; each reading is fused once (no stale re-use); a
+  tactile reading that contradicts the state beyond both covariances is not fused (a chi-square
+  validation gate, ``tactile_gate_prob``).
 
 Grasp phases drive what is fused (Table 1): tactile readings only between ``first_contact`` and
 ``open_command``; vision always.
