@@ -138,7 +138,8 @@ def nees_pivot_html(ne: pd.DataFrame) -> str:
 
 def nees_window_pivot_html(nw: pd.DataFrame) -> str:
     """Mean NEES per trial and window (rows) and estimator (columns) with the 95 % band of the
-    mean; a mean inside its band is marked."""
+    mean (and, ``eff``, the band for the effective number of independent frames); a mean
+    inside the (naive) band is marked."""
     if nw.empty:
         return "<p>no covariances to check</p>"
     ests = registry.ordered(nw["estimator"].unique())
@@ -149,7 +150,9 @@ def nees_window_pivot_html(nw: pd.DataFrame) -> str:
             by = {r.estimator: r for r in gw.itertuples()}
             cells = [("<td>-</td>" if e not in by else
                       _cell(f"{_num(by[e].mean_nees, 1)} <small>[{_num(by[e].band_lo, 1)}, {_num(by[e].band_hi, 1)}]"
-                            "</small>", bool(by[e].in_band))) for e in ests]
+                            + (f" eff [{_num(by[e].band_eff_lo, 1)}, {_num(by[e].band_eff_hi, 1)}]"
+                               if hasattr(by[e], "band_eff_lo") else "")
+                            + "</small>", bool(by[e].in_band))) for e in ests]
             cls = " class='sep'" if first else ""
             rows.append(f"<tr{cls}><td class='k'>{html.escape(str(obj)) if first else ''}</td>"
                         f"<td class='k'>{html.escape(str(trial)) if first else ''}</td>"
