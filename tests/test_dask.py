@@ -10,7 +10,8 @@ import pytest
 from scaleout_factory import local_cluster
 
 from vtbench.errors import VtbenchError
-from vtbench.evaluation.distributed import map_tasks
+from vtbench.evaluation.distributed import Unit, critical_path, map_tasks, run_units
+from vtbench.evaluation.registry import default_names
 
 distributed = pytest.importorskip("distributed")
 
@@ -79,6 +80,87 @@ def test_task_error_reaches_the_client(cluster):
         list(map_tasks(failing_task, [1, 2, 3], workers=2))
 
 
+# --------------------------------------------------------------------------------------------
+# run_units: a graph of units, each fed its dependencies' results
+
+
+def chain_task(seed: int, upstream: float) -> float:
+    """A seeded unit that depends on an upstream value (what tactile is to vision)."""
+    return float(np.random.default_rng(seed).normal() + 2.0 * upstream)
+
+
+def failing_unit(x: int) -> int:
+    raise VtbenchError(f"unit {x} cannot run")
+
+
+def _graph(n: int = 4) -> list[Unit]:
+    """Per chain i: a -> b -> c, and one sink over every chain's c (a trial's runs and errors)."""
+    units = []
+    for i in range(n):
+        units.append(Unit(("a", i), chain_task, lambda r, i=i: (i, 0.0), cost=3.0 + i))
+        units.append(Unit(("b", i), chain_task, lambda r, i=i: (100 + i, r[("a", i)]), deps=(("a", i),)))
+        units.append(Unit(("c", i), chain_task, lambda r, i=i: (200 + i, r[("b", i)]), deps=(("b", i),)))
+    units.append(Unit("sink", sum_task, lambda r: (sorted(r.values()),), deps=tuple(("c", i) for i in range(n))))
+    return units
+
+
+def sum_task(values: list[float]) -> float:
+    return float(sum(values))
+
+
+def _expected_graph(n: int = 4) -> dict:
+    """The same graph's results computed directly, by hand-written chains."""
+    out: dict = {}
+    for i in range(n):
+        out[("a", i)] = chain_task(i, 0.0)
+        out[("b", i)] = chain_task(100 + i, out[("a", i)])
+        out[("c", i)] = chain_task(200 + i, out[("b", i)])
+    out["sink"] = sum(sorted(out[("c", i)] for i in range(n)))
+    return out
+
+
+def _run_graph(**kw) -> tuple[dict, list]:
+    got: dict = {}
+    order: list = []
+
+    def done(u, value, error):
+        assert error is None and u.key not in got
+        assert all(d in got for d in u.deps)  # reported after everything it needed
+        got[u.key] = value
+
+    run_units(_graph(), done, on_start=lambda u: order.append(u.key), **kw)
+    return got, order
+
+
+def test_units_serial_workers_and_cluster_identical(cluster):
+    want = _expected_graph()
+    serial, order = _run_graph()
+    assert serial == want
+    assert _run_graph(workers=2)[0] == want
+    assert _run_graph(dask_address=cluster.scheduler_address)[0] == want
+    # longest chain first: the costliest root starts first, and each chain runs in order
+    assert order[0] == ("a", 3)
+    for i in range(4):
+        assert order.index(("a", i)) < order.index(("b", i)) < order.index(("c", i)) < order.index("sink")
+
+
+def test_critical_path_is_cost_plus_the_costliest_chain_after():
+    units = [Unit("x", sum_task, lambda r: ([],), cost=1.0), Unit("y", sum_task, lambda r: ([],), deps=("x",), cost=5.0),
+             Unit("z", sum_task, lambda r: ([],), deps=("x",), cost=2.0), Unit("w", sum_task, lambda r: ([],), deps=("z",), cost=1.0)]
+    assert critical_path(units) == {"x": 6.0, "y": 5.0, "z": 3.0, "w": 1.0}
+    with pytest.raises(ValueError, match="cycle"):
+        critical_path([Unit("p", sum_task, lambda r: ([],), deps=("q",)), Unit("q", sum_task, lambda r: ([],), deps=("p",))])
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failed_unit_fails_its_dependents_only(workers):
+    units = [Unit("bad", failing_unit, lambda r: (7,)), Unit("after", sum_task, lambda r: ([1.0],), deps=("bad",)),
+             Unit("other", sum_task, lambda r: ([2.0],))]
+    seen: dict = {}
+    run_units(units, lambda u, v, e: seen.__setitem__(u.key, (v, e)), workers=workers)
+    assert seen == {"bad": (None, "unit 7 cannot run"), "after": (None, "unit 7 cannot run"), "other": (2.0, None)}
+
+
 def test_bad_arguments():
     with pytest.raises(VtbenchError, match="--workers"):
         list(map_tasks(seeded_task, ITEMS, workers=0))
@@ -114,12 +196,46 @@ def test_eval_on_dask_equals_serial(tmp_path_factory, tmp_path, cluster, capsys)
     assert main(["eval", str(b), "--runs", "2", "--json", "--dask", cluster.scheduler_address, *sets]) == 0
     dask = json.loads(capsys.readouterr().out)
     (ms,), (md,) = serial.values(), dask.values()
-    assert set(ms["estimators"]) == {"vision", "tactile", "fusion", "fusion-adaptive"}
+    assert set(ms["estimators"]) == set(default_names())
     assert ms["estimators"]["vision"]["vs_gt"]["n_frames"] > 0
     assert _comparable(ms) == _comparable(md)
     # the files the client wrote are the same too
     pd.testing.assert_frame_equal(pd.read_csv(a / "derived/errors.csv"), pd.read_csv(b / "derived/errors.csv"))
-    for est in ("vision", "tactile", "fusion", "fusion-adaptive"):
+    for est in default_names():
         for k in range(2):
             rel = f"derived/estimates/{est}/run_{k}.csv"
             assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+
+
+@pytest.mark.slow
+def test_eval_units_on_workers_equal_serial(tmp_path_factory, tmp_path):
+    """Two trials x 2 runs as units on 2 worker processes (ground truth made there too) write
+    the same errors, metrics and estimates as a serial eval."""
+    import json
+    import shutil
+
+    import pandas as pd
+    from scaleout_factory import EVAL_OVERRIDES, copy_trial, master_trial
+
+    from vtbench.cli.main import main
+
+    src = master_trial(tmp_path_factory)
+    sets = [x for o in EVAL_OVERRIDES for x in ("--set", o)]
+    for mode in ("serial", "workers"):
+        for name in ("trial_a", "trial_b"):
+            t = copy_trial(src, tmp_path / mode / name)
+            if name == "trial_b":
+                shutil.rmtree(t / "derived")  # annotated by the evaluation (a unit of its own)
+        extra = ["--workers", "2"] if mode == "workers" else []
+        assert main(["eval", str(tmp_path / mode), "--runs", "2", *extra, *sets]) == 0
+    for name in ("trial_a", "trial_b"):
+        a, b = tmp_path / "serial" / name, tmp_path / "workers" / name
+        ma, mb = (json.loads((t / "derived/metrics.json").read_text()) for t in (a, b))
+        assert ma["estimators"]["vision"]["vs_gt"]["n_frames"] > 0
+        assert _comparable(ma) == _comparable(mb)
+        pd.testing.assert_frame_equal(pd.read_csv(a / "derived/errors.csv"), pd.read_csv(b / "derived/errors.csv"))
+        for est in default_names():
+            for k in range(2):
+                rel = f"derived/estimates/{est}/run_{k}.csv"
+                assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+        assert (a / "derived/groundtruth/groundtruth.csv").read_bytes() == (b / "derived/groundtruth/groundtruth.csv").read_bytes()

@@ -44,6 +44,7 @@ class Vision(Estimator):
     label = "vision"
     style: ClassVar[Mapping[str, Any]] = {"color": "#1f3b8c", "lw": 1.2}
     max_age_setting = "vision_max_age_s"
+    cost_per_s = 1.1  # issue 18: eval real-time factor 1.18, vision 1.09 of it
 
     reusable = True
 
@@ -71,6 +72,7 @@ class Tactile(Estimator):
     max_age_setting = "tactile_max_age_s"
     nees = True
     reusable = True
+    cost_per_s = 0.1
 
     def params(self, cfg: EvalConfig) -> TactileParams:
         return cfg.tactile_params()

@@ -9,7 +9,7 @@ kept.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +18,13 @@ from numpy.typing import NDArray
 
 from vtbench.fusion.ekf import FingerMotion
 from vtbench.fusion.inputs import finger_motion, hand_tag_covariance
-from vtbench.groundtruth.io import GroundTruth, load_groundtruth
+from vtbench.groundtruth.io import (
+    GROUNDTRUTH_FILE,
+    SUMMARY_FILE,
+    GroundTruth,
+    gt_dir,
+    load_groundtruth,
+)
 from vtbench.hand.contact import ContactDetection, ContactRule
 from vtbench.hand.events import GraspEvents, MotionRule, grasp_contacts, grasp_events, phase_of
 from vtbench.io.derived import DerivedStore
@@ -125,3 +131,27 @@ def load_context(trial: Trial | str | Path, *, check_frames: bool = True) -> Tri
     if not isinstance(trial, Trial):
         trial = load_trial(trial, check_frames=check_frames)
     return TrialContext(trial, load_groundtruth(trial), load_truth(trial), DerivedStore.of(trial))
+
+
+def cached_context(trial_dir: str | Path) -> TrialContext:
+    """:func:`load_context` of ``trial_dir``, kept for the next call in this process (a worker
+    running several units of one trial loads it once) while its ground truth files are the
+    same files (re-annotating replaces them, which loads the context again)."""
+    return _cached_context(str(trial_dir), _gt_stamp(Path(trial_dir)))
+
+
+def _gt_stamp(trial_dir: Path) -> tuple[tuple[int, int, int], ...]:
+    out = []
+    for name in (GROUNDTRUTH_FILE, SUMMARY_FILE):
+        try:
+            st = (gt_dir(trial_dir) / name).stat()
+        except OSError:
+            out.append((0, 0, 0))
+        else:
+            out.append((st.st_ino, st.st_mtime_ns, st.st_size))
+    return tuple(out)
+
+
+@lru_cache(maxsize=6)
+def _cached_context(trial_dir: str, gt_stamp: tuple[tuple[int, int, int], ...]) -> TrialContext:
+    return load_context(trial_dir)

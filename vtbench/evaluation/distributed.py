@@ -1,14 +1,18 @@
 """Where evaluation tasks run: in this process, in local worker processes, or as tasks on a
 Dask distributed cluster (optional extra: ``pip install vtbench[dask]``).
 
-Tasks receive trial folders by path (a cluster must share the filesystem) and return their
-results to this process, which writes them. The functions must be importable top-level
-functions so they can be pickled.
+Two ways: :func:`map_tasks` maps one function over independent items; :func:`run_units`
+runs a graph of :class:`Unit` s (each waits for the units it depends on, and gets their
+results), the most expensive chain first. Tasks receive trial folders by path (a cluster
+must share the filesystem) and return their results to this process, which writes them. The
+functions must be importable top-level functions so they can be pickled.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+import heapq
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from vtbench.errors import VtbenchError
@@ -42,17 +46,220 @@ def map_tasks(
             yield it, fn(it)
 
 
-def _on_dask(fn: Callable[..., Any], items: Sequence[T], address: str,
-             timeout_s: float = 10.0) -> Iterator[tuple[T, Any]]:
+def _dask_client(address: str, timeout_s: float) -> Any:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise VtbenchError("--dask needs the optional extra: pip install 'vtbench[dask]'") from None
     try:
-        client = Client(address, timeout=f"{timeout_s}s")
+        return Client(address, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError) as e:
         raise VtbenchError(f"cannot connect to the Dask scheduler at {address!r}: {e}") from None
+
+
+def _on_dask(fn: Callable[..., Any], items: Sequence[T], address: str,
+             timeout_s: float = 10.0) -> Iterator[tuple[T, Any]]:
+    client = _dask_client(address, timeout_s)
+    from distributed import as_completed
+
     with client:
         futures = {client.submit(fn, it, pure=False): k for k, it in enumerate(items)}
         for fut in as_completed(list(futures)):
             yield items[futures[fut]], fut.result()
+
+
+@dataclass
+class Unit:
+    """One task of a graph: ``fn(*args(results))``, where ``results`` maps each key of ``deps``
+    to that unit's result. ``fn`` must be a picklable top-level function; ``args`` runs in this
+    process when the unit becomes ready (it may read what an earlier ``on_done`` wrote).
+    ``cost``: estimated seconds (ordering only). ``local``: run here, never on a worker.
+    ``keep_result``: False for a unit whose dependents only wait for it (they get None)."""
+
+    key: Hashable
+    fn: Callable[..., Any]
+    args: Callable[[Mapping[Hashable, Any]], tuple[Any, ...]]
+    deps: tuple[Hashable, ...] = ()
+    cost: float = 1.0
+    local: bool = False
+    keep_result: bool = True
+
+
+OnUnit = Callable[[Unit, Any, str | None], None]  # (unit, result, error message or None)
+
+
+def call_unit(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, str | None]:
+    """``(fn(*args), None)``, or ``(None, message)`` when it raises a VtbenchError (the worker
+    side of :func:`run_units`; any other exception is a bug and propagates)."""
+    try:
+        return fn(*args), None
+    except VtbenchError as e:
+        return None, str(e)
+
+
+def critical_path(units: Sequence[Unit]) -> dict[Hashable, float]:
+    """Per unit: its cost plus the costliest chain of units that depend on it (its "upward
+    rank"): the order in which to start ready units so the longest chain is never left last."""
+    by_key = {u.key: u for u in units}
+    children: dict[Hashable, list[Hashable]] = {k: [] for k in by_key}
+    for u in units:
+        for d in u.deps:
+            if d not in by_key:
+                raise ValueError(f"unit {u.key!r} depends on unknown unit {d!r}")
+            children[d].append(u.key)
+    rank: dict[Hashable, float] = {}
+    for u in reversed(_topological(units)):
+        rank[u.key] = u.cost + max((rank[c] for c in children[u.key]), default=0.0)
+    return rank
+
+
+def _topological(units: Sequence[Unit]) -> list[Unit]:
+    by_key = {u.key: u for u in units}
+    order: list[Unit] = []
+    state: dict[Hashable, int] = {}  # 1 visiting, 2 done
+    for root in units:
+        stack: list[tuple[Unit, int]] = [(root, 0)]
+        while stack:
+            u, i = stack.pop()
+            if i == 0:
+                if state.get(u.key) == 2:
+                    continue
+                if state.get(u.key) == 1:
+                    raise ValueError(f"dependency cycle through unit {u.key!r}")
+                state[u.key] = 1
+            if i < len(u.deps):
+                stack.append((u, i + 1))
+                d = by_key[u.deps[i]]
+                if state.get(d.key) == 1:
+                    raise ValueError(f"dependency cycle through unit {d.key!r}")
+                if state.get(d.key) != 2:
+                    stack.append((d, 0))
+            else:
+                state[u.key] = 2
+                order.append(u)
+    return order
+
+
+def run_units(
+    units: Sequence[Unit],
+    on_done: OnUnit,
+    *,
+    workers: int = 1,
+    dask_address: str | None = None,
+    connect_timeout_s: float = 10.0,
+    on_start: Callable[[Unit], None] | None = None,
+) -> None:
+    """Run every unit once its dependencies are done: serially here (``workers`` 1), on
+    ``workers`` local processes, or on the Dask cluster at ``dask_address``; at most as many
+    units at once as there are workers, the ready unit with the costliest chain ahead
+    (:func:`critical_path`) first.
+
+    ``on_done(unit, result, error)`` is called here for every unit as it finishes, before any
+    unit depending on it starts (so it may write what they read). A unit whose ``fn`` raised a
+    VtbenchError, or one of whose dependencies failed, is reported with the message (and, in
+    the second case, never run). Results are the same whichever way: each unit sees only its
+    dependencies' results. A result is dropped once every unit depending on it has started.
+    """
+    if workers < 1:
+        raise VtbenchError(f"--workers must be >= 1, got {workers}")
+    if not units:
+        return
+    g = _Graph(units, on_done, on_start)
+    if dask_address:
+        _run_on_dask(g, dask_address, connect_timeout_s)
+    elif workers > 1:
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            g.drive(workers, lambda fn, args: ex.submit(call_unit, fn, args),
+                    lambda fs: wait(fs, return_when=FIRST_COMPLETED)[0])
+    else:
+        while g.ready:
+            u, fn, args = g.start_next()
+            g.finish(u, *call_unit(fn, args))
+    if g.n_finished < len(units):
+        raise RuntimeError(f"run_units: {len(units) - g.n_finished} unit(s) never became ready")
+
+
+class _Graph:
+    """The bookkeeping of :func:`run_units`: what is ready, what waits, which results are kept."""
+
+    def __init__(self, units: Sequence[Unit], on_done: OnUnit, on_start: Callable[[Unit], None] | None) -> None:
+        self.rank = critical_path(units)
+        self.order = {u.key: i for i, u in enumerate(units)}
+        self.by_key = {u.key: u for u in units}
+        self.on_done, self.on_start = on_done, on_start
+        self.waiting = {u.key: len(set(u.deps)) for u in units}
+        self.users: dict[Hashable, list[Hashable]] = {u.key: [] for u in units}
+        for u in units:
+            for d in set(u.deps):
+                self.users[d].append(u.key)
+        self.unreleased = {k: len(v) for k, v in self.users.items()}
+        self.results: dict[Hashable, Any] = {}
+        self.ready: list[tuple[float, int, Hashable]] = []
+        self.settled: set[Hashable] = set()  # pushed ready or failed: never again
+        self.n_finished = 0
+        for u in units:
+            if self.waiting[u.key] == 0:
+                self._push(u.key)
+
+    def _push(self, key: Hashable) -> None:
+        self.settled.add(key)
+        heapq.heappush(self.ready, (-self.rank[key], self.order[key], key))
+
+    def _release(self, u: Unit) -> None:
+        for d in set(u.deps):  # drop a result no unit still has to start with
+            self.unreleased[d] -= 1
+            if self.unreleased[d] == 0:
+                self.results.pop(d, None)
+
+    def start_next(self) -> tuple[Unit, Callable[..., Any], tuple[Any, ...]]:
+        u = self.by_key[heapq.heappop(self.ready)[2]]
+        if self.on_start is not None:
+            self.on_start(u)
+        args = u.args({d: self.results.get(d) for d in u.deps})
+        self._release(u)
+        return u, u.fn, args
+
+    def finish(self, u: Unit, value: Any, error: str | None) -> None:
+        self.n_finished += 1
+        self.on_done(u, value, error)
+        if error is None and self.users[u.key] and u.keep_result:
+            self.results[u.key] = value
+        for c in self.users[u.key]:
+            if c in self.settled:
+                continue
+            if error is not None:
+                self.settled.add(c)
+                self._release(self.by_key[c])
+                self.finish(self.by_key[c], None, error)
+                continue
+            self.waiting[c] -= 1
+            if self.waiting[c] == 0:
+                self._push(c)
+
+    def drive(self, slots: int, submit: Callable[[Callable[..., Any], tuple[Any, ...]], Any],
+              wait_any: Callable[[list[Any]], Any]) -> None:
+        """Keep up to ``slots`` units running through ``submit(fn, args) -> future`` and
+        ``wait_any(futures) -> the done ones``; local units run here."""
+        running: dict[Any, Unit] = {}
+        while self.ready or running:
+            while self.ready and len(running) < slots:
+                u, fn, args = self.start_next()
+                if u.local:
+                    self.finish(u, *call_unit(fn, args))
+                else:
+                    running[submit(fn, args)] = u
+            if running:
+                for f in sorted(wait_any(list(running)), key=lambda f: self.order[running[f].key]):
+                    self.finish(running.pop(f), *f.result())
+
+
+def _run_on_dask(g: _Graph, address: str, timeout_s: float) -> None:
+    client = _dask_client(address, timeout_s)
+    from distributed import wait
+
+    with client:
+        slots = max(1, sum(client.nthreads().values()))
+        g.drive(slots, lambda fn, args: client.submit(call_unit, fn, args, pure=False),
+                lambda fs: wait(fs, return_when="FIRST_COMPLETED").done)

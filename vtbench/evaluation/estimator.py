@@ -41,6 +41,7 @@ class Estimator(ABC):
     default: ClassVar[bool] = True  # in the default set (`--estimators default`, the demo)
     nees: ClassVar[bool] = False  # its covariance is checked (NEES table)
     reusable: ClassVar[bool] = False  # `--reuse-upstream` may take its stored track instead of running it
+    cost_per_s: ClassVar[float] = 0.02  # rough CPU seconds per second of trial (orders the scheduler's units)
 
     def params(self, cfg: EvalConfig) -> Any:
         """This estimator's parameters from the evaluation configuration (None if it has none)."""

@@ -33,11 +33,18 @@ from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
 from vtbench.evaluation import registry
 from vtbench.evaluation.config import EvalConfig
-from vtbench.evaluation.context import TrialContext, load_context
-from vtbench.evaluation.distributed import map_tasks
+from vtbench.evaluation.context import TrialContext, cached_context, load_context
+from vtbench.evaluation.distributed import Unit, run_units
 from vtbench.evaluation.estimator import Estimator
-from vtbench.groundtruth.annotate import AnnotateOptions, annotate_and_save, stored_wrist_file
-from vtbench.groundtruth.io import GroundTruth
+from vtbench.groundtruth.annotate import (
+    AnnotateOptions,
+    AnnotationResult,
+    annotate_and_save,
+    annotate_trial,
+    is_up_to_date,
+    stored_wrist_file,
+)
+from vtbench.groundtruth.io import GroundTruth, write_groundtruth
 from vtbench.io.derived import DerivedStore
 from vtbench.io.lock import locks_trials
 from vtbench.io.trial import Trial, check_frames_readable, load_trial
@@ -62,8 +69,7 @@ def needed_estimators(requested: list[str]) -> list[str]:
 def ensure_groundtruth(trial: Trial, cfg: EvalConfig) -> GroundTruth:
     """Annotate ``trial`` unless its ground truth is up to date (an external wrist pose given
     to ``vtbench annotate --wrist`` is used again); returns it."""
-    annotate_and_save(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps,
-                                             wrist_file=stored_wrist_file(trial)))
+    annotate_and_save(trial, groundtruth_options(trial, cfg))
     return DerivedStore.of(trial).load_groundtruth(trial)
 
 
@@ -106,42 +112,56 @@ def compute(
     progress: Progress | None = None,
     reuse_upstream: bool = False,
 ) -> TrialEvaluation:
-    """Run the needed estimators on one trial and compute the errors. Reads only; see
-    :func:`write_evaluation`. ``reuse_upstream``: estimators marked ``reusable`` (vision,
-    tactile) take each run's track from ``derived/estimates/`` where an earlier evaluation left
-    it (the fusions are cheap; iterate on them without re-running the estimators)."""
+    """Run the needed estimators on one trial and compute the errors, here, serially. Reads
+    only; see :func:`write_evaluation`. ``reuse_upstream``: estimators marked ``reusable``
+    (vision, tactile) take each run's track from ``derived/estimates/`` where an earlier
+    evaluation left it (the fusions are cheap; iterate on them without re-running the
+    estimators). :func:`evaluate_many` runs the same steps as units on workers."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
     wanted = registry.resolve(estimators)
     report = progress or (lambda stage, frac: None)
     seconds: dict[str, float] = {}
-    params = {e.name: e.params(cfg) for e in wanted}
     tracks: dict[str, list[EstimateTrack]] = {e.name: [] for e in wanted}
     n_steps = runs * len(wanted)
     step = 0
-    initial: list[dict[str, Any]] = []
     for k in range(runs):
-        s = run_seed(seed, ctx.trial_id, k)
         done: dict[str, EstimateTrack] = {}
         for est in wanted:
             report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
-            t0 = time.perf_counter()
-            if reuse_upstream and est.reusable and ctx.store.has_track(est.name, k):
-                tr = est.complete(ctx, ctx.store.load_track(est.name, k))
-            else:
-                tr = est.complete(ctx, est.run(ctx, {r: done[r] for r in est.requires}, params[est.name], s))
-            seconds[est.name] = seconds.get(est.name, 0.0) + time.perf_counter() - t0
+            tr, secs = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream)
+            seconds[est.name] = seconds.get(est.name, 0.0) + secs
             done[est.name] = tr
             tracks[est.name].append(tr)
             step += 1
-        if "vision" in done:
-            initial.append(_initial_detection(done["vision"], ctx.groundtruth, k))
+    report("errors", 1.0)
+    return finish_evaluation(ctx, tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds)
 
+
+def run_estimator(ctx: TrialContext, est: Estimator, cfg: EvalConfig, run: int, seed: int,
+                  upstream: dict[str, EstimateTrack], reuse_upstream: bool = False) -> tuple[EstimateTrack, float]:
+    """Run ``run`` of ``est`` on the trial (its seed from :func:`run_seed`), given the same
+    run's tracks of what it requires; returns the completed track and its wall seconds."""
+    params = est.params(cfg)
+    s = run_seed(seed, ctx.trial_id, run)
+    t0 = time.perf_counter()
+    if reuse_upstream and est.reusable and ctx.store.has_track(est.name, run):
+        tr = est.complete(ctx, ctx.store.load_track(est.name, run))
+    else:
+        tr = est.complete(ctx, est.run(ctx, {r: upstream[r] for r in est.requires}, params, s))
+    return tr, time.perf_counter() - t0
+
+
+def finish_evaluation(ctx: TrialContext, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, *, runs: int,
+                      seed: int, stage_seconds: dict[str, float]) -> TrialEvaluation:
+    """The evaluation of every run's tracks (``tracks[name][k]``, registry order): the first
+    detections (Table 2), errors, metrics; a VtbenchError when no estimator gave any pose."""
+    initial = [_initial_detection(tr, ctx.groundtruth, k) for k, tr in enumerate(tracks.get("vision", []))]
     warnings = no_pose_warnings(tracks)
     if all(not any(tr.valid.any() for tr in runs_) for runs_ in tracks.values()):
         raise VtbenchError("no pose from any estimator: " + "; ".join(warnings), ctx.trial.path)
-    report("errors", 1.0)
-    return evaluation_from_tracks(ctx, tracks, cfg, runs=runs, seed=seed, initial=initial, stage_seconds=seconds)
+    return evaluation_from_tracks(ctx, tracks, cfg, runs=runs, seed=seed, initial=initial,
+                                  stage_seconds=stage_seconds)
 
 
 def evaluation_from_tracks(
@@ -278,26 +298,25 @@ def evaluate_many(
     progress: Callable[[Path], Progress] | None = None,
     reuse_upstream: bool = False,
 ) -> dict[Path, dict[str, Any]]:
-    """Evaluate trials serially, in ``workers`` local processes, or as tasks on a Dask cluster.
+    """Evaluate trials serially, in ``workers`` local processes, or on a Dask cluster.
 
-    Ground truth is made first where missing (here, in this process); the estimators then run
-    wherever asked, each task loading its trial's context from the path, and their results come
-    back to this process, which writes them. Results are identical whichever way (seeds derive
-    from the trial id and run index). A trial that fails with a VtbenchError is reported
-    through ``on_done`` and skipped.
-    Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already locked by
-    another run fails the call before anything is computed.
+    The work is cut into units (:func:`trial_units`): per trial its ground truth (the frames'
+    check and the annotation where missing), then per run each estimator once what it
+    requires of that run is done, then the errors. Every unit runs on a worker
+    (:func:`~vtbench.evaluation.distributed.run_units`, the costliest chain first), loading the
+    trial's context from the path; results come back to this process, which writes them (the
+    ground truth before the trial's estimators start, the evaluation when the trial is done).
+    Results are identical whichever way (each unit's seed derives from the trial id and run
+    index). A trial that fails with a VtbenchError is reported through ``on_done`` and
+    skipped. Every trial's ``derived/`` is locked first (:mod:`vtbench.io.lock`): one already
+    locked by another run fails the call before anything is computed.
     """
+    if runs < 1:
+        raise VtbenchError(f"--runs must be >= 1, got {runs}")
+    wanted = needed_estimators(estimators)
     results: dict[Path, dict[str, Any]] = {}
-
-    def done(p: Path, ev: TrialEvaluation | None, error: str | None) -> None:
-        if ev is not None:
-            write_evaluation(ev)
-            results[p] = ev.metrics
-        if on_done:
-            on_done(p, results.get(p), error)
-
-    todo: list[Path] = []
+    units: list[Unit] = []
+    trials: dict[Path, Trial] = {}
     for p in trial_dirs:
         old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
         if old is not None:
@@ -307,27 +326,101 @@ def evaluate_many(
                 on_done(p, old, None)
             continue
         try:
-            ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfg)  # unreadable frame: before any work
-            todo.append(p)
+            trials[p] = load_trial(p, check_frames=False)
+            units += trial_units(trials[p], cfg, wanted, runs, seed, reuse_upstream)
         except VtbenchError as e:
             if on_done:
                 on_done(p, None, str(e))
 
-    kw = dict(cfg=cfg, estimators=estimators, runs=runs, seed=seed, reuse_upstream=reuse_upstream)
-    if dask_address or (workers > 1 and len(todo) > 1):
-        for p, (ev, error) in map_tasks(partial(compute_safe, kw=kw), todo, workers=workers,
-                                        dask_address=dask_address):
-            done(p, ev, error)
-    else:
-        for p in todo:
-            ev, error = compute_safe(p, kw, progress(p) if progress else None)
-            done(p, ev, error)
+    n_units = {p: sum(1 for u in units if u.key[0] == p) for p in trial_dirs}
+    n_done = dict.fromkeys(trial_dirs, 0)
+    reports = {p: progress(p) for p in n_units if n_units[p]} if progress else {}
+
+    def started(u: Unit) -> None:
+        p, kind, *rest = u.key
+        if p in reports:
+            what = f"{rest[1]} run {rest[0] + 1}/{runs}" if kind == "estimate" else kind
+            reports[p](what, n_done[p] / n_units[p])
+
+    def finished(u: Unit, value: Any, error: str | None) -> None:
+        p, kind = u.key[0], u.key[1]
+        n_done[p] += 1
+        if kind == "groundtruth" and value is not None:
+            write_groundtruth(trials[p], value.detections, value.table, value.summary)
+        elif kind == "errors":
+            if value is not None:
+                write_evaluation(value)
+                results[p] = value.metrics
+            if on_done:
+                on_done(p, results.get(p), error)
+
+    run_units(units, finished, workers=workers, dask_address=dask_address, on_start=started)
     return results
 
 
-def compute_safe(p: Path, kw: dict[str, Any], progress: Progress | None = None) -> tuple[TrialEvaluation | None, str | None]:
-    """:func:`compute_trial` that returns a VtbenchError as a message (for worker processes)."""
-    try:
-        return compute_trial(p, progress=progress, **kw), None
-    except VtbenchError as e:
-        return None, str(e)
+def trial_units(trial: Trial, cfg: EvalConfig, wanted: list[str], runs: int, seed: int,
+                reuse_upstream: bool = False) -> list[Unit]:
+    """The units of one trial's evaluation, keyed ``(trial path, kind, ...)``: its
+    ``groundtruth``; ``(path, "estimate", run, name)`` for every run and needed estimator,
+    after the ground truth and the same run's required estimators; ``errors`` after all."""
+    p = trial.path
+    dur_s = max(float((trial.frame_t_ns[-1] - trial.frame_t_ns[0]) / 1e9) if trial.n_frames else 0.0, 1.0)
+    gt_key = (p, "groundtruth")
+    opts = groundtruth_options(trial, cfg)
+    gt_cost = 0.0 if is_up_to_date(trial, opts) is not None else ANNOTATE_COST_PER_S * dur_s
+    units = [Unit(gt_key, groundtruth_unit, lambda _r: (p, opts), cost=gt_cost, keep_result=False)]
+    est_keys = []
+    for k in range(runs):
+        for name in wanted:
+            est = registry.get(name)
+            key = (p, "estimate", k, name)
+            deps = (gt_key, *((p, "estimate", k, r) for r in est.requires))
+            units.append(Unit(key, estimate_unit, partial(_estimate_args, p, name, cfg, k, seed, reuse_upstream),
+                              deps=deps, cost=est.cost_per_s * dur_s))
+            est_keys.append(key)
+    units.append(Unit((p, "errors"), errors_unit, partial(_errors_args, p, wanted, cfg, runs, seed),
+                      deps=tuple(est_keys), cost=0.02 * runs * dur_s))
+    return units
+
+
+ANNOTATE_COST_PER_S = 1.4  # rough CPU seconds of the AprilTag annotation per second of trial (issue 18)
+
+
+def groundtruth_options(trial: Trial, cfg: EvalConfig) -> AnnotateOptions:
+    """How the evaluation annotates a trial (an external wrist pose given to ``vtbench
+    annotate --wrist`` is used again)."""
+    return AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps, wrist_file=stored_wrist_file(trial))
+
+
+def groundtruth_unit(trial_dir: Path, opts: AnnotateOptions) -> AnnotationResult | None:
+    """Worker unit: check that every frame is readable (CRCs too: before any estimator runs)
+    and annotate the trial unless its ground truth is up to date; nothing written."""
+    trial = check_frames_readable(load_trial(trial_dir), crc=True)
+    if is_up_to_date(trial, opts) is not None:
+        return None
+    return annotate_trial(trial, opts)
+
+
+def estimate_unit(trial_dir: Path, name: str, cfg: EvalConfig, run: int, seed: int,
+                  upstream: dict[str, EstimateTrack], reuse_upstream: bool) -> tuple[EstimateTrack, float]:
+    """Worker unit: :func:`run_estimator` on the trial at ``trial_dir``."""
+    return run_estimator(cached_context(trial_dir), registry.get(name), cfg, run, seed, upstream, reuse_upstream)
+
+
+def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse: bool,
+                   done: dict[Any, Any]) -> tuple[Any, ...]:
+    upstream = {key[3]: v[0] for key, v in done.items() if key[1] == "estimate"}
+    return p, name, cfg, k, seed, upstream, reuse
+
+
+def errors_unit(trial_dir: Path, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, runs: int, seed: int,
+                seconds: dict[str, float]) -> TrialEvaluation:
+    """Worker unit: :func:`finish_evaluation` of the trial at ``trial_dir``."""
+    return finish_evaluation(cached_context(trial_dir), tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds)
+
+
+def _errors_args(p: Path, wanted: list[str], cfg: EvalConfig, runs: int, seed: int,
+                 done: dict[Any, Any]) -> tuple[Any, ...]:
+    tracks = {n: [done[(p, "estimate", k, n)][0] for k in range(runs)] for n in wanted}
+    seconds = {n: sum(done[(p, "estimate", k, n)][1] for k in range(runs)) for n in wanted}
+    return p, tracks, cfg, runs, seed, seconds

@@ -49,6 +49,7 @@ class VisionDetect(Vision):
     style: ClassVar[Mapping[str, Any]] = {"color": "#9467bd", "lw": 1.0, "ls": ":"}
     default = False
     nees = True
+    cost_per_s = 4.0  # a whole-frame detection (about 120 ms) at every frame
 
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
         track = run_vision(ctx.trial, ctx.obj, params=params, seed=seed, T_cam_wrist=ctx.groundtruth.T_cam_wrist,
