@@ -76,7 +76,7 @@ class Unit:
     ``cost``: estimated seconds (ordering only). ``local``: run here, never on a worker.
     ``keep_result``: False for a unit whose dependents only wait for it (they get None)."""
 
-    key: Hashable
+    key: Any  # hashable, unique in the graph (e.g. a tuple)
     fn: Callable[..., Any]
     args: Callable[[Mapping[Hashable, Any]], tuple[Any, ...]]
     deps: tuple[Hashable, ...] = ()
