@@ -175,7 +175,7 @@ def test_bad_arguments():
 
 def _comparable(metrics: dict) -> dict:
     """Metrics without the run times (which differ between runs by nature)."""
-    return {k: v for k, v in metrics.items() if k not in ("stage_seconds", "realtime_factor")}
+    return {k: v for k, v in metrics.items() if k not in ("stage_seconds", "stage_cpu_seconds", "realtime_factor")}
 
 
 @pytest.mark.slow

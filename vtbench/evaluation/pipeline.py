@@ -122,6 +122,7 @@ def compute(
     wanted = registry.resolve(estimators)
     report = progress or (lambda stage, frac: None)
     seconds: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     tracks: dict[str, list[EstimateTrack]] = {e.name: [] for e in wanted}
     n_steps = runs * len(wanted)
     step = 0
@@ -129,31 +130,35 @@ def compute(
         done: dict[str, EstimateTrack] = {}
         for est in wanted:
             report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
-            tr, secs = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream)
+            tr, secs, cpu_s = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream)
             seconds[est.name] = seconds.get(est.name, 0.0) + secs
+            cpu[est.name] = cpu.get(est.name, 0.0) + cpu_s
             done[est.name] = tr
             tracks[est.name].append(tr)
             step += 1
     report("errors", 1.0)
-    return finish_evaluation(ctx, tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds)
+    return finish_evaluation(ctx, tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds, stage_cpu_seconds=cpu)
 
 
 def run_estimator(ctx: TrialContext, est: Estimator, cfg: EvalConfig, run: int, seed: int,
-                  upstream: dict[str, EstimateTrack], reuse_upstream: bool = False) -> tuple[EstimateTrack, float]:
+                  upstream: dict[str, EstimateTrack],
+                  reuse_upstream: bool = False) -> tuple[EstimateTrack, float, float]:
     """Run ``run`` of ``est`` on the trial (its seed from :func:`run_seed`), given the same
-    run's tracks of what it requires; returns the completed track and its wall seconds."""
+    run's tracks of what it requires; returns the completed track, its wall seconds and the
+    CPU seconds of this process meanwhile."""
     params = est.params(cfg)
     s = run_seed(seed, ctx.trial_id, run)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if reuse_upstream and est.reusable and ctx.store.has_track(est.name, run):
         tr = est.complete(ctx, ctx.store.load_track(est.name, run))
     else:
         tr = est.complete(ctx, est.run(ctx, {r: upstream[r] for r in est.requires}, params, s))
-    return tr, time.perf_counter() - t0
+    return tr, time.perf_counter() - t0, time.process_time() - c0
 
 
 def finish_evaluation(ctx: TrialContext, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, *, runs: int,
-                      seed: int, stage_seconds: dict[str, float]) -> TrialEvaluation:
+                      seed: int, stage_seconds: dict[str, float],
+                      stage_cpu_seconds: dict[str, float] | None = None) -> TrialEvaluation:
     """The evaluation of every run's tracks (``tracks[name][k]``, registry order): the first
     detections (Table 2), errors, metrics; a VtbenchError when no estimator gave any pose."""
     initial = [_initial_detection(tr, ctx.groundtruth, k) for k, tr in enumerate(tracks.get("vision", []))]
@@ -161,7 +166,7 @@ def finish_evaluation(ctx: TrialContext, tracks: dict[str, list[EstimateTrack]],
     if all(not any(tr.valid.any() for tr in runs_) for runs_ in tracks.values()):
         raise VtbenchError("no pose from any estimator: " + "; ".join(warnings), ctx.trial.path)
     return evaluation_from_tracks(ctx, tracks, cfg, runs=runs, seed=seed, initial=initial,
-                                  stage_seconds=stage_seconds)
+                                  stage_seconds=stage_seconds, stage_cpu_seconds=stage_cpu_seconds)
 
 
 def evaluation_from_tracks(
@@ -173,6 +178,7 @@ def evaluation_from_tracks(
     seed: int,
     initial: list[dict[str, Any]] | None = None,
     stage_seconds: dict[str, float] | None = None,
+    stage_cpu_seconds: dict[str, float] | None = None,
 ) -> TrialEvaluation:
     """Per-frame errors and the metrics summary of given estimate tracks (``tracks[name][k]``
     is run ``k`` of estimator ``name``) against the trial's references."""
@@ -192,6 +198,7 @@ def evaluation_from_tracks(
         "events": ctx.events.to_json(),  # where the grasp events came from, and how
         "duration_s": duration_s,
         "stage_seconds": times,
+        "stage_cpu_seconds": stage_cpu_seconds or {},  # CPU seconds of the process that ran each unit
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
         "warnings": no_pose_warnings(tracks),
@@ -402,7 +409,7 @@ def groundtruth_unit(trial_dir: Path, opts: AnnotateOptions) -> AnnotationResult
 
 
 def estimate_unit(trial_dir: Path, name: str, cfg: EvalConfig, run: int, seed: int,
-                  upstream: dict[str, EstimateTrack], reuse_upstream: bool) -> tuple[EstimateTrack, float]:
+                  upstream: dict[str, EstimateTrack], reuse_upstream: bool) -> tuple[EstimateTrack, float, float]:
     """Worker unit: :func:`run_estimator` on the trial at ``trial_dir``."""
     return run_estimator(cached_context(trial_dir), registry.get(name), cfg, run, seed, upstream, reuse_upstream)
 
@@ -414,13 +421,15 @@ def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse
 
 
 def errors_unit(trial_dir: Path, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, runs: int, seed: int,
-                seconds: dict[str, float]) -> TrialEvaluation:
+                seconds: dict[str, float], cpu: dict[str, float]) -> TrialEvaluation:
     """Worker unit: :func:`finish_evaluation` of the trial at ``trial_dir``."""
-    return finish_evaluation(cached_context(trial_dir), tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds)
+    return finish_evaluation(cached_context(trial_dir), tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds,
+                             stage_cpu_seconds=cpu)
 
 
 def _errors_args(p: Path, wanted: list[str], cfg: EvalConfig, runs: int, seed: int,
                  done: dict[Any, Any]) -> tuple[Any, ...]:
     tracks = {n: [done[(p, "estimate", k, n)][0] for k in range(runs)] for n in wanted}
     seconds = {n: sum(done[(p, "estimate", k, n)][1] for k in range(runs)) for n in wanted}
-    return p, tracks, cfg, runs, seed, seconds
+    cpu = {n: sum(done[(p, "estimate", k, n)][2] for k in range(runs)) for n in wanted}
+    return p, tracks, cfg, runs, seed, seconds, cpu
