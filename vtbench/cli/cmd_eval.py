@@ -34,8 +34,10 @@ def register(app: typer.Typer) -> None:
                                                help="Signed distances of the tactile filter: grid, open3d or fcl "
                                                "(= --set tactile.sdf_backend=...)."),
         force: bool = typer.Option(False, "--force", help="Re-evaluate trials already evaluated with these settings."),
-        workers: int = typer.Option(1, "--workers", min=1, help="Evaluate trials in N local processes."),
-        dask: str | None = typer.Option(None, "--dask", help="Run trials as tasks on the Dask scheduler at ADDRESS."),
+        workers: int = typer.Option(1, "--workers", min=1,
+                                    help="Run the units (per trial: ground truth, each run of each estimator, "
+                                    "errors) in N local processes."),
+        dask: str | None = typer.Option(None, "--dask", help="Run the units as tasks on the Dask scheduler at ADDRESS."),
         json_out: bool = typer.Option(False, "--json", help="Print the metrics as JSON."),
         reuse_upstream: bool = typer.Option(False, "--reuse-upstream",
                                             help="Take vision and tactile tracks from an earlier eval's "
