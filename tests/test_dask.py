@@ -182,7 +182,6 @@ def _comparable(metrics: dict) -> dict:
 def test_eval_on_dask_equals_serial(tmp_path_factory, tmp_path, cluster, capsys):
     import json
 
-    import pandas as pd
     from scaleout_factory import EVAL_OVERRIDES, copy_trial, master_trial
 
     from vtbench.cli.main import main
@@ -199,12 +198,17 @@ def test_eval_on_dask_equals_serial(tmp_path_factory, tmp_path, cluster, capsys)
     assert set(ms["estimators"]) == set(default_names())
     assert ms["estimators"]["vision"]["vs_gt"]["n_frames"] > 0
     assert _comparable(ms) == _comparable(md)
-    # the files the client wrote are the same too
+    _same_derived_files(a, b, runs=2)  # the files the client wrote are the same too
+
+
+def _same_derived_files(a, b, runs: int) -> None:
+    """Per-frame errors, every run's estimates and the ground truth of trials ``a`` and ``b``."""
+    import pandas as pd
+
     pd.testing.assert_frame_equal(pd.read_csv(a / "derived/errors.csv"), pd.read_csv(b / "derived/errors.csv"))
-    for est in default_names():
-        for k in range(2):
-            rel = f"derived/estimates/{est}/run_{k}.csv"
-            assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
+    rels = [f"derived/estimates/{est}/run_{k}.csv" for est in default_names() for k in range(runs)]
+    for rel in [*rels, "derived/groundtruth/groundtruth.csv"]:
+        assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
 
 
 @pytest.mark.slow
@@ -214,7 +218,6 @@ def test_eval_units_on_workers_equal_serial(tmp_path_factory, tmp_path):
     import json
     import shutil
 
-    import pandas as pd
     from scaleout_factory import EVAL_OVERRIDES, copy_trial, master_trial
 
     from vtbench.cli.main import main
@@ -233,9 +236,4 @@ def test_eval_units_on_workers_equal_serial(tmp_path_factory, tmp_path):
         ma, mb = (json.loads((t / "derived/metrics.json").read_text()) for t in (a, b))
         assert ma["estimators"]["vision"]["vs_gt"]["n_frames"] > 0
         assert _comparable(ma) == _comparable(mb)
-        pd.testing.assert_frame_equal(pd.read_csv(a / "derived/errors.csv"), pd.read_csv(b / "derived/errors.csv"))
-        for est in default_names():
-            for k in range(2):
-                rel = f"derived/estimates/{est}/run_{k}.csv"
-                assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
-        assert (a / "derived/groundtruth/groundtruth.csv").read_bytes() == (b / "derived/groundtruth/groundtruth.csv").read_bytes()
+        _same_derived_files(a, b, runs=2)
