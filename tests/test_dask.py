@@ -152,6 +152,18 @@ def test_critical_path_is_cost_plus_the_costliest_chain_after():
         critical_path([Unit("p", sum_task, lambda r: ([],), deps=("q",)), Unit("q", sum_task, lambda r: ([],), deps=("p",))])
 
 
+def test_lower_group_first_then_costliest_chain():
+    """Two chains per group: group 0's units start before group 1's whenever both are ready."""
+    units = []
+    for g in (1, 0):
+        units.append(Unit(("a", g), sum_task, lambda r: ([],), cost=1.0 + 10 * g, group=g))
+        units.append(Unit(("b", g), sum_task, lambda r: ([],), cost=5.0, group=g))
+        units.append(Unit(("c", g), sum_task, lambda r, g=g: ([],), deps=(("a", g),), cost=1.0, group=g))
+    order: list = []
+    run_units(units, lambda u, v, e: None, on_start=lambda u: order.append(u.key))
+    assert order == [("b", 0), ("a", 0), ("c", 0), ("a", 1), ("b", 1), ("c", 1)]
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_failed_unit_fails_its_dependents_only(workers):
     units = [Unit("bad", failing_unit, lambda r: (7,)), Unit("after", sum_task, lambda r: ([1.0],), deps=("bad",)),

@@ -74,7 +74,9 @@ class Unit:
     to that unit's result. ``fn`` must be a picklable top-level function; ``args`` runs in this
     process when the unit becomes ready (it may read what an earlier ``on_done`` wrote).
     ``cost``: estimated seconds (ordering only). ``local``: run here, never on a worker.
-    ``keep_result``: False for a unit whose dependents only wait for it (they get None)."""
+    ``keep_result``: False for a unit whose dependents only wait for it (they get None).
+    ``group``: ready units of a lower group start first (e.g. one trial's units before the
+    next trial's, so that trials finish one after another); within a group, by cost ahead."""
 
     key: Any  # hashable, unique in the graph (e.g. a tuple)
     fn: Callable[..., Any]
@@ -83,6 +85,7 @@ class Unit:
     cost: float = 1.0
     local: bool = False
     keep_result: bool = True
+    group: int = 0
 
 
 OnUnit = Callable[[Unit, Any, str | None], None]  # (unit, result, error message or None)
@@ -151,8 +154,8 @@ def run_units(
 ) -> None:
     """Run every unit once its dependencies are done: serially here (``workers`` 1), on
     ``workers`` local processes, or on the Dask cluster at ``dask_address``; at most as many
-    units at once as there are workers, the ready unit with the costliest chain ahead
-    (:func:`critical_path`) first.
+    units at once as there are workers; of the ready units, those of the lowest ``group``
+    first, and among them the one with the costliest chain ahead (:func:`critical_path`).
 
     ``on_done(unit, result, error)`` is called here for every unit as it finishes, before any
     unit depending on it starts (so it may write what they read). A unit whose ``fn`` raised a
@@ -196,7 +199,7 @@ class _Graph:
                 self.users[d].append(u.key)
         self.unreleased = {k: len(v) for k, v in self.users.items()}
         self.results: dict[Hashable, Any] = {}
-        self.ready: list[tuple[float, int, Hashable]] = []
+        self.ready: list[tuple[int, float, int, Hashable]] = []
         self.settled: set[Hashable] = set()  # pushed ready or failed: never again
         self.n_finished = 0
         for u in units:
@@ -205,7 +208,7 @@ class _Graph:
 
     def _push(self, key: Hashable) -> None:
         self.settled.add(key)
-        heapq.heappush(self.ready, (-self.rank[key], self.order[key], key))
+        heapq.heappush(self.ready, (self.by_key[key].group, -self.rank[key], self.order[key], key))
 
     def _release(self, u: Unit) -> None:
         for d in set(u.deps):  # drop a result no unit still has to start with
@@ -214,7 +217,7 @@ class _Graph:
                 self.results.pop(d, None)
 
     def start_next(self) -> tuple[Unit, Callable[..., Any], tuple[Any, ...]]:
-        u = self.by_key[heapq.heappop(self.ready)[2]]
+        u = self.by_key[heapq.heappop(self.ready)[3]]
         if self.on_start is not None:
             self.on_start(u)
         args = u.args({d: self.results.get(d) for d in u.deps})

@@ -361,6 +361,12 @@ def evaluate_many(
             if on_done:
                 on_done(p, results.get(p), error)
 
+    # trial by trial, the longest first (so trials finish one after another and a stopped eval
+    # keeps the finished ones; the shortest trial's chain is the last tail); within a trial
+    # the costliest chain first
+    rank = {p: i for i, p in enumerate(sorted(trials, key=lambda p: -trials[p].n_frames))}
+    for u in units:
+        u.group = rank[u.key[0]]
     run_units(units, finished, workers=workers, dask_address=dask_address, on_start=started)
     return results
 
