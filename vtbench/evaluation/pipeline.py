@@ -361,12 +361,13 @@ def evaluate_many(
             if on_done:
                 on_done(p, results.get(p), error)
 
-    # trial by trial, the longest first (so trials finish one after another and a stopped eval
-    # keeps the finished ones; the shortest trial's chain is the last tail); within a trial
-    # the costliest chain first
+    # trials in batches, the longest first (so batches finish one after another and a stopped
+    # eval keeps the finished trials); within a batch the costliest chain first (a batch of a
+    # few trials per worker, so that its tail is short against its length)
+    batch = max(8, 4 * workers)
     rank = {p: i for i, p in enumerate(sorted(trials, key=lambda p: -trials[p].n_frames))}
     for u in units:
-        u.group = rank[u.key[0]]
+        u.group = rank[u.key[0]] // batch
     run_units(units, finished, workers=workers, dask_address=dask_address, on_start=started)
     return results
 
