@@ -44,6 +44,7 @@ class Vision(Estimator):
     label = "vision"
     style: ClassVar[Mapping[str, Any]] = {"color": "#1f3b8c", "lw": 1.2}
     max_age_setting = "vision_max_age_s"
+    cost_per_s = 1.1  # issue 18: eval real-time factor 1.18, vision 1.09 of it
 
     reusable = True
 
@@ -71,6 +72,7 @@ class Tactile(Estimator):
     max_age_setting = "tactile_max_age_s"
     nees = True
     reusable = True
+    cost_per_s = 0.1
 
     def params(self, cfg: EvalConfig) -> TactileParams:
         return cfg.tactile_params()
@@ -106,7 +108,8 @@ class Fusion(Estimator):
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
         fp, tp = params
         tactile = upstream["tactile"]
-        kw = adaptive_inputs(tactile, fp, tp) if fp.variant == "adaptive" else {}
+        hand_tags = np.array([t.T_mount_tag for t in ctx.trial.meta.tags if t.mount == "hand"]).reshape(-1, 4, 4)
+        kw = adaptive_inputs(upstream["vision"], tactile, fp, tp, hand_tags) if fp.variant == "adaptive" else {}
         return fuse(upstream["vision"], tactile, ctx.finger_motion, first_contact_ns=ctx.first_contact_ns,
                     open_command_ns=ctx.open_command_ns, params=fp, estimator_name=self.name, smooth=self.smooth,
                     **kw)
