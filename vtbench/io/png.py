@@ -18,17 +18,15 @@ from __future__ import annotations
 
 import zlib
 from collections.abc import Sequence
-from types import ModuleType
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-_inflate_lib: ModuleType
 try:  # ISA-L's inflate, a drop-in for zlib's
     from isal import isal_zlib as _inflate_lib
 except ImportError:  # pragma: no cover (isal is a dependency; zlib gives the same bytes, slower)
-    _inflate_lib = zlib
+    _inflate_lib = zlib  # type: ignore[no-redef]
 
 #: chunks that do not change the decoded pixels (text, time, physical size, EXIF, ICC profile:
 #: OpenCV reads but does not apply them)
@@ -100,8 +98,8 @@ def decode_png_bgr(data: bytes, chunks: Sequence[tuple[bytes, int, int]]) -> NDA
     img = np.empty((h, stride), np.uint8)
     if _unfilter(np.frombuffer(raw, np.uint8), h, stride, ch, img) != 0:
         return None
-    pix = img.reshape(h, w, ch)
+    img = img.reshape(h, w, ch)
     conv = {1: cv2.COLOR_GRAY2BGR, 2: None, 3: cv2.COLOR_RGB2BGR, 4: cv2.COLOR_RGBA2BGR}[ch]
     if conv is None:  # grey + alpha
-        return cv2.cvtColor(np.ascontiguousarray(pix[..., 0]), cv2.COLOR_GRAY2BGR)
-    return cv2.cvtColor(pix, conv)
+        return cv2.cvtColor(np.ascontiguousarray(img[..., 0]), cv2.COLOR_GRAY2BGR)
+    return cv2.cvtColor(img, conv)
