@@ -473,8 +473,7 @@ def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None 
     """The image file ``path`` decoded with OpenCV (default: (H, W, 3) 8-bit BGR; ``flags`` as
     for ``cv2.imdecode``). A PNG is checked first (:func:`png_problem`, CRCs included: ~5 % of
     the decoding cost), so a corrupt one is a one-line VtbenchError naming the file and libpng
-    never prints its own line. An 8-bit PNG read as BGR (the rig's frames) is decoded by
-    :func:`vtbench.io.png.decode_png_bgr` (the same pixels in about 60 % of OpenCV's time)."""
+    never prints its own line."""
     try:
         data = path.read_bytes()
     except OSError as e:
@@ -488,15 +487,9 @@ def decode_image(data: bytes, what: str = "image", path: Path | None = None, *,
     import cv2
 
     why = None
-    img = None
     if data[:8] == PNG_SIGNATURE or size is not None:
-        chunks, why = _png_check(data, *(size or (None, None)))
-        if why is None and flags is None:
-            from vtbench.io.png import decode_png_bgr
-
-            img = decode_png_bgr(data, chunks)  # the same pixels as OpenCV's, faster; None = not this kind
-    if img is None and not why:
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if flags is None else flags)
+        why = png_problem(data, *(size or (None, None)))
+    img = None if why else cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if flags is None else flags)
     if img is None:
         raise VtbenchError(f"{what} is unreadable ({why or 'not an image OpenCV can decode'})", path)
     return img
@@ -545,19 +538,13 @@ def png_problem(data: bytes | Path, width: int | None, height: int | None, *, cr
     None (:func:`png_chunks`; a None size is not checked)."""
     if isinstance(data, Path):
         data = data.read_bytes()
-    return _png_check(data, width, height, crc=crc)[1]
-
-
-def _png_check(data: bytes, width: int | None, height: int | None, *, crc: bool = True
-               ) -> tuple[list[PngChunk], str | None]:
-    """:func:`png_problem` of bytes, with the chunks walked (:func:`png_chunks`)."""
     chunks, why = png_chunks(data, crc=crc)
     if why is None and width is not None:
         a = chunks[0][1]
         w, h = int.from_bytes(data[a : a + 4], "big"), int.from_bytes(data[a + 4 : a + 8], "big")
         if (w, h) != (width, height):
             why = f"{w}x{h} pixels, metadata says {width}x{height}"
-    return chunks, why
+    return why
 
 
 def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
