@@ -77,3 +77,32 @@ def test_no_pose_from_any_estimator_fails_the_trial_and_says_why(tmp_path, capsy
     assert "no pose from any estimator" in err and "vision: no detection in" in err
     assert "most often: too few keypoints" in err
     assert "tactile: not run" in err
+
+
+def test_vision_run_repeats_exactly_when_its_detections_do(tmp_path):
+    """Runs k > 0 of vision take run 0's track when every detection attempt has the same
+    outcome with their seed (the seed reaches vision only through RANSAC): the check agrees
+    with a full second run, and any changed attempt makes it run in full."""
+    from vtbench.evaluation.config import EvalConfig
+    from vtbench.evaluation.context import load_context
+    from vtbench.evaluation.pipeline import ensure_groundtruth
+    from vtbench.io.trial import load_trial
+    from vtbench.vision.estimator import repeats_with_seed, run_vision
+
+    trial = _sim(tmp_path / "t", [])
+    cfg = EvalConfig()
+    ensure_groundtruth(load_trial(trial), cfg)
+    ctx = load_context(trial)
+    p, T = cfg.vision_params(), ctx.groundtruth.T_cam_wrist
+    a = run_vision(ctx.trial, ctx.obj, params=p, seed=1, T_cam_wrist=T)
+    b = run_vision(ctx.trial, ctx.obj, params=p, seed=2, T_cam_wrist=T)
+    tried = np.isfinite(a.extra["det_attempt"])
+    assert tried[0] and a.diagnostics["detector_calls"] == tried.sum()
+    same = (np.array_equal(a.T_wrist_object, b.T_wrist_object, equal_nan=True) and a.mode == b.mode
+            and a.diagnostics == b.diagnostics)
+    assert repeats_with_seed(ctx.trial, ctx.obj, a, params=p, seed=2, T_cam_wrist=T) == same
+    assert repeats_with_seed(ctx.trial, ctx.obj, a, params=p, seed=1, T_cam_wrist=T)
+    changed = a.extra["det_attempt"].copy()
+    changed[0] = (changed[0] + 1) % 2**24
+    a.extra["det_attempt"] = changed
+    assert not repeats_with_seed(ctx.trial, ctx.obj, a, params=p, seed=1, T_cam_wrist=T)

@@ -15,7 +15,7 @@ from vtbench.fusion.ekf import FusionParams, fuse
 from vtbench.fusion.inputs import adaptive_inputs, with_hand_pose_covariance
 from vtbench.tactile.estimator import run_tactile
 from vtbench.tactile.params import TactileParams
-from vtbench.vision.estimator import run_vision
+from vtbench.vision.estimator import repeats_with_seed, run_vision
 from vtbench.vision.params import VisionParams
 
 if TYPE_CHECKING:
@@ -51,8 +51,14 @@ class Vision(Estimator):
     def params(self, cfg: EvalConfig) -> VisionParams:
         return cfg.vision_params()
 
+    checks_repeat = True  # the seed only reaches RANSAC: re-running the detections tells
+
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
         return run_vision(ctx.trial, ctx.obj, params=params, seed=seed, T_cam_wrist=ctx.groundtruth.T_cam_wrist)
+
+    def repeats(self, ctx: TrialContext, first: EstimateTrack, params: Any, seed: int) -> bool:
+        return repeats_with_seed(ctx.trial, ctx.obj, first, params=params, seed=seed,
+                                 T_cam_wrist=ctx.groundtruth.T_cam_wrist)
 
     def complete(self, ctx: TrialContext, track: EstimateTrack) -> EstimateTrack:
         """The wrist-frame covariance plus the hand-tag pose's error (``cov_hand``)."""

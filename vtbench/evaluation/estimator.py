@@ -42,6 +42,7 @@ class Estimator(ABC):
     nees: ClassVar[bool] = False  # its covariance is checked (NEES table)
     reusable: ClassVar[bool] = False  # `--reuse-upstream` may take its stored track instead of running it
     cost_per_s: ClassVar[float] = 0.02  # rough CPU seconds per second of trial (orders the scheduler's units)
+    checks_repeat: ClassVar[bool] = False  # runs k > 0 first ask :meth:`repeats` whether run 0's track is theirs
 
     def params(self, cfg: EvalConfig) -> Any:
         """This estimator's parameters from the evaluation configuration (None if it has none)."""
@@ -59,6 +60,12 @@ class Estimator(ABC):
         """What the evaluation adds to a track, computed or reused (e.g. vision: the hand pose's
         covariance); by default nothing."""
         return track
+
+    def repeats(self, ctx: TrialContext, first: EstimateTrack, params: Any, seed: int) -> bool:
+        """Whether :meth:`run` with ``seed`` would return ``first`` (run 0's completed track)
+        bit for bit, checked at a fraction of a run's cost (``checks_repeat``); by default
+        it is not known."""
+        return False
 
     @abstractmethod
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:

@@ -130,7 +130,8 @@ def compute(
         done: dict[str, EstimateTrack] = {}
         for est in wanted:
             report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
-            tr, secs, cpu_s = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream)
+            first = tracks[est.name][0] if k > 0 and est.checks_repeat else None
+            tr, secs, cpu_s = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream, first)
             seconds[est.name] = seconds.get(est.name, 0.0) + secs
             cpu[est.name] = cpu.get(est.name, 0.0) + cpu_s
             done[est.name] = tr
@@ -141,16 +142,20 @@ def compute(
 
 
 def run_estimator(ctx: TrialContext, est: Estimator, cfg: EvalConfig, run: int, seed: int,
-                  upstream: dict[str, EstimateTrack],
-                  reuse_upstream: bool = False) -> tuple[EstimateTrack, float, float]:
+                  upstream: dict[str, EstimateTrack], reuse_upstream: bool = False,
+                  first: EstimateTrack | None = None) -> tuple[EstimateTrack, float, float]:
     """Run ``run`` of ``est`` on the trial (its seed from :func:`run_seed`), given the same
     run's tracks of what it requires; returns the completed track, its wall seconds and the
-    CPU seconds of this process meanwhile."""
+    CPU seconds of this process meanwhile. ``first``: run 0's track of an estimator that
+    ``checks_repeat``, taken as this run's when :meth:`Estimator.repeats` says it is (vision
+    whose every detection has the same outcome with this run's seed)."""
     params = est.params(cfg)
     s = run_seed(seed, ctx.trial_id, run)
     t0, c0 = time.perf_counter(), time.process_time()
     if reuse_upstream and est.reusable and ctx.store.has_track(est.name, run):
         tr = est.complete(ctx, ctx.store.load_track(est.name, run))
+    elif first is not None and est.repeats(ctx, first, params, s):
+        tr = first
     else:
         tr = est.complete(ctx, est.run(ctx, {r: upstream[r] for r in est.requires}, params, s))
     return tr, time.perf_counter() - t0, time.process_time() - c0
@@ -389,8 +394,11 @@ def trial_units(trial: Trial, cfg: EvalConfig, wanted: list[str], runs: int, see
             est = registry.get(name)
             key = (p, "estimate", k, name)
             deps = (gt_key, *((p, "estimate", k, r) for r in est.requires))
+            cost = est.cost_per_s * dur_s
+            if k > 0 and est.checks_repeat:  # after run 0, which it is probably equal to
+                deps, cost = (*deps, (p, "estimate", 0, name)), REPEAT_CHECK_COST * cost
             units.append(Unit(key, estimate_unit, partial(_estimate_args, p, name, cfg, k, seed, reuse_upstream),
-                              deps=deps, cost=est.cost_per_s * dur_s))
+                              deps=deps, cost=cost))
             est_keys.append(key)
     units.append(Unit((p, "errors"), errors_unit, partial(_errors_args, p, wanted, cfg, runs, seed),
                       deps=tuple(est_keys), cost=0.02 * runs * dur_s))
@@ -398,6 +406,7 @@ def trial_units(trial: Trial, cfg: EvalConfig, wanted: list[str], runs: int, see
 
 
 ANNOTATE_COST_PER_S = 1.4  # rough CPU seconds of the AprilTag annotation per second of trial (issue 18)
+REPEAT_CHECK_COST = 0.1  # rough share of a run that checking a repeat of run 0 costs (vision: its detections)
 
 
 def groundtruth_options(trial: Trial, cfg: EvalConfig) -> AnnotateOptions:
@@ -416,15 +425,18 @@ def groundtruth_unit(trial_dir: Path, opts: AnnotateOptions) -> AnnotationResult
 
 
 def estimate_unit(trial_dir: Path, name: str, cfg: EvalConfig, run: int, seed: int,
-                  upstream: dict[str, EstimateTrack], reuse_upstream: bool) -> tuple[EstimateTrack, float, float]:
+                  upstream: dict[str, EstimateTrack], reuse_upstream: bool,
+                  first: EstimateTrack | None) -> tuple[EstimateTrack, float, float]:
     """Worker unit: :func:`run_estimator` on the trial at ``trial_dir``."""
-    return run_estimator(cached_context(trial_dir), registry.get(name), cfg, run, seed, upstream, reuse_upstream)
+    return run_estimator(cached_context(trial_dir), registry.get(name), cfg, run, seed, upstream, reuse_upstream,
+                         first)
 
 
 def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse: bool,
                    done: dict[Any, Any]) -> tuple[Any, ...]:
-    upstream = {key[3]: v[0] for key, v in done.items() if key[1] == "estimate"}
-    return p, name, cfg, k, seed, upstream, reuse
+    upstream = {key[3]: v[0] for key, v in done.items() if key[1] == "estimate" and key[2] == k}
+    first = done[(p, "estimate", 0, name)][0] if k > 0 and (p, "estimate", 0, name) in done else None
+    return p, name, cfg, k, seed, upstream, reuse, first
 
 
 def errors_unit(trial_dir: Path, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, runs: int, seed: int,

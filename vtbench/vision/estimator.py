@@ -5,8 +5,11 @@
 in the wrist frame, ``T_wrist_object = inv(T_cam_wrist) @ T_cam_object`` (the hand's pose from
 its tag), so frames without a hand pose are invalid. Extra columns: the camera-frame pose
 (``T_cam_object_qx .. _tz``), ``cam_valid``, ``reliability``, ``visible_fraction``,
-``n_points``, and at every frame where the detector produced the pose its raw detection
-(``det_T_cam_object_*``, ``det_inliers``, ``det_rmse_px``; NaN elsewhere). Mode per frame:
+``n_points``, at every frame where the detector produced the pose its raw detection
+(``det_T_cam_object_*``, ``det_inliers``, ``det_rmse_px``; NaN elsewhere), and at every frame
+where the detector ran a 24-bit fingerprint of its outcome (``det_attempt``, NaN elsewhere;
+with ``diagnostics["detection_digest"]`` over all of them, what :func:`repeats_with_seed`
+compares). Mode per frame:
 ``detected`` / ``tracked`` / ``lost``. A frame without a pose says so (valid False, NaN pose),
 it never repeats a stale pose as fresh.
 
@@ -21,6 +24,7 @@ the detected pose), which keeps its raw pose in the ``det_*`` columns.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import re
 from collections import Counter
@@ -81,6 +85,8 @@ class VisionPipeline:
         self.n_detect = 0
         self.reasons: Counter[str] = Counter()
         self.best_fail: tuple[int, int, str] | None = None  # (inliers, needed, reason) of the best failure
+        self.attempts: dict[int, int] = {}  # frame -> 24-bit fingerprint of its detection's outcome
+        self._digest = hashlib.blake2b(digest_size=16)  # over every attempt's frame and outcome, in order
 
     def reset(self) -> None:
         self.T = None
@@ -99,12 +105,31 @@ class VisionPipeline:
                               interpolation=cv2.INTER_NEAREST).astype(bool)
         det = self.detector.detect(frame, mask=mask, seed=self.seed + self.k)
         self.n_detect += 1
+        self._record_attempt(det)
         if det is None:
             d = self.detector
             self.reasons[re.sub(r"\d+(\.\d+)?", "N", d.last_reason.split(":")[0])] += 1
             if self.best_fail is None or d.last_inliers > self.best_fail[0]:
                 self.best_fail = (d.last_inliers, d.last_needed, d.last_reason)
         return det
+
+    def _record_attempt(self, det: Any) -> None:
+        """Fingerprint this frame's detection: everything the pipeline reads of it (the pose,
+        its covariance, inliers and confidence, or the failure and its reason)."""
+        d = self.detector
+        h = hashlib.blake2b(repr((self.k, d.last_reason, d.last_inliers, d.last_needed)).encode(), digest_size=16)
+        if det is not None:
+            for a in (det.T_cam_object, det.cov, det.inlier_uv):
+                h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+            h.update(repr((det.n_inliers, det.n_matches, det.n_keypoints, det.rmse_px, det.confidence)).encode())
+        b = h.digest()
+        self._digest.update(b)
+        self.attempts[self.k] = int.from_bytes(b[:3], "big")
+
+    @property
+    def detection_digest(self) -> str:
+        """Hex digest of every detection attempt so far (frames and outcomes, in order)."""
+        return self._digest.hexdigest()
 
     def no_pose_reason(self, n_frames: int) -> str:
         """One line: why this pipeline gave no pose in ``n_frames`` frames (for warnings)."""
@@ -154,6 +179,22 @@ class VisionPipeline:
             return self._from_detection(frame, det, hand)
         finally:
             self.k += 1
+
+
+def _hand_depth_fn(occluder: HandOccluder, T_cam_wrist: NDArray[np.float64], preshape: float,
+                   proximal: NDArray[np.float64], distal: NDArray[np.float64]) -> HandDepthFn:
+    """The hand's depth at one frame (``HandDepthFn``): one render per scale and ROI, a
+    full-frame render serving every ROI."""
+    cache: dict[tuple[float, Any], NDArray[np.float32]] = {}
+
+    def hand_fn(scale: float, roi: tuple[int, int, int, int] | None) -> NDArray[np.float32]:
+        if (scale, None) in cache:
+            return cache[(scale, None)]
+        if (scale, roi) not in cache:
+            cache[(scale, roi)] = occluder.depth(T_cam_wrist, preshape, proximal, distal, roi=roi, scale=scale)
+        return cache[(scale, roi)]
+
+    return hand_fn
 
 
 def _to_wrist_cov(cov_cam: NDArray[np.float64], T_cam_wrist: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -217,18 +258,7 @@ def run_frames(
             raise VtbenchError(f"more frames than the {F} frame times given")
         Tw = T_cam_wrist[i] if T_cam_wrist is not None else None
         has_hand = Tw is not None and bool(np.all(np.isfinite(Tw)))
-        hand_fn = None
-        if occluder is not None and has_hand:
-            cache: dict = {}
-
-            def hand_fn(scale, roi, Tw=Tw, i=i, cache=cache):
-                # one render per frame, scale and ROI (a full-frame render serves every ROI)
-                if (scale, None) in cache:
-                    return cache[(scale, None)]
-                if (scale, roi) not in cache:
-                    cache[(scale, roi)] = occluder.depth(Tw, float(pre[i]), prox[i], dist[i], roi=roi, scale=scale)
-                return cache[(scale, roi)]
-
+        hand_fn = _hand_depth_fn(occluder, Tw, float(pre[i]), prox[i], dist[i]) if occluder is not None and has_hand else None
         est = pipe.step(frame, hand_fn)
         modes.append(est.mode)
         rel[i] = est.reliability
@@ -263,7 +293,9 @@ def run_frames(
     extra.update({c: det_vec[:, k] for k, c in enumerate(DET_COLS)})
     extra["det_inliers"] = det_inl
     extra["det_rmse_px"] = det_rmse
-    diagnostics: dict[str, Any] = {"detector_calls": pipe.n_detect}
+    extra["det_attempt"] = np.full(F, np.nan)
+    extra["det_attempt"][list(pipe.attempts)] = list(pipe.attempts.values())
+    diagnostics: dict[str, Any] = {"detector_calls": pipe.n_detect, "detection_digest": pipe.detection_digest}
     if not cam_valid.any():
         diagnostics["warning"] = pipe.no_pose_reason(F)
     elif not valid.any():
@@ -308,10 +340,46 @@ def run_vision(
             log.warning("%s: vision without a hand pose (%s): the wrist-frame track is all invalid, only the "
                         "camera-frame columns are filled", trial.path, e)
             T_cam_wrist = None
-    joints = None
-    if T_cam_wrist is not None and len(trial.hand) > 0:
-        joints = interpolate_states(trial.hand, trial.frame_t_ns)
+    joints = _frame_joints(trial, T_cam_wrist)
     frames = (trial.frame(i) for i in range(F))
     return run_frames(frames, trial.frame_t_ns, obj, trial.meta.camera, params=params, seed=seed,
                       T_cam_wrist=T_cam_wrist, hand_joints=joints, use_cache=use_cache, progress=progress,
                       pipeline=pipeline)
+
+
+def _frame_joints(trial: Any, T_cam_wrist: NDArray[np.float64] | None
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """The joint angles at the frame times, for the finger mask (None without a hand pose or stream)."""
+    if T_cam_wrist is None or len(trial.hand) == 0:
+        return None
+    return interpolate_states(trial.hand, trial.frame_t_ns)
+
+
+def repeats_with_seed(trial: Any, obj: Any, track: EstimateTrack, *, params: VisionParams | None = None,
+                      seed: int, T_cam_wrist: NDArray[np.float64]) -> bool:
+    """Whether :func:`run_vision` with ``seed`` (same trial, object, parameters and hand poses)
+    would return ``track``, a track of that call with another seed, bit for bit.
+
+    The seed reaches vision only through the detector's RANSAC (the tracker draws nothing), so
+    two runs are equal when every detection attempt of ``track`` (its ``det_attempt`` frames)
+    has the same outcome with ``seed``: by induction the same frames are then tried, the same
+    poses tracked. Costs the detections only; stops at the first attempt that differs."""
+    params = params or VisionParams()
+    digest = track.diagnostics.get("detection_digest")
+    tried = track.extra.get("det_attempt")
+    if digest is None or tried is None or len(tried) != trial.n_frames:
+        return False
+    tried = np.asarray(tried, dtype=float)
+    joints = _frame_joints(trial, T_cam_wrist)
+    occluder = HandOccluder(trial.meta.camera, params) if joints is not None else None
+    pipe = VisionPipeline(obj, trial.meta.camera, params, seed=seed)
+    for i in np.flatnonzero(np.isfinite(tried)):
+        Tw = T_cam_wrist[i]
+        hand_fn = None
+        if occluder is not None and joints is not None and bool(np.all(np.isfinite(Tw))):
+            hand_fn = _hand_depth_fn(occluder, Tw, float(joints[0][i]), joints[1][i], joints[2][i])
+        pipe.k = int(i)
+        pipe._detect(trial.frame(int(i)), hand_fn)
+        if pipe.attempts[int(i)] != int(tried[i]):
+            return False
+    return pipe.detection_digest == digest
