@@ -20,14 +20,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
 from numpy.typing import NDArray
 
-#: particles per block: a block's frames and work buffers (about 30 kB) stay in L1 while every
+#: particles per block: a block's frames and work buffers (about 40 kB) stay in L1 while every
 #: query point is looked up in it
-CHUNK = 256
+CHUNK = 128
 #: LLVM may fuse multiply-adds and ignore the sign of zero, nothing else (NaN stays NaN)
 _FAST = {"contract", "nsz"}
+# Work buffers are flat, row k of a block at offset k * CHUNK, and indexed by unsigned
+# integers: one base pointer and constant offsets (no register spills, no negative-index
+# wrap-around test), so that LLVM vectorises the loops over the particles of a block.
+_FX, _FY, _FZ, _OX, _OY, _OZ, _OL = (k * CHUNK for k in range(7))  # rows of the fractions buffer
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -45,65 +49,76 @@ def lookup(F: NDArray[np.float64], pts: NDArray[np.float64], vals: NDArray[np.fl
     Outside the grid the distance to the grid's box is added and the normal points away from
     the box. A NaN coordinate gives a NaN distance."""
     N = F.shape[1]
-    ci, fr, V, out, nb = _workspace()
+    Fb, ci, fr, V, out, nb = _workspace()
     for n0 in range(0, N, CHUNK):
         m = min(CHUNK, N - n0)
+        _block_frames(F, n0, m, Fb)
         for p in range(pts.shape[0]):
-            _block_distances(F, n0, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
+            _block_distances(Fb, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
             d[p, n0:n0 + m] = out[:m]
             g = slot[p]
             if g >= 0:
                 _block_normals(m, V, fr, nb)
                 for j in range(m):
-                    nrm[g, n0 + j, 0], nrm[g, n0 + j, 1], nrm[g, n0 + j, 2] = nb[0, j], nb[1, j], nb[2, j]
+                    nrm[g, n0 + j, 0], nrm[g, n0 + j, 1], nrm[g, n0 + j, 2] = nb[j], nb[CHUNK + j], nb[2 * CHUNK + j]
 
 
 @njit(cache=True)
 def _workspace() -> tuple:  # pragma: no cover (compiled)
-    """Work buffers of one block: first-corner index (CHUNK,), fractions and outside offsets
-    (7, CHUNK), corner values (8, CHUNK), distances (CHUNK,), normals (3, CHUNK)."""
-    return (np.empty(CHUNK, np.int64), np.empty((7, CHUNK)), np.empty((8, CHUNK)), np.empty(CHUNK),
-            np.empty((3, CHUNK)))
+    """Flat work buffers of one block: the block's frames (12 CHUNK), first-corner index
+    (CHUNK,), fractions and outside offsets (7 CHUNK), corner values (8 CHUNK), distances
+    (CHUNK,), normals (3 CHUNK)."""
+    return (np.empty(12 * CHUNK), np.empty(CHUNK, np.int64), np.empty(7 * CHUNK), np.empty(8 * CHUNK),
+            np.empty(CHUNK), np.empty(3 * CHUNK))
+
+
+@njit(cache=True, nogil=True)
+def _block_frames(F: NDArray[np.float64], n0: int, m: int, Fb: NDArray[np.float64]) -> None:  # pragma: no cover
+    """Columns n0 .. n0 + m - 1 of F (12, N) into the flat block buffer Fb (row r at r CHUNK)."""
+    for r in range(12):
+        for j in range(m):
+            Fb[r * CHUNK + j] = F[r, n0 + j]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _block_distances(F: NDArray[np.float64], n0: int, m: int, px: float, py: float, pz: float,
+def _block_distances(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: float,
                      vals: NDArray[np.float32], strides: NDArray[np.int64], top: NDArray[np.float64],
                      resolution: float, ci: NDArray[np.int64], fr: NDArray[np.float64], V: NDArray[np.float64],
                      out: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
-    """Trilinear signed distances of wrist point (px, py, pz) at poses n0 .. n0 + m - 1 into
-    ``out[:m]``, keeping each cell (``ci``, ``V``: corner k = 4 bx + 2 by + bz) and the fractions
-    and outside offsets (``fr``) for :func:`_block_normals`. Three loops: the transform and the
-    lerp run on SIMD lanes; the gather between them is scalar (LLVM does not emit gathers for
-    this CPU family)."""
-    _block_cells(F, n0, m, px, py, pz, top, strides[0], strides[1], ci, fr)
+    """Trilinear signed distances of wrist point (px, py, pz) at the block's m poses (Fb) into
+    ``out[:m]``, keeping each cell (``ci``, ``V``: corner k = 4 bx + 2 by + bz at row k) and
+    the fractions and outside offsets (``fr``) for :func:`_block_normals`. Three loops: the
+    transform and the lerp run on SIMD lanes; the gather between them is scalar (LLVM does not
+    emit gathers for this CPU family)."""
+    _block_cells(Fb, m, px, py, pz, top[0], top[1], top[2], strides[0], strides[1], ci, fr)
     _block_gather(vals, m, ci, strides[0], strides[1], V)
     _block_lerp(m, V, fr, resolution, out)
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
-def _block_cells(F: NDArray[np.float64], n0: int, m: int, px: float, py: float, pz: float, top: NDArray[np.float64],
+def _block_cells(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: float, tx: float, ty: float, tz: float,
                  sx: int, sy: int, ci: NDArray[np.int64], fr: NDArray[np.float64]) -> None:  # pragma: no cover
     """Grid-index coordinates, clamped to the grid (NaN to 0: an index inside the table): the
     cell's first node, the fractions (fr rows 0-2) and how far outside the box (rows 3-5, in
-    cells; row 6 its length, NaN for a NaN coordinate)."""
-    tx, ty, tz = top[0], top[1], top[2]
-    for j in range(m):
-        n = n0 + j
-        x = F[0, n] * px + F[1, n] * py + F[2, n] * pz - F[9, n]
-        y = F[3, n] * px + F[4, n] * py + F[5, n] * pz - F[10, n]
-        z = F[6, n] * px + F[7, n] * py + F[8, n] * pz - F[11, n]
+    cells; row 6 its length, NaN for a NaN coordinate). (tx, ty, tz) the last node index per
+    axis, (sx, sy) the node strides of x and y."""
+    C = CHUNK
+    for jj in range(m):
+        j = uint64(jj)
+        x = Fb[j] * px + Fb[C + j] * py + Fb[2 * C + j] * pz - Fb[9 * C + j]
+        y = Fb[3 * C + j] * px + Fb[4 * C + j] * py + Fb[5 * C + j] * pz - Fb[10 * C + j]
+        z = Fb[6 * C + j] * px + Fb[7 * C + j] * py + Fb[8 * C + j] * pz - Fb[11 * C + j]
         xc = min(x if x >= 0.0 else 0.0, tx)
         yc = min(y if y >= 0.0 else 0.0, ty)
         zc = min(z if z >= 0.0 else 0.0, tz)
-        bx = math.floor(min(xc, tx - 1.0))
-        by = math.floor(min(yc, ty - 1.0))
-        bz = math.floor(min(zc, tz - 1.0))
+        bx = np.floor(min(xc, tx - 1.0))
+        by = np.floor(min(yc, ty - 1.0))
+        bz = np.floor(min(zc, tz - 1.0))
         ci[j] = np.int64(bx) * sx + np.int64(by) * sy + np.int64(bz)
         ox, oy, oz = x - xc, y - yc, z - zc
-        fr[0, j], fr[1, j], fr[2, j] = xc - bx, yc - by, zc - bz
-        fr[3, j], fr[4, j], fr[5, j] = ox, oy, oz
-        fr[6, j] = math.sqrt(ox * ox + oy * oy + oz * oz)
+        fr[_FX + j], fr[_FY + j], fr[_FZ + j] = xc - bx, yc - by, zc - bz
+        fr[_OX + j], fr[_OY + j], fr[_OZ + j] = ox, oy, oz
+        fr[_OL + j] = math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -111,45 +126,54 @@ def _block_gather(vals: NDArray[np.float32], m: int, ci: NDArray[np.int64], sx: 
                   V: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """The 8 corner values of each cell from the node table (4 bytes a node: the nodes around
     one point's particles stay in cache, which a table of 32-byte per-cell records did not)."""
-    for j in range(m):
-        c = ci[j]
-        c1 = c + sx
-        V[0, j], V[1, j], V[2, j], V[3, j] = vals[c], vals[c + 1], vals[c + sy], vals[c + sy + 1]
-        V[4, j], V[5, j], V[6, j], V[7, j] = vals[c1], vals[c1 + 1], vals[c1 + sy], vals[c1 + sy + 1]
+    C = CHUNK
+    for jj in range(m):
+        j = uint64(jj)
+        c = uint64(ci[j])
+        c1 = c + uint64(sx)
+        cy, c1y = c + uint64(sy), c1 + uint64(sy)
+        V[j], V[C + j], V[2 * C + j], V[3 * C + j] = vals[c], vals[c + 1], vals[cy], vals[cy + 1]
+        V[4 * C + j], V[5 * C + j], V[6 * C + j], V[7 * C + j] = vals[c1], vals[c1 + 1], vals[c1y], vals[c1y + 1]
 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _block_lerp(m: int, V: NDArray[np.float64], fr: NDArray[np.float64], resolution: float,
                 out: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """Trilinear interpolation plus the distance outside the grid's box."""
-    for j in range(m):
-        fx, fy, fz = fr[0, j], fr[1, j], fr[2, j]
-        e00 = V[0, j] + (V[4, j] - V[0, j]) * fx  # along x: (y, z) = 00, 01, 10, 11
-        e01 = V[1, j] + (V[5, j] - V[1, j]) * fx
-        e10 = V[2, j] + (V[6, j] - V[2, j]) * fx
-        e11 = V[3, j] + (V[7, j] - V[3, j]) * fx
+    C = CHUNK
+    for jj in range(m):
+        j = uint64(jj)
+        fx, fy, fz = fr[_FX + j], fr[_FY + j], fr[_FZ + j]
+        e00 = V[j] + (V[4 * C + j] - V[j]) * fx  # along x: (y, z) = 00, 01, 10, 11
+        e01 = V[C + j] + (V[5 * C + j] - V[C + j]) * fx
+        e10 = V[2 * C + j] + (V[6 * C + j] - V[2 * C + j]) * fx
+        e11 = V[3 * C + j] + (V[7 * C + j] - V[3 * C + j]) * fx
         b0 = e00 + (e10 - e00) * fy  # along y: z = 0, 1
         b1 = e01 + (e11 - e01) * fy
-        out[j] = b0 + (b1 - b0) * fz + fr[6, j] * resolution
+        out[j] = b0 + (b1 - b0) * fz + fr[_OL + j] * resolution
 
 
 @njit(cache=True, nogil=True)
 def _block_normals(m: int, V: NDArray[np.float64], fr: NDArray[np.float64],
                    nb: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
-    """Outward unit normals (3, m) of the block's cells: the normalised gradient of the
-    trilinear interpolant, or away from the grid's box outside it (NaN stays NaN)."""
-    for j in range(m):
-        ox, oy, oz = fr[3, j], fr[4, j], fr[5, j]
-        if not fr[6, j] == 0.0:  # outside (or NaN)
+    """Outward unit normals (rows 0-2 of nb) of the block's cells: the normalised gradient of
+    the trilinear interpolant, or away from the grid's box outside it (NaN stays NaN)."""
+    C = CHUNK
+    for jj in range(m):
+        j = uint64(jj)
+        ox, oy, oz = fr[_OX + j], fr[_OY + j], fr[_OZ + j]
+        v0, v1, v2, v3 = V[j], V[C + j], V[2 * C + j], V[3 * C + j]
+        v4, v5, v6, v7 = V[4 * C + j], V[5 * C + j], V[6 * C + j], V[7 * C + j]
+        if not fr[_OL + j] == 0.0:  # outside (or NaN)
             gx, gy, gz = ox, oy, oz
         else:  # gradient of the trilinear interpolant (times the resolution)
-            fx, fy, fz = fr[0, j], fr[1, j], fr[2, j]
-            gx = _bilerp(V[4, j] - V[0, j], V[5, j] - V[1, j], V[6, j] - V[2, j], V[7, j] - V[3, j], fy, fz)
-            gy = _bilerp(V[2, j] - V[0, j], V[3, j] - V[1, j], V[6, j] - V[4, j], V[7, j] - V[5, j], fx, fz)
-            gz = _bilerp(V[1, j] - V[0, j], V[3, j] - V[2, j], V[5, j] - V[4, j], V[7, j] - V[6, j], fx, fy)
+            fx, fy, fz = fr[_FX + j], fr[_FY + j], fr[_FZ + j]
+            gx = _bilerp(v4 - v0, v5 - v1, v6 - v2, v7 - v3, fy, fz)
+            gy = _bilerp(v2 - v0, v3 - v1, v6 - v4, v7 - v5, fx, fz)
+            gz = _bilerp(v1 - v0, v3 - v2, v5 - v4, v7 - v6, fx, fy)
         s = math.sqrt(gx * gx + gy * gy + gz * gz)
         s = 1.0 / max(s, 1e-12)
-        nb[0, j], nb[1, j], nb[2, j] = gx * s, gy * s, gz * s
+        nb[j], nb[C + j], nb[2 * C + j] = gx * s, gy * s, gz * s
 
 
 @njit(cache=True, inline="always")
@@ -279,11 +303,13 @@ def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int
     S = P - M - K
     dmin = np.full(N, np.inf)
     depth = np.zeros((n_boxes if S > 0 else 0, N))
-    ci, fr, V, out, nb = _workspace()
+    Fb, ci, fr, V, out, nb = _workspace()
+    C = CHUNK
     for n0 in range(0, N, CHUNK):
         m = min(CHUNK, N - n0)
+        _block_frames(F, n0, m, Fb)
         for p in range(P):
-            _block_distances(F, n0, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
+            _block_distances(Fb, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
             if p < M:  # eq. 2
                 for j in range(m):
                     i = n0 + j
@@ -295,7 +321,7 @@ def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int
                 wx, wy, wz = n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2]
                 for j in range(m):
                     i = n0 + j
-                    ll[i] += _log_p_contact(R, i, out[j], wx, wy, wz, nb[0, j], nb[1, j], nb[2, j], sigma_c, sigma_a)
+                    ll[i] += _log_p_contact(R, i, out[j], wx, wy, wz, nb[j], nb[C + j], nb[2 * C + j], sigma_c, sigma_a)
                     dmin[i] = min(dmin[i], out[j])
             else:  # collision spheres: the deepest per box
                 b = box[p - M - K]
