@@ -114,6 +114,9 @@ class ParticleFilter:
         self.logw = np.full(n, -np.log(n))
         self.resampled = False
         self.stages = 0  # likelihood stages used by the last update (progressive correction)
+        self._w: Array | None = None  # exp(logw), computed once per assignment of logw
+        self._w_of: Array | None = None
+        self._noise = np.empty((2, n, 3))  # the system model's standard normal draws
 
     @property
     def n(self) -> int:
@@ -128,7 +131,11 @@ class ParticleFilter:
 
     @property
     def weights(self) -> Array:
-        return np.exp(self.logw)
+        """(N,) normalised weights exp(logw), computed once for each new ``logw`` array (the
+        filter always assigns a new array, never changes one in place)."""
+        if self._w is None or self._w_of is not self.logw:
+            self._w, self._w_of = np.exp(self.logw), self.logw
+        return self._w
 
     def initialise(self, T_prior: ArrayLike) -> None:
         """Line 2: x_i(0) = prior [+] N(0, diag(init_sigma_t^2 I, init_sigma_r^2 I)), W_i = 1/N_p."""
@@ -141,15 +148,23 @@ class ParticleFilter:
         self.logw = np.full(n, -np.log(n))
 
     def predict(self, u_t: ArrayLike | None = None) -> None:
-        """Line 3, the system model: translate by the input U_t (3,) [m], add process noise."""
-        n = self.n
+        """Line 3, the system model: translate by the input U_t (3,) [m], add process noise.
+        The noise is the generator's standard normal draws scaled, translation first, and
+        applied in one compiled pass (the same numbers as ``rng.normal(0, sigma, (N, 3))``)."""
+        n, p = self.n, self.p
         if u_t is not None:
             self.t = self.t + np.asarray(u_t, dtype=float)
-        if self.p.process_sigma_t > 0:
-            self.t = self.t + self.rng.normal(0.0, self.p.process_sigma_t, (n, 3))
-        if self.p.process_sigma_r > 0:
-            self.q = np.ascontiguousarray(self.q, dtype=np.float64)  # boxplus: rotation on the left (wrist frame)
-            kernels.rotate_left(self.q, self.rng.normal(0.0, self.p.process_sigma_r, (n, 3)))
+        st, sr = p.process_sigma_t, p.process_sigma_r
+        if not (st > 0 or sr > 0):
+            return
+        if self._noise.shape[1] != n:
+            self._noise = np.empty((2, n, 3))
+        g = self._noise[:2 if st > 0 and sr > 0 else 1]
+        self.rng.standard_normal(out=g)
+        self.t = np.ascontiguousarray(self.t, dtype=np.float64)
+        self.q = np.ascontiguousarray(self.q, dtype=np.float64)  # boxplus: rotation on the left (wrist frame)
+        kernels.system_noise(self.t, self.q, g[0] if st > 0 else g[:0].reshape(0, 3), st,
+                             g[-1] if sr > 0 else g[:0].reshape(0, 3), sr)
 
     def update(self, m: Measurement) -> None:
         """Lines 5-6: weight update in log space and normalisation.
@@ -167,13 +182,18 @@ class ParticleFilter:
         self.stages = 0
         for stage in range(stages):
             ll = self.model.log_likelihood(self.R, self.t, m, self.weights)
-            beta = remaining if stage == stages - 1 else self._largest_exponent(ll, remaining)
-            lw = self.logw + beta * ll
+            lw = self.logw + remaining * ll  # the whole rest of the exponent: taken unless too sharp
             mx = np.max(lw)
+            w = np.exp(lw - mx)
+            beta = remaining if stage == stages - 1 else self._largest_exponent(ll, remaining, w)
+            if beta != remaining:
+                lw = self.logw + beta * ll
+                mx = np.max(lw)
+                w = np.exp(lw - mx)
             self.stages += 1
             if not np.isfinite(mx):  # every particle impossible: keep the previous weights
                 return
-            self.logw = lw - (mx + np.log(np.sum(np.exp(lw - mx))))
+            self.logw = lw - (mx + np.log(np.sum(w)))
             remaining -= beta
             if remaining <= 1e-9:
                 return
@@ -183,21 +203,24 @@ class ParticleFilter:
             self.logw = np.full(self.n, -np.log(self.n))
             self._regularise(q_m, t_m, cov)
 
-    def _largest_exponent(self, ll: Array, remaining: float) -> float:
-        """Largest b in (0, remaining] with N_eff(logw + b ll) >= anneal_ess * N_p (bisection)."""
+    def _largest_exponent(self, ll: Array, remaining: float, w_rest: Array) -> float:
+        """Largest b in (0, remaining] with N_eff(logw + b ll) >= anneal_ess * N_p (bisection);
+        ``w_rest`` (N,) the unnormalised weights exp(lw - max lw) at b = remaining."""
         target = self.p.anneal_ess * self.n
 
-        def ess(b: float) -> float:
-            lw = self.logw + b * ll
-            w = np.exp(lw - np.max(lw))
+        def ess(w: Array) -> float:
             return float(w.sum() ** 2 / np.sum(w * w))
 
-        if not np.all(np.isfinite(ll)) or ess(remaining) >= target:
+        def ess_at(b: float) -> float:
+            lw = self.logw + b * ll
+            return ess(np.exp(lw - np.max(lw)))
+
+        if not np.all(np.isfinite(ll)) or ess(w_rest) >= target:
             return remaining
         lo, hi = 0.0, remaining
         for _ in range(20):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if ess(mid) >= target else (lo, mid)
+            lo, hi = (mid, hi) if ess_at(mid) >= target else (lo, mid)
         return max(lo, remaining * 1e-3)
 
     def _regularise(self, q_m: Array, t_m: Array, cov: Array) -> None:
@@ -249,7 +272,9 @@ class ParticleFilter:
         """Weighted mean pose (4, 4) and its 6x6 covariance in ``[t, rotvec]`` tangent space."""
         q_m, t_m, cov = self._mean_cov()
         T = np.eye(4)
-        T[:3, :3] = quat_to_matrix(q_m[None])[0]
+        R = np.empty((1, 3, 3))
+        kernels.quat_to_matrix(q_m[None], R)
+        T[:3, :3] = R[0]
         T[:3, 3] = t_m
         return T, cov
 

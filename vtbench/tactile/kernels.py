@@ -368,17 +368,38 @@ def rotate_left(q: NDArray[np.float64], rv: NDArray[np.float64]) -> None:  # pra
     """In place q_i <- normalise(quat(rv_i) * q_i): rotation vectors rv (N, 3) applied on the
     left (the wrist frame) of the quaternions q (N, 4)."""
     for i in range(q.shape[0]):
-        vx, vy, vz = rv[i, 0], rv[i, 1], rv[i, 2]
-        a = math.sqrt(vx * vx + vy * vy + vz * vz)
-        s = math.sin(a / 2) / a if a > 1e-12 else 0.5
-        ax, ay, az, aw = vx * s, vy * s, vz * s, math.cos(a / 2)
-        bx, by, bz, bw = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
-        x = aw * bx + ax * bw + ay * bz - az * by
-        y = aw * by - ax * bz + ay * bw + az * bx
-        z = aw * bz + ax * by - ay * bx + az * bw
-        w = aw * bw - ax * bx - ay * by - az * bz
-        n = math.sqrt(x * x + y * y + z * z + w * w)
-        q[i, 0], q[i, 1], q[i, 2], q[i, 3] = x / n, y / n, z / n, w / n
+        _rotate_left_one(q, i, rv[i, 0], rv[i, 1], rv[i, 2])
+
+
+@njit(cache=True, inline="always")
+def _rotate_left_one(q: NDArray[np.float64], i: int, vx: float, vy: float, vz: float) -> None:  # pragma: no cover
+    """q_i <- normalise(quat(v) * q_i) for the rotation vector v = (vx, vy, vz)."""
+    a = math.sqrt(vx * vx + vy * vy + vz * vz)
+    s = math.sin(a / 2) / a if a > 1e-12 else 0.5
+    ax, ay, az, aw = vx * s, vy * s, vz * s, math.cos(a / 2)
+    bx, by, bz, bw = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    w = aw * bw - ax * bx - ay * by - az * bz
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    q[i, 0], q[i, 1], q[i, 2], q[i, 3] = x / n, y / n, z / n, w / n
+
+
+@njit(cache=True, nogil=True)
+def system_noise(t: NDArray[np.float64], q: NDArray[np.float64], gt: NDArray[np.float64], sigma_t: float,
+                 gr: NDArray[np.float64], sigma_r: float) -> None:  # pragma: no cover (compiled)
+    """The system model's noise in place: t_i += sigma_t gt_i, q_i <- quat(sigma_r gr_i) * q_i
+    (normalised). gt, gr (N, 3) standard normal draws, or (0, 3) for no noise of that kind.
+    The scaled draw is formed as ``0.0 + sigma g``, exactly what ``Generator.normal(0, sigma)``
+    returns for the same draw g."""
+    if gt.shape[0]:
+        for i in range(t.shape[0]):
+            for k in range(3):
+                t[i, k] = t[i, k] + (0.0 + sigma_t * gt[i, k])
+    if gr.shape[0]:
+        for i in range(q.shape[0]):
+            _rotate_left_one(q, i, 0.0 + sigma_r * gr[i, 0], 0.0 + sigma_r * gr[i, 1], 0.0 + sigma_r * gr[i, 2])
 
 
 @njit(cache=True, nogil=True)
