@@ -288,6 +288,42 @@ def assemble_log_likelihood(dT: NDArray[np.float64], M: int, K: int, nobjT: NDAr
     _add_penalties(ll, dmin, K, depth, float_tolerance, float_log_penalty, sigma_collision)
 
 
+@njit(cache=True, nogil=True)
+def _block_free(m: int, out: NDArray[np.float64], sigma_nc: float, llb: NDArray[np.float64],
+                dminb: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Eq. 2 of one free sensor at the block's poses (distances ``out``): added to ``llb``, and
+    the nearest-sensor distance ``dminb`` updated."""
+    for jj in range(m):
+        j = uint64(jj)
+        dminb[j] = min(dminb[j], out[j])
+    for jj in range(m):
+        j = uint64(jj)
+        llb[j] += _log_p_free(out[j], sigma_nc)
+
+
+@njit(cache=True, nogil=True)
+def _block_contact(m: int, out: NDArray[np.float64], nb: NDArray[np.float64], R: NDArray[np.float64], n0: int,
+                   wx: float, wy: float, wz: float, sigma_c: float, sigma_a: float, llb: NDArray[np.float64],
+                   dminb: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Eqs. 3, 4 of one contact (sensor normal (wx, wy, wz), wrist frame) at the block's poses
+    (distances ``out``, object normals ``nb`` rows 0-2, rotations R[n0 + j]); as :func:`_block_free`."""
+    C = CHUNK
+    for jj in range(m):
+        j = uint64(jj)
+        dminb[j] = min(dminb[j], out[j])
+    for jj in range(m):
+        j = uint64(jj)
+        llb[j] += _log_p_contact(R, n0 + jj, out[j], wx, wy, wz, nb[j], nb[C + j], nb[2 * C + j], sigma_c, sigma_a)
+
+
+@njit(cache=True, nogil=True)
+def _block_sphere(m: int, out: NDArray[np.float64], r: float, depthb: NDArray[np.float64]) -> None:  # pragma: no cover
+    """The penetration r - d of one collision sphere of radius r kept where it is the box's deepest."""
+    for jj in range(m):
+        j = uint64(jj)
+        depthb[j] = max(depthb[j], r - out[j])
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int, K: int, vals: NDArray[np.float32],
                         strides: NDArray[np.int64], top: NDArray[np.float64], resolution: float,
@@ -304,30 +340,20 @@ def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int
     dmin = np.full(N, np.inf)
     depth = np.zeros((n_boxes if S > 0 else 0, N))
     Fb, ci, fr, V, out, nb = _workspace()
-    C = CHUNK
     for n0 in range(0, N, CHUNK):
         m = min(CHUNK, N - n0)
         _block_frames(F, n0, m, Fb)
+        llb, dminb = ll[n0:n0 + m], dmin[n0:n0 + m]
         for p in range(P):
             _block_distances(Fb, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
             if p < M:  # eq. 2
-                for j in range(m):
-                    i = n0 + j
-                    ll[i] += _log_p_free(out[j], sigma_nc)
-                    dmin[i] = min(dmin[i], out[j])
+                _block_free(m, out, sigma_nc, llb, dminb)
             elif p < M + K:  # eqs. 3, 4
                 _block_normals(m, V, fr, nb)
                 k = p - M
-                wx, wy, wz = n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2]
-                for j in range(m):
-                    i = n0 + j
-                    ll[i] += _log_p_contact(R, i, out[j], wx, wy, wz, nb[j], nb[C + j], nb[2 * C + j], sigma_c, sigma_a)
-                    dmin[i] = min(dmin[i], out[j])
+                _block_contact(m, out, nb, R, n0, n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2], sigma_c, sigma_a, llb, dminb)
             else:  # collision spheres: the deepest per box
-                b = box[p - M - K]
-                r = rad[p - M - K]
-                for j in range(m):
-                    depth[b, n0 + j] = max(depth[b, n0 + j], r - out[j])
+                _block_sphere(m, out, rad[p - M - K], depth[box[p - M - K], n0:n0 + m])
     _add_penalties(ll, dmin, K, depth, float_tolerance, float_log_penalty, sigma_collision)
 
 
@@ -419,3 +445,21 @@ def tangent_deltas(q: NDArray[np.float64], t: NDArray[np.float64], q_m: NDArray[
         f = 2 * math.atan2(s, w) / s if s > 1e-12 else 2.0
         D[i, 0], D[i, 1], D[i, 2] = t[i, 0] - t_m[0], t[i, 1] - t_m[1], t[i, 2] - t_m[2]
         D[i, 3], D[i, 4], D[i, 5] = x * f, y * f, z * f
+
+
+@njit(cache=True, nogil=True)
+def pose_spread(R: NDArray[np.float64], t: NDArray[np.float64], ref: int) -> tuple[float, float]:  # pragma: no cover
+    """How far the poses R (N, 3, 3), t (N, 3) are from pose ``ref``: the largest translation
+    distance |t_i - t_ref| [m] and the largest rotation chord |R_i R_ref^T - I|_2 =
+    2 sin(theta_i / 2), from trace(R_i R_ref^T) = 1 + 2 cos(theta_i)."""
+    dt2, c_min = 0.0, 1.0
+    for i in range(t.shape[0]):
+        tr = 0.0
+        for r in range(3):
+            for c in range(3):
+                tr += R[i, r, c] * R[ref, r, c]
+        c_min = min(c_min, (tr - 1.0) / 2.0)
+        dx, dy, dz = t[i, 0] - t[ref, 0], t[i, 1] - t[ref, 1], t[i, 2] - t[ref, 2]
+        dt2 = max(dt2, dx * dx + dy * dy + dz * dz)
+    c_min = min(max(c_min, -1.0), 1.0)
+    return math.sqrt(dt2), math.sqrt(max(2.0 - 2.0 * c_min, 0.0))

@@ -229,12 +229,10 @@ class MeasurementModel:
         """Per point (M,): a bound on how far any particle moves the point, in the object
         frame, relative to particle ``ref``: |t_i - t_ref| + |R_i R_ref^T - I| |p - t_ref|.
         The SDF is 1-Lipschitz, so sdf_i(p) >= sdf_ref(p) - margin(p)."""
-        cos = np.clip((R.reshape(-1, 9) @ R[ref].ravel() - 1.0) / 2.0, -1.0, 1.0)  # trace(R_i R_ref^T)
-        chord = np.sqrt(np.maximum(2.0 - 2.0 * cos, 0.0))  # 2 sin(theta / 2)
-        dt = t - t[ref]
-        dt = np.sqrt(np.einsum("ni,ni->n", dt, dt))
+        dt_max, chord_max = kernels.pose_spread(np.ascontiguousarray(R, dtype=np.float64),
+                                                np.ascontiguousarray(t, dtype=np.float64), int(ref))
         dp = pts - t[ref]
-        return dt.max() + chord.max() * np.sqrt(np.einsum("mi,mi->m", dp, dp))
+        return dt_max + chord_max * np.sqrt(np.einsum("mi,mi->m", dp, dp))
 
     def penetration(self, R: Array, t: Array, boxes: LinkBoxes, ref: int = 0) -> Array:
         """Penetration depth [m] of the object into each hand box, per particle: (N, B).
