@@ -84,6 +84,32 @@ def test_region_search_gives_the_whole_frame_answer(scene_trial, monkeypatch) ->
     np.testing.assert_allclose(a.groundtruth.T_wrist_object[ok], b.groundtruth.T_wrist_object[ok], atol=2e-4)
 
 
+def test_blur_reuse_keeps_the_truth_with_fewer_alignments(tmp_path, monkeypatch) -> None:
+    """Tags moving slowly (60 frames of the smooth path): the template blur found in one frame
+    is reused in the next while the tag moves under blur_reuse_px, with far fewer ECC
+    alignments and the same accuracy against the known poses as searching it every frame."""
+    import cv2
+
+    root = tmp_path / "slow"
+    scene = make_tag_trial(root, n_frames=60, seed=2, supersample=2)
+    trial = load_trial(root)
+    calls = [0]
+    ecc = cv2.findTransformECC
+    monkeypatch.setattr(cv2, "findTransformECC", lambda *a: (calls.__setitem__(0, calls[0] + 1), ecc(*a))[1])
+    errs, n_calls = {}, {}
+    for name, o in (("reuse", AnnotateOptions(blur_reuse_px=3.0)), ("search", AnnotateOptions(blur_reuse_frames=0))):
+        calls[0] = 0
+        gt = annotate_trial(trial, o).groundtruth
+        n_calls[name] = calls[0]
+        T_wo_true = pose.invert(scene.T_cam_wrist) @ scene.T_cam_object
+        errs[name] = _errors(gt.T_wrist_object[gt.ok], T_wo_true[gt.ok])
+        assert gt.ok.sum() == 60
+    assert n_calls["reuse"] < 0.6 * n_calls["search"], n_calls
+    for k in (0, 1):  # mm, deg: the medians within 10 % (or 0.05 mm / 0.01 deg) of the full search's
+        a, b = np.median(errs["reuse"][k]), np.median(errs["search"][k])
+        assert a <= max(1.1 * b, b + (0.05, 0.01)[k]), (k, a, b)
+
+
 def test_files_roundtrip_and_up_to_date(scene_trial, tmp_path) -> None:
     src, _ = scene_trial
     root = tmp_path / "t"

@@ -46,7 +46,7 @@ def bench_annotate(n_frames: int = 30, seed: int = 0, quick: bool = False, disto
                 "truth_max_mm": res.summary["truth_error"]["max_mm"],
             }
         # the corner refinement against its baselines in the same run (decimate 1)
-        for name, o in (("whole_frame_search", AnnotateOptions(region_search=False, large_tag_px=0.0)),
+        for name, o in (("whole_frame_search", AnnotateOptions.whole_search()),
                         ("refine_none", AnnotateOptions(refine="none")),
                         ("refine_ecc_sharp", AnnotateOptions(ecc_max_blur_px=0.0)),
                         ("refine_ecc_blur_matched", AnnotateOptions())):

@@ -396,8 +396,8 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
             # baseline in the same run: every whole frame searched at quad_decimate (nothing written)
             ctx.progress("eval: ground truth baseline (whole-frame tag search)")
             c0 = time.process_time()
-            base_gt = annotate_trial(trial, AnnotateOptions(interpolate_gaps=cfg.eval.gt_interpolate_gaps,
-                                                            region_search=False, large_tag_px=0.0))
+            base_gt = annotate_trial(trial, AnnotateOptions.whole_search(
+                interpolate_gaps=cfg.eval.gt_interpolate_gaps))
             c_gt_base = time.process_time() - c0
             t0, c0 = time.perf_counter(), time.process_time()
             ev = compute_trial(trial_dir, cfg=cfg, estimators=list(ESTIMATORS), runs=1, seed=ctx.seed,

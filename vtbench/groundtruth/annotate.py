@@ -100,9 +100,25 @@ class AnnotateOptions:
     region_margin: float = 0.5  # the region: the previous corners' box plus this x the side plus 16 px
     full_search_every: int = 30
     large_tag_px: float = 60.0  # 0: never decimate further
+    # the ECC template's blur searched again only where it can have changed: a tag tracked from
+    # the previous frame whose corners moved less than blur_reuse_px keeps the blur found then
+    # (one alignment instead of the search) unless that correlates worse by blur_reuse_cc, and
+    # at most blur_reuse_frames frames after a search; 0 frames: always search
+    blur_reuse_frames: int = 10
+    blur_reuse_px: float = 1.0
+    blur_reuse_cc: float = 0.005
+    ecc_iterations: int = 50  # cv2.findTransformECC's termination: at most this many iterations ...
+    ecc_eps: float = 1e-5  # ... or an update smaller than this (1e-6 before; docs/performance.md)
 
     def fingerprint_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def whole_search(cls, **changes: Any) -> AnnotateOptions:
+        """The annotation without the speed-ups (the baseline of ``vtbench bench``): every frame
+        searched whole at ``quad_decimate``, the template blur searched at every refinement, ECC
+        run to an update of 1e-6."""
+        return cls(**{"region_search": False, "large_tag_px": 0.0, "blur_reuse_frames": 0, "ecc_eps": 1e-6, **changes})
 
 
 @dataclass
@@ -219,6 +235,14 @@ def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4)
 def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], tag_id: int, family: str,
                       min_cc: float = 0.8, max_blur_px: float = 2.0,
                       blur_step_px: float = 0.4) -> NDArray[np.float64] | None:
+    """See :func:`refine_corners_ecc_blur`; the refined corners (4, 2) or None."""
+    return refine_corners_ecc_blur(grey, corners, tag_id, family, min_cc, max_blur_px, blur_step_px)[0]
+
+
+def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64], tag_id: int, family: str,
+                            min_cc: float = 0.8, max_blur_px: float = 2.0, blur_step_px: float = 0.4,
+                            blur: tuple[str, float] | None = None, iterations: int = 50, eps: float = 1e-6
+                            ) -> tuple[NDArray[np.float64] | None, tuple[str, float] | None, float]:
     """Refine a tag's 4 corners (OpenCV px, pupil order) by aligning the official tag image to
     the grey image with a homography (``cv2.findTransformECC``, zero-mean normalised correlation,
     so robust to gain and offset).
@@ -234,7 +258,10 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
     1 px on a 25 px tag, a 0.5 % depth bias (3 mm at 0.6 m), more on steep views
     (``tests/test_annotate.py``). Returns None when ECC fails, correlates below ``min_cc`` or
     moves a corner by more than max(1 px, 10 % of the tag side). ``max_blur_px`` 0: a sharp
-    template only."""
+    template only. ``blur`` (shape, sigma), the blur found for this tag before (the second
+    value returned; shape "" for the sharp template): one alignment with that template instead
+    of the search. Returns (corners (4, 2) or None, the blur (shape, sigma) of the kept
+    alignment or None, its correlation)."""
     import cv2
 
     nb = bits_per_side(family)
@@ -249,7 +276,7 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
     x1, y1 = np.ceil(corners.max(0)).astype(int) + m
     roi = np.ascontiguousarray(grey[y0:y1, x0:x1], dtype=np.float32)
     if roi.shape[0] < 8 or roi.shape[1] < 8:
-        return None
+        return None, None, -1.0
     H_full0 = cv2.getPerspectiveTransform(tc, (corners - [x0, y0]).astype(np.float32)).astype(np.float64)
     # Jacobian (roi px per template px) of the homography at the template centre
     c = 0.5 * (n_full - 1)
@@ -259,7 +286,7 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
     # blur shapes per unit sigma (template px^2): isotropic in the image (optics, pixel area)
     # or isotropic on the tag (a renderer's texture filtering, which the simulator has)
     shapes = {"image": np.linalg.inv(J.T @ J), "tag": np.eye(2) / float(np.prod(scale))}
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-6)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, int(iterations), float(eps))
     fits: dict[tuple[str, float], tuple[float, NDArray[np.float64]]] = {}
 
     def fit(shape: str, sigma: float) -> float:
@@ -283,7 +310,9 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
         return fits[key][0]
 
     step = float(blur_step_px)
-    for shape in shapes if max_blur_px > 0 and step > 0 else ():
+    if blur is not None:
+        fit(blur[0], blur[1])
+    for shape in shapes if blur is None and max_blur_px > 0 and step > 0 else ():
         sig = [0.0]
         while sig[-1] + step <= max_blur_px + 1e-9:
             sig.append(sig[-1] + step)
@@ -295,14 +324,15 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
             den = y0_ - 2 * y1_ + y2_
             if den < 0:
                 fit(shape, sig[k] + 0.5 * step * (y0_ - y2_) / den)
-    fit("", 0.0)
-    cc, H = max(fits.values(), key=lambda f: f[0])
+    if blur is None:
+        fit("", 0.0)
+    key, (cc, H) = max(fits.items(), key=lambda f: f[1][0])
     if cc < min_cc:
-        return None
+        return None, None, cc
     out = cv2.perspectiveTransform(tc.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2) + [x0, y0]
     if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - corners, axis=1)) > max(1.0, 0.1 * side):
-        return None
-    return out
+        return None, None, cc
+    return out, key, cc
 
 
 # --------------------------------------------------------------------------------------------
@@ -327,6 +357,8 @@ class TagDetector:
         self._last_frame = -2
         self._last_full = -10**9
         self._prev: dict[int, NDArray[np.float64]] = {}
+        # per layout tag, for the blur reuse: (frame, AprilTag's corners, blur, correlation, frame of the search)
+        self._blur: dict[int, tuple[int, NDArray[np.float64], tuple[str, float], float, int]] = {}
         self.distorted = bool(np.any(np.asarray(camera.dist) != 0))
         self.maps = None
         if self.distorted:
@@ -388,6 +420,29 @@ class TagDetector:
             out.extend(hits)
         return out
 
+    def _refine(self, frame: int, grey: NDArray[np.uint8], c: NDArray[np.float64], tid: int, fam: str
+                ) -> NDArray[np.float64] | None:
+        """ECC corners of one layout tag (:func:`refine_corners_ecc_blur`), with the blur of the
+        previous frame where the tag barely moved (``AnnotateOptions.blur_reuse_frames``)."""
+        o = self.options
+        prev = self._blur.get(tid)
+        blur = None
+        if prev is not None and o.blur_reuse_frames > 0 and prev[0] == frame - 1 and \
+                frame - prev[4] < o.blur_reuse_frames and np.max(np.linalg.norm(c - prev[1], axis=1)) < o.blur_reuse_px:
+            blur = prev[2]
+            r, key, cc = refine_corners_ecc_blur(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px, blur=blur,
+                                                 iterations=o.ecc_iterations, eps=o.ecc_eps)
+            if r is not None and key is not None and cc >= prev[3] - o.blur_reuse_cc:
+                self._blur[tid] = (frame, c, key, cc, prev[4])
+                return r
+        r, key, cc = refine_corners_ecc_blur(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px,
+                                             iterations=o.ecc_iterations, eps=o.ecc_eps)
+        if r is not None and key is not None:
+            self._blur[tid] = (frame, c, key, cc, frame)
+        else:
+            self._blur.pop(tid, None)
+        return r
+
     def detect(self, frame: int, image: NDArray[np.uint8]) -> list[_Det]:
         """Detections in one (H, W, 3) BGR or (H, W) grey image, with pose candidates for tags
         in the layout (others get none). With ``region_search``, a frame that follows the
@@ -414,7 +469,7 @@ class TagDetector:
             refined = False
             doomed = hamming > o.max_hamming or margin < o.min_decision_margin or side < o.min_side_px  # see _judge
             if mount and o.refine == "ecc" and not doomed:  # the refinement cannot change a rejection
-                r = refine_corners_ecc(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px)
+                r = self._refine(frame, grey, c, tid, fam)
                 if r is not None:
                     c, refined = r, True
             raw = _distort_pixels(c, self.camera) if self.distorted else c.copy()
