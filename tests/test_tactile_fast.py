@@ -234,3 +234,35 @@ def test_compiled_step_helpers_match_numpy_reference() -> None:
     kernels.tangent_deltas(q, t, q_m, t_m, D)
     np.testing.assert_allclose(D[:, 3:], quat_to_rotvec(quat_mul(q, q_m * np.array([-1.0, -1, -1, 1]))), atol=1e-12)
     np.testing.assert_allclose(D[:, :3], t - t_m, atol=0)
+
+
+def test_system_noise_is_the_generators_normal_draws() -> None:
+    """The compiled system model (standard normal draws into a buffer, scaled in the kernel)
+    moves the particles exactly as ``rng.normal(0, sigma, (N, 3))`` added in numpy does."""
+    from vtbench.tactile import kernels
+    from vtbench.tactile.filter import quat_mul, rotvec_to_quat
+
+    n = 64
+    q = Rotation.random(n, random_state=5).as_quat()
+    t = np.random.default_rng(6).normal(size=(n, 3))
+    ref = np.random.default_rng(7)
+    t_want = t + ref.normal(0.0, 0.0005, (n, 3))
+    q_want = quat_mul(rotvec_to_quat(ref.normal(0.0, 0.003, (n, 3))), q)
+    q_want /= np.linalg.norm(q_want, axis=1, keepdims=True)
+    g = np.random.default_rng(7).standard_normal((2, n, 3))
+    t_got, q_got = t.copy(), q.copy()
+    kernels.system_noise(t_got, q_got, g[0], 0.0005, g[1], 0.003)
+    np.testing.assert_array_equal(t_got, t_want)
+    np.testing.assert_allclose(q_got, q_want, atol=1e-15)
+
+
+def test_pose_spread_matches_numpy() -> None:
+    from vtbench.tactile import kernels
+
+    rng = np.random.default_rng(8)
+    R = Rotation.from_rotvec(rng.normal(0, 0.2, (40, 3))).as_matrix()
+    t = rng.normal(0, 0.01, (40, 3))
+    dt, chord = kernels.pose_spread(R, t, 3)
+    theta = Rotation.from_matrix(R @ R[3].T).magnitude()
+    assert np.isclose(dt, np.linalg.norm(t - t[3], axis=1).max(), rtol=1e-12)
+    assert np.isclose(chord, (2 * np.sin(theta / 2)).max(), rtol=1e-9)
