@@ -166,8 +166,10 @@ class ParticleFilter:
         kernels.system_noise(self.t, self.q, g[0] if st > 0 else g[:0].reshape(0, 3), st,
                              g[-1] if sr > 0 else g[:0].reshape(0, 3), sr)
 
-    def update(self, m: Measurement) -> None:
-        """Lines 5-6: weight update in log space and normalisation.
+    def update(self, m: Measurement, power: float = 1.0) -> None:
+        """Lines 5-6: weight update in log space and normalisation; the likelihood raised to
+        ``power`` in (0, 1] (tempering for measurement errors correlated between samples,
+        ``TactileParams.measurement_correlation_s``; 1 = Algorithm 1).
 
         With ``anneal_ess > 0`` a likelihood so sharp that it would leave fewer than
         ``anneal_ess * N_p`` effective particles (typically the first contact, the prior being
@@ -182,6 +184,8 @@ class ParticleFilter:
         self.stages = 0
         for stage in range(stages):
             ll = self.model.log_likelihood(self.R, self.t, m, self.weights)
+            if power != 1.0:
+                ll = power * ll
             lw = self.logw + remaining * ll  # the whole rest of the exponent: taken unless too sharp
             mx = np.max(lw)
             w = np.exp(lw - mx)
@@ -278,11 +282,12 @@ class ParticleFilter:
         T[:3, 3] = t_m
         return T, cov
 
-    def step(self, m: Measurement, u_t: ArrayLike | None = None) -> tuple[Array, Array, float]:
-        """One hand sample: predict, update, estimate, resample. Returns (T_mean, cov, ESS);
-        the estimate and ESS are those of the weighted set before resampling."""
+    def step(self, m: Measurement, u_t: ArrayLike | None = None, power: float = 1.0) -> tuple[Array, Array, float]:
+        """One hand sample: predict, update (likelihood to ``power``), estimate, resample.
+        Returns (T_mean, cov, ESS); the estimate and ESS are those of the weighted set before
+        resampling."""
         self.predict(u_t)
-        self.update(m)
+        self.update(m, power)
         T, cov = self.estimate()
         e = self.ess()
         self.resample_if_needed()
