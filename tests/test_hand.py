@@ -373,3 +373,56 @@ def test_neighbour_pairs(hand: ReflexHand) -> None:
     f = hand.sensors(HandState.open())
     assert np.all(f.link[pairs[:, 0]] == f.link[pairs[:, 1]]) and np.all(pairs[:, 0] < pairs[:, 1])
     assert len(pairs) == 3 * 7 + 8 + 12  # palm: 3 + 2 + 3 within rows, 6 + 6 diagonals
+
+
+def test_hand_as_built_moves_links_pads_and_sensors() -> None:
+    """A built hand (HandGeometry) against hand-computed positions from the reference numbers:
+    the distal origin at proximal length + 8 mm along the open finger, pad sensors lifted by the
+    extra rubber, the fingertip sensor at the distal length; sensors stay on their box faces."""
+    from vtbench.hand.reflex import HandGeometry
+
+    nominal = HandGeometry()
+    assert nominal.proximal_length_m == (0.068,) * 3 and nominal.distal_length_m == (0.0375,) * 3
+    rng = np.random.default_rng(5)
+    state = rng.bit_generator.state
+    assert HandGeometry.draw(rng, 0.0, 0.0) == nominal and rng.bit_generator.state == state  # nothing drawn
+    g = HandGeometry.draw(np.random.default_rng(5), 0.0003, 0.0003)
+    dev = g.deviations()
+    assert all(0 < abs(x) <= 0.0003 for v in dev.values() for x in v)
+    assert g == HandGeometry.draw(np.random.default_rng(5), 0.0003, 0.0003)  # seeded
+    built = ReflexHand(g)
+    poses = built.link_poses(HandState.open())
+    f = built.sensors(HandState.open())
+    for k, axle in enumerate((F1_AXLE, F2_AXLE, F3_AXLE)):
+        along = np.array([1.0, 0, 0]) if k < 2 else np.array([-1.0, 0, 0])
+        L = 0.068 + dev["proximal_length_m"][k]
+        np.testing.assert_allclose(poses[f"f{k + 1}_distal"][:3, 3], axle + (L + 0.008) * along + [0, 0, 0.0025],
+                                   atol=1e-12)
+        T_p, T_d = poses[f"f{k + 1}_proximal"], poses[f"f{k + 1}_distal"]
+        for i in range(9):
+            s = 9 * k + i
+            if i < 5:
+                p = to_link(T_p, f.positions[s])
+                np.testing.assert_allclose(p, [PROX_X[i], 0, PROX_Z + dev["pad_thickness_m"][2 * k]], atol=1e-12)
+            else:
+                p = to_link(T_d, f.positions[s])
+                x = DIST_X[i - 5] + (dev["distal_length_m"][k] if i == 8 else 0.0)
+                z = DIST_Z[i - 5]
+                n = np.array([math.sin(TILT), 0, math.cos(TILT)]) if i == 8 else np.array([0, 0, 1.0])
+                np.testing.assert_allclose(p, np.array([x, 0, z]) + dev["pad_thickness_m"][2 * k + 1] * n,
+                                           atol=1e-4 if i == 8 else 1e-12)
+    palm = f.positions[27:]
+    np.testing.assert_allclose(palm[:, 2], 0.063 + dev["pad_thickness_m"][6], atol=1e-12)
+    for st in random_states(2, seed=9) + [HandState.open()]:
+        fs = built.sensors(st)
+        for s in range(38):
+            link = built.LINKS[fs.link[s]]
+            assert any(
+                np.all(np.abs(q := to_link(T, fs.positions[s])) <= ext / 2 + 1e-9) and abs(q[2] - ext[2] / 2) < 1e-9
+                for name, ext, T in built.collision_boxes_wrist(st) if name == link
+            ), SENSOR_NAMES[s]
+    m = built.render_meshes()["f1_proximal"]
+    tops = m.vertices[m.faces].mean(axis=1)[:, 2]
+    assert np.isclose(tops.max(), PROX_Z + dev["pad_thickness_m"][0])
+    with pytest.raises(VtbenchError, match="pad_thickness_m"):
+        HandGeometry(pad_thickness_m=(0.003,) * 6)

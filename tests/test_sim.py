@@ -354,3 +354,40 @@ def test_hand_tag_mounting_error_is_in_plane_and_seeded():
     assert 0.8 < ang.std() < 1.2
     assert np.array_equal(mounting_error(named_rng(7, "realism"), 0.001, 1.0),
                           mounting_error(named_rng(7, "realism"), 0.001, 1.0))
+
+
+def test_hand_as_built_is_the_hand_that_grasps_and_renders(plan):
+    """With the link-length and pad tolerances on, the rig grasps, senses and renders the built
+    hand (seeded, within the tolerances) and the clean trial keeps the nominal one: the built
+    hand's pads press no deeper than the squeeze allowance (against the box's analytic
+    distance), and the rendered links sit where the built hand's kinematics put them."""
+    from vtbench.hand.reflex import HandGeometry, HandState, ReflexHand
+    from vtbench.objects import get_object
+    from vtbench.sim.rig import frame_poses, plan_trial
+    from vtbench.sim.scenario import load_scenario
+
+    assert plan.hand_geometry == HandGeometry()
+    tol = ["hand.link_length_tol_m=0.0003", "hand.pad_thickness_tol_m=0.0003"]
+    built = plan_trial(load_scenario("side-grasp", SETTINGS + tol), get_object("cracker_box"), SEED)
+    dev = built.info["hand_geometry_error_m"]
+    assert all(0 < abs(x) <= 0.0003 for v in dev.values() for x in v)
+    assert built.hand_geometry != HandGeometry()
+    hand = ReflexHand(built.hand_geometry)
+    tm = built.object_model.trimesh()
+    grasp = np.flatnonzero(built.contact_true.any(axis=1))
+    assert len(grasp) > 10
+    deepest = 0.0
+    for i in grasp[::3]:
+        st = HandState(built.scenario.hand.preshape, built.hand_true_proximal[i], built.hand_true_distal[i])
+        P = np.concatenate([_box_surface_points(ext, T) for link, ext, T in hand.collision_boxes_wrist(st)
+                            if link != "base"])
+        deepest = max(deepest, float(_box_depth(tm, pose.apply(pose.invert(built.hand_T_wrist_object[i]), P)).max()))
+    assert 0.3 * built.scenario.grasp.squeeze_depth_m < deepest <= built.scenario.grasp.squeeze_depth_m + 0.0005
+    k = int(np.flatnonzero(built.frame_joints[:, 4] > 0.1)[0])  # a frame with a curled distal link
+    J = built.frame_joints[k]
+    st = HandState(J[0], J[1:4], J[4:7])
+    T_cam_wrist = built.T_cam_world @ built.frame_T_world_wrist[k]
+    rendered = frame_poses(built, k)[0]["hand_f1_distal"]
+    np.testing.assert_allclose(rendered, T_cam_wrist @ hand.link_poses(st)["f1_distal"], atol=1e-12)
+    nominal = T_cam_wrist @ ReflexHand().link_poses(st)["f1_distal"]
+    assert np.linalg.norm(rendered[:3, 3] - nominal[:3, 3]) > 1e-6

@@ -108,6 +108,66 @@ LINKS: tuple[str, ...] = (
     "f1_proximal", "f1_distal", "f2_proximal", "f2_distal", "f3_proximal", "f3_distal",
 )  # fmt: skip
 _LINK_INDEX = {n: i for i, n in enumerate(LINKS)}
+#: the links that carry a rubber pad, in the order of :attr:`HandGeometry.pad_thickness_m`
+PAD_LINKS: tuple[str, ...] = LINKS[2:] + ("palm",)
+
+
+@dataclass(frozen=True)
+class HandGeometry:
+    """The hand as built: what a real hand may differ in from the nominal numbers above.
+
+    ``proximal_length_m`` (3,): distance along each proximal link (f1, f2, f3) from its axle to
+    the flexure centre (nominal ``FLEXURE_CENTRE[0]``, 68 mm): it carries the whole distal link
+    and the proximal box end with it. ``distal_length_m`` (3,): distal-frame x of the fingertip
+    sensor (nominal ``DISTAL_SENSOR_X[3]``): the tip face, its sensor and the end of the flat
+    distal pad move with it. ``pad_thickness_m`` (7,): the rubber over the sensors of each pad
+    link in :data:`PAD_LINKS` order (nominal ``PAD_THICKNESS``): the pad surface and the sensor
+    points on it move along the pad normal by the difference; the link cores do not move. The
+    default is the nominal hand, exactly (the estimators' model)."""
+
+    proximal_length_m: tuple[float, float, float] = (float(FLEXURE_CENTRE[0]),) * 3
+    distal_length_m: tuple[float, float, float] = (float(DISTAL_SENSOR_X[3]),) * 3
+    pad_thickness_m: tuple[float, ...] = (PAD_THICKNESS,) * 7
+
+    def __post_init__(self) -> None:
+        for name, n in (("proximal_length_m", 3), ("distal_length_m", 3), ("pad_thickness_m", 7)):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != n or not all(math.isfinite(x) and x > 0 for x in v):
+                raise VtbenchError(f"HandGeometry.{name} needs {n} positive lengths (m), got {list(v)}")
+            object.__setattr__(self, name, v)
+
+    @staticmethod
+    def draw(rng: np.random.Generator, length_tol_m: float, pad_tol_m: float) -> HandGeometry:
+        """A hand as built: every link length and every pad thickness uniform within +-its
+        tolerance of the nominal value (a part accepted anywhere in its tolerance band); the
+        nominal hand when both tolerances are 0 (and then nothing is drawn)."""
+        nom = HandGeometry()
+        if length_tol_m <= 0 and pad_tol_m <= 0:
+            return nom
+
+        def u(tol: float, n: int) -> NDArray[np.float64]:
+            return rng.uniform(-tol, tol, n) if tol > 0 else np.zeros(n)
+
+        dl = u(length_tol_m, 6)
+        dp = u(pad_tol_m, 7)
+        return HandGeometry(
+            proximal_length_m=tuple(np.asarray(nom.proximal_length_m) + dl[:3]),  # type: ignore[arg-type]
+            distal_length_m=tuple(np.asarray(nom.distal_length_m) + dl[3:]),  # type: ignore[arg-type]
+            pad_thickness_m=tuple(np.asarray(nom.pad_thickness_m) + dp),
+        )
+
+    def pad_offset(self, link: str) -> float:
+        """How far the pad surface of ``link`` (a :data:`PAD_LINKS` name) lies above its
+        nominal height (m; thicker rubber: positive)."""
+        return self.pad_thickness_m[PAD_LINKS.index(link)] - PAD_THICKNESS
+
+    def deviations(self) -> dict[str, list[float]]:
+        """Differences from the nominal hand (m), for the trial's record."""
+        nom = HandGeometry()
+        return {
+            k: (np.asarray(getattr(self, k)) - np.asarray(getattr(nom, k))).tolist()
+            for k in ("proximal_length_m", "distal_length_m", "pad_thickness_m")
+        }
 
 
 def finger_link_index(finger: int, sensor_in_finger: int) -> int:
@@ -165,8 +225,10 @@ def _T(R: ArrayLike, t: ArrayLike) -> Array:
     return T
 
 
-def _sensor_table() -> tuple[Array, Array, NDArray[np.int64]]:
-    """Sensor positions (38, 3) and normals (38, 3) in their link frames, and link indices."""
+def _sensor_table(geom: HandGeometry) -> tuple[Array, Array, NDArray[np.int64]]:
+    """Sensor positions (38, 3) and normals (38, 3) in their link frames, and link indices, of
+    the hand ``geom``: each sensor point sits on its pad's surface (moved along the normal by
+    the pad's extra thickness), the fingertip sensor at the distal link's length."""
     pos = np.zeros((N_SENSORS, 3))
     nrm = np.zeros((N_SENSORS, 3))
     link = np.zeros(N_SENSORS, dtype=np.int64)
@@ -180,8 +242,12 @@ def _sensor_table() -> tuple[Array, Array, NDArray[np.int64]]:
                 nrm[s] = (0.0, 0.0, 1.0)
             else:
                 j = i - 5
-                pos[s] = (DISTAL_SENSOR_X[j], 0.0, DISTAL_SENSOR_Z[j])
+                x = geom.distal_length_m[f] if j == 3 else DISTAL_SENSOR_X[j]
+                pos[s] = (x, 0.0, DISTAL_SENSOR_Z[j])
                 nrm[s] = tip_normal if j == 3 else (0.0, 0.0, 1.0)
+            d = geom.pad_offset(LINKS[link[s]])
+            if d != 0.0:
+                pos[s] += d * nrm[s]
     for j in range(N_PALM_SENSORS):
         s = N_FINGERS * N_FINGER_SENSORS + j
         link[s] = _LINK_INDEX["palm"]
@@ -265,8 +331,13 @@ class ReflexHand:
     SENSOR_NAMES: tuple[str, ...] = SENSOR_NAMES
     pad_thickness: float = PAD_THICKNESS
 
-    def __init__(self) -> None:
-        pos, nrm, link = _sensor_table()
+    def __init__(self, geometry: HandGeometry | None = None) -> None:
+        #: the hand as built (default: the nominal hand, the estimators' model)
+        self.geometry: HandGeometry = geometry if geometry is not None else HandGeometry()
+        g = self.geometry
+        self._flexure_x: Array = np.asarray(g.proximal_length_m, dtype=float)  # (3,) per finger
+        self._palm_origin: Array = PALM_ORIGIN + np.array([0.0, 0.0, g.pad_offset("palm")])
+        pos, nrm, link = _sensor_table(g)
         pos.setflags(write=False)
         nrm.setflags(write=False)
         link.setflags(write=False)
@@ -303,7 +374,7 @@ class ReflexHand:
         t = np.zeros((n, len(LINKS), 3))
         R[:, 0] = np.eye(3)
         R[:, 1] = np.eye(3)
-        t[:, 1] = PALM_ORIGIN
+        t[:, 1] = self._palm_origin
         # axle frames (before the proximal rotation)
         yaw = np.concatenate([self.swivel_angles(pre), np.full((n, 1), THUMB_YAW)], axis=1)
         R_axle = _rz(yaw)  # (N, 3, 3, 3)
@@ -314,7 +385,7 @@ class ReflexHand:
         R_dist = R_prox @ _ry(-dist)
         off = np.stack(
             [
-                FLEXURE_CENTRE[0] + FLEXURE_RADIUS * np.cos(dist),
+                self._flexure_x + FLEXURE_RADIUS * np.cos(dist),
                 np.zeros_like(dist),
                 FLEXURE_CENTRE[2] + FLEXURE_RADIUS * np.sin(dist),
             ],
@@ -394,28 +465,48 @@ class ReflexHand:
         c = THUMB_PROXIMAL_ORIGIN
         box("base", [c[0] - KNUCKLE_SIZE[0] / 2, c[1] - KNUCKLE_SIZE[1] / 2, BODY_MAX[2]],
             [c[0] + KNUCKLE_SIZE[0] / 2, c[1] + KNUCKLE_SIZE[1] / 2, KNUCKLE_TOP])  # fmt: skip
-        box("palm", -PALM_PAD_EXTENTS * [0.5, 0.5, 1.0], PALM_PAD_EXTENTS * [0.5, 0.5, 0.0])
+        dp = self.geometry.pad_offset("palm")  # the palm frame sits on the (moved) pad surface
+        box("palm", -PALM_PAD_EXTENTS * [0.5, 0.5, 1.0] - [0.0, 0.0, dp],
+            PALM_PAD_EXTENTS * [0.5, 0.5, 0.0])  # fmt: skip
         tip_R = _ry(FINGERTIP_TILT)
-        tip_origin = np.array([DISTAL_SENSOR_X[3], 0.0, DISTAL_SENSOR_Z[3]])
         for f in (1, 2, 3):
+            g = self._finger_extents(f - 1)
             box(
                 f"f{f}_proximal",
                 [PROXIMAL_BOX_X[0], -w, PROXIMAL_BOX_Z[0]],
-                [PROXIMAL_BOX_X[1], w, PROXIMAL_BOX_Z[1]],
+                [g["proximal_end"], w, g["proximal_pad_z"]],
             )
             box(
                 f"f{f}_distal",
                 [DISTAL_BOX_X[0], -w, DISTAL_BOX_Z[0]],
-                [DISTAL_BOX_X[1], w, DISTAL_BOX_Z[1]],
+                [g["distal_end"], w, g["distal_pad_z"]],
             )
             box(
                 f"f{f}_distal",
                 [TIP_BOX_X[0], -w, -TIP_BOX_DEPTH],
-                [TIP_BOX_X[1], w, 0.0],
+                [TIP_BOX_X[1], w, g["tip_pad"]],
                 tip_R,
-                tip_origin,
+                g["tip_origin"],
             )
         return out
+
+    def _finger_extents(self, f: int) -> dict[str, Any]:
+        """Box limits of finger ``f`` (0-based) as built: the proximal box ends as far beyond
+        the flexure centre as nominally, the flat distal pad ends where the (moved) tip face
+        starts; pad tops at the pad surfaces; ``tip_pad``: the tip pad's extra thickness."""
+        g = self.geometry
+        dl_p = g.proximal_length_m[f] - FLEXURE_CENTRE[0]
+        dl_d = g.distal_length_m[f] - DISTAL_SENSOR_X[3]
+        d_dist = g.pad_offset(f"f{f + 1}_distal")
+        return {
+            "proximal_end": PROXIMAL_BOX_X[1] + dl_p,
+            "proximal_pad_z": PROXIMAL_PAD_Z + g.pad_offset(f"f{f + 1}_proximal"),
+            "distal_end": DISTAL_BOX_X[1] + dl_d,
+            "distal_pad_z": DISTAL_PAD_Z + d_dist,
+            "distal_thickness": g.pad_thickness_m[2 * f + 1],
+            "tip_pad": d_dist,
+            "tip_origin": np.array([g.distal_length_m[f], 0.0, DISTAL_SENSOR_Z[3]]),
+        }
 
     def collision_boxes_wrist(self, state: HandState) -> list[tuple[str, Array, Array]]:
         """:meth:`collision_boxes` placed at ``state``: ``(link, extents (3,), T_wrist_box)``."""
@@ -457,29 +548,32 @@ class ReflexHand:
         w = FINGER_WIDTH / 2
         pad_w = w - 0.002
         for link, ext, T in self.collision_boxes():
+            g = self._finger_extents(int(link[1]) - 1) if link.startswith("f") else {}
             if link.endswith("_proximal"):
-                # plastic core below the pad, raised silver pad over the sensors
+                # plastic core below the pad, raised silver pad over the sensors (the core's
+                # top is the nominal one: only the rubber differs)
                 lo = np.array([PROXIMAL_BOX_X[0], -w, PROXIMAL_BOX_Z[0]])
-                hi = np.array([PROXIMAL_BOX_X[1], w, PROXIMAL_PAD_Z - PAD_THICKNESS])
+                hi = np.array([g["proximal_end"], w, PROXIMAL_PAD_Z - PAD_THICKNESS])
                 parts[link].append(((hi - lo), _T(np.eye(3), (lo + hi) / 2), _PLASTIC))
                 lo = np.array(
                     [PROXIMAL_SENSOR_X[0] - 0.006, -pad_w, PROXIMAL_PAD_Z - PAD_THICKNESS]
                 )
-                hi = np.array([PROXIMAL_SENSOR_X[-1] + 0.006, pad_w, PROXIMAL_PAD_Z])
+                hi = np.array([PROXIMAL_SENSOR_X[-1] + 0.006, pad_w, g["proximal_pad_z"]])
                 parts[link].append(((hi - lo), _T(np.eye(3), (lo + hi) / 2), _PAD))
             elif link.endswith("_distal") and np.allclose(T[:3, :3], np.eye(3)):
                 lo = np.array([DISTAL_BOX_X[0], -w, DISTAL_BOX_Z[0]])
-                hi = np.array([DISTAL_BOX_X[1], w, DISTAL_PAD_Z - PAD_THICKNESS])
+                hi = np.array([g["distal_end"], w, DISTAL_PAD_Z - PAD_THICKNESS])
                 parts[link].append(((hi - lo), _T(np.eye(3), (lo + hi) / 2), _PLASTIC))
                 lo = np.array([DISTAL_SENSOR_X[0] - 0.006, -pad_w, DISTAL_PAD_Z - PAD_THICKNESS])
-                hi = np.array([DISTAL_BOX_X[1], pad_w, DISTAL_PAD_Z])
+                hi = np.array([g["distal_end"], pad_w, g["distal_pad_z"]])
                 parts[link].append(((hi - lo), _T(np.eye(3), (lo + hi) / 2), _PAD))
             elif link.endswith("_distal"):  # tilted fingertip: plastic with a silver tip pad
-                core = ext - [0.0, 0.0, PAD_THICKNESS]
-                Tc = T @ _T(np.eye(3), [0.0, 0.0, -PAD_THICKNESS / 2])
+                t_pad = g["distal_thickness"]
+                core = ext - [0.0, 0.0, t_pad]
+                Tc = T @ _T(np.eye(3), [0.0, 0.0, -t_pad / 2])
                 parts[link].append((core, Tc, _PLASTIC))
-                pad = np.array([ext[0], 2 * pad_w, PAD_THICKNESS])
-                Tp = T @ _T(np.eye(3), [0.0, 0.0, ext[2] / 2 - PAD_THICKNESS / 2])
+                pad = np.array([ext[0], 2 * pad_w, t_pad])
+                Tp = T @ _T(np.eye(3), [0.0, 0.0, ext[2] / 2 - t_pad / 2])
                 parts[link].append((pad, Tp, _PAD))
             elif link == "palm":
                 parts[link].append((ext, T, _PAD))

@@ -26,7 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from vtbench import pose
 from vtbench.errors import VtbenchError
-from vtbench.hand.reflex import LINKS, HandState, ReflexHand
+from vtbench.hand.reflex import LINKS, HandGeometry, HandState, ReflexHand
 from vtbench.io import atomic
 from vtbench.io.trial import (
     TRUTH_CAMERA_FILE,
@@ -71,7 +71,7 @@ Progress = Callable[[int, int], None]  # (done, total) frames
 
 # the trial seed's sub-streams, in spawn order (an index never changes: same seed, same trial)
 SEED_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance",
-                "frame_render", "camera_noise", "light", "realism")
+                "frame_render", "camera_noise", "light", "realism", "hand_build")
 _GENERATORS = SEED_STREAMS[:8]  # the streams drawn from as numpy Generators
 TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
 
@@ -128,6 +128,7 @@ class TrialPlan:
     events: list[tuple[int, str]]
     info: dict[str, Any] = field(default_factory=dict)
     T_wrist_hand_tag_true: Array | None = None  # (4, 4) the hand tag as glued (meta.json: as declared)
+    hand_geometry: HandGeometry = field(default_factory=HandGeometry)  # the hand as built (estimators: nominal)
     # for motion blur: dense physics timeline
     phys_t: Array | None = None
     phys_joints: Array | None = None  # (P, 7)
@@ -362,7 +363,11 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         g, close_velocity=g.close_velocity / ts, open_velocity=g.open_velocity / ts,
         squeeze_rate_m_s=g.squeeze_rate_m_s / ts, settle_tau_s=g.settle_tau_s * ts))
     rng = _rngs(seed)
-    hand = ReflexHand()
+    # the hand as built: link lengths and pad rubber within their tolerances (docs/sim.md); its
+    # own stream, drawn only when a tolerance is set, so clean trials keep their numbers
+    geometry = HandGeometry.draw(np.random.default_rng(seed_stream(seed, "hand_build")),
+                                 sc.hand.link_length_tol_m, sc.hand.pad_thickness_tol_m)
+    hand = ReflexHand(geometry)
     tm = obj.trimesh()
     sdf = ObjectSDF(obj.trimesh())  # its exact-distance grid fills lazily where the contacts search
     verts = np.asarray(tm.vertices, dtype=float)
@@ -571,6 +576,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         "t_release_s": held.t_release,
         "hand_tag_surface": surf,
         "encoder_offset_rad": np.broadcast_to(enc_offset, (3,)).tolist(),
+        "hand_geometry_error_m": geometry.deviations(),
         "T_world_cam": T_world_cam.tolist(),
         "T_world_object_rest": T_wo0.tolist(),
         "T_world_wrist_grasp": T_grasp.tolist(),
@@ -589,7 +595,7 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
         hand_proximal=prox_meas, hand_distal=dist_meas, hand_true_proximal=hj[:, 1:4],
         hand_true_distal=hj[:, 4:7], pressure=pressure, contact=contact, pressure_true=p_true,
         contact_true=contact_true, events=events, info=info, phys_t=phys_t, phys_joints=joints,
-        T_wrist_hand_tag_true=T_wrist_tag_true,
+        T_wrist_hand_tag_true=T_wrist_tag_true, hand_geometry=geometry,
         path=path, object_path=object_path,
     )
 
@@ -677,7 +683,7 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
     """Meshes of the scene (moving bodies and the static table/clutter) for the renderer."""
     sc = plan.scenario
     rng = _rngs(plan.seed)
-    hand = ReflexHand()
+    hand = _hand(plan.hand_geometry)
     obj = plan.object_model
     m = obj.mesh
 
@@ -743,7 +749,7 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
         To = plan.object_path(ts)
         J = np.stack([np.interp(ts, plan.phys_t, plan.phys_joints[:, k]) for k in range(7)], axis=1)
         items = list(zip(Tw, To, J))
-    hand = _hand()
+    hand = _hand(plan.hand_geometry)
     Tcw = plan.T_cam_world
     tag_of = {t.mount: t for t in plan.tags}
     out = []
@@ -761,9 +767,10 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
     return out
 
 
-@lru_cache(maxsize=1)
-def _hand():
-    return ReflexHand()
+@lru_cache(maxsize=4)
+def _hand(geometry: HandGeometry) -> ReflexHand:
+    """The true hand of a trial (cached: every frame needs its link poses)."""
+    return ReflexHand(geometry)
 
 
 # --------------------------------------------------------------------------------------------

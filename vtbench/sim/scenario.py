@@ -124,6 +124,11 @@ class HandCfg:
     tremor_freq_hz: list[float] = field(default_factory=lambda: [7.0, 11.0])
     drift_amp_m: float = 0.002
     drift_freq_hz: float = 0.35
+    # the hand as built differs from the nominal model the estimators use (docs/sim.md, "The
+    # hand the estimators do not know"); each link length and pad thickness is drawn uniform
+    # within +-tolerance from the trial seed's "hand_build" stream; 0: the nominal hand
+    link_length_tol_m: float = 0.0  # ISO 2768-m for 30-120 mm: 0.0003
+    pad_thickness_tol_m: float = 0.0  # cast rubber over the sensors (assumption: 0.0003)
 
 
 @dataclass
