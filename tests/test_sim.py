@@ -304,9 +304,20 @@ def test_paper_sim_manifest(tmp_path):
     ids = [t.id for t in m.trials]
     assert ids == ["can_1", "can_2", "can_3", "box_1", "box_2"]
     assert [t.object for t in m.trials] == ["chips_can"] * 3 + ["cracker_box"] * 2
-    scen = {t.id: load_scenario(t.scenario, m.set + t.set) for t in m.trials}  # every override valid
+    scen = {t.id: load_scenario(t.scenario, m.overrides(t)) for t in m.trials}  # every override valid
     assert scen["can_2"].appearance.finger_pattern and scen["box_2"].appearance.finger_pattern
     assert scen["can_3"].name == "occlusion" and scen["box_1"].name == "side-grasp"
+    # the realism block is on by default and off with clean=True; the clean trial has every knob off
+    clean = {t.id: load_scenario(t.scenario, m.overrides(t, clean=True)) for t in m.trials}
+    for tid, sc in scen.items():
+        c = clean[tid]
+        assert sc.sensors.drift_max > 0 and sc.hand.link_length_tol_m > 0 and sc.hand.pad_thickness_tol_m > 0
+        assert sc.tags.hand_mount_error_m > 0 and sc.camera.light_change > 0 and sc.camera.motion_blur_samples > 1
+        assert (c.sensors.drift_max, c.sensors.spike_rate_hz, c.sensors.dead_sensors, c.sensors.crosstalk,
+                c.sensors.encoder_offset_rad, c.hand.link_length_tol_m, c.hand.pad_thickness_tol_m,
+                c.tags.hand_mount_error_m, c.camera.light_change, c.appearance.object_specular) == (0,) * 10
+        assert c.camera.motion_blur_samples == 1 and c.scene.object_scale == sc.scene.object_scale
+    assert scen["can_1"].appearance.object_specular > 0 and scen["box_1"].appearance.object_specular == 0
     bad = tmp_path / "manifest.toml"
     bad.write_text('[[trial]]\nid = "a"\nobject = "cracker_box"\nscenario = "side-grasp"\nseed = "x"\n')
     with pytest.raises(VtbenchError, match="seed must be an integer"):

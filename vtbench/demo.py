@@ -2,7 +2,9 @@
 
 Full: the ``paper-sim`` dataset (three can and two box trials with the conditions of Table 3),
 the paper's offline noise study (``tune``, its own seed) for the fusion's R, all estimators with
-5 runs each, and the report. Quick: one short trial per object, one run, default R.
+5 runs each, and the report. Quick: one short trial per object, one run, default R. Both use
+the rig as imperfect as a real one: the realism block of the ``paper-sim`` manifest (the quick
+box and can take box_1's and can_1's share of it); ``clean=True`` leaves it off.
 No rig and no download are needed.
 """
 
@@ -19,7 +21,7 @@ from vtbench.evaluation.pipeline import evaluate_many
 from vtbench.evaluation.tune import noise_study, tuned_config
 from vtbench.io.trial import find_trials
 from vtbench.report.build import build_report
-from vtbench.sim.dataset import generate_dataset, resolve_dataset
+from vtbench.sim.dataset import generate_dataset, load_manifest, resolve_dataset
 from vtbench.sim.rig import generate_trial
 from vtbench.sim.scenario import load_scenario, with_duration
 
@@ -30,6 +32,7 @@ QUICK_TRIALS = (
     ("can_quick", "chips_can", "can-grasp", 8, ["scene.object_scale=[1.03, 1.03, 1.02]"]),
 )
 QUICK_DURATION_S = 6.0
+QUICK_LIKE = {"box_quick": "box_1", "can_quick": "can_1"}  # the paper-sim trial whose realism each takes
 
 Say = Callable[[str], None]
 
@@ -51,6 +54,7 @@ def run_demo(
     seed: int = 0,
     say: Say = print,
     sim_progress=None,
+    clean: bool = False,
 ) -> DemoResult:
     """Generate, annotate, tune (full only), evaluate and report into ``out``; returns paths
     and the time of each stage. An existing dataset under ``out/dataset`` is reused."""
@@ -62,7 +66,7 @@ def run_demo(
     t0 = time.perf_counter()
     if not (data / "manifest.toml").is_file() and not _quick_done(data, quick):
         say(f"1/4 generating synthetic trials into {data} ...")
-        _generate(data, quick, workers, sim_progress)
+        _generate(data, quick, workers, sim_progress, clean)
     else:
         say(f"1/4 reusing the synthetic trials in {data}")
     res.seconds["sim"] = time.perf_counter() - t0
@@ -114,16 +118,19 @@ def _quick_done(data: Path, quick: bool) -> bool:
     return quick and all((data / t[0] / "meta.json").is_file() for t in QUICK_TRIALS)
 
 
-def _generate(data: Path, quick: bool, workers: int, progress) -> None:
+def _generate(data: Path, quick: bool, workers: int, progress, clean: bool = False) -> None:
     if not quick:
-        generate_dataset(resolve_dataset("paper-sim"), data, workers=workers, progress=progress)
+        generate_dataset(resolve_dataset("paper-sim"), data, workers=workers, progress=progress, clean=clean)
         return
+    paper = load_manifest(resolve_dataset("paper-sim"))
+    like = {t.id: t for t in paper.trials}
 
     data.mkdir(parents=True, exist_ok=True)
     for tid, obj, scenario, s, overrides in QUICK_TRIALS:
         if (data / tid / "meta.json").is_file():
             continue
-        sc = with_duration(load_scenario(scenario, overrides), QUICK_DURATION_S)
+        real = [] if clean else paper.realism + like[QUICK_LIKE[tid]].realism
+        sc = with_duration(load_scenario(scenario, real + overrides), QUICK_DURATION_S)
         cb = None
         if progress is not None:
             task = progress.add_task(tid, total=None)

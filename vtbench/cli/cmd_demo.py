@@ -18,6 +18,7 @@ def register(app: typer.Typer) -> None:
         workers: int = typer.Option(2, "--workers", min=1, help="Processes for rendering and evaluation."),
         runs: int | None = typer.Option(None, "--runs", min=1, help="Runs per trial (default 5, quick 1)."),
         seed: int = typer.Option(0, "--seed"),
+        clean: bool = typer.Option(False, "--clean", help="Generate the trials without the realism block (the clean rig; use a new --out)."),
     ) -> None:
         import time
 
@@ -37,7 +38,7 @@ def register(app: typer.Typer) -> None:
         t0 = time.perf_counter()
         with progress_bar(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       console=console, transient=True) as prog:
-            res = run_demo(out, quick=quick, workers=workers, runs=runs, seed=seed,
+            res = run_demo(out, quick=quick, workers=workers, runs=runs, seed=seed, clean=clean,
                            say=lambda s: prog.console.print(s), sim_progress=prog)
         total = time.perf_counter() - t0
         stages = ", ".join(f"{k} {v:.0f} s" for k, v in res.seconds.items())

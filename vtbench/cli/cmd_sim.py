@@ -26,6 +26,7 @@ def register(app: typer.Typer) -> None:
         contact_sheet: Path = typer.Option(None, "--contact-sheet", help="Also save a contact sheet PNG here; with no generation options, the positional TRIAL is read instead."),
         trial: Path = typer.Argument(None, help="With --contact-sheet only: an existing trial folder to make the sheet of."),
         list_: bool = typer.Option(False, "--list", help="List the built-in scenarios and exit."),
+        clean: bool = typer.Option(False, "--clean", help="With --dataset: leave the manifest's realism block off (the clean rig, to compare against)."),
     ) -> None:
 
         from vtbench.errors import VtbenchError
@@ -52,6 +53,9 @@ def register(app: typer.Typer) -> None:
             return
         if workers < 1:
             raise VtbenchError(f"--workers must be >= 1, got {workers}")
+        if clean and dataset is None:
+            raise VtbenchError("--clean leaves a dataset manifest's realism block off; it needs --dataset"
+                               " (a single trial is clean unless its --set turns realism knobs on)")
 
         from vtbench.sim.dataset import generate_dataset, resolve_dataset
 
@@ -63,7 +67,7 @@ def register(app: typer.Typer) -> None:
             check_writable_dir(out_dir, "--out")
             with progress_bar(*progress_cols, console=console, transient=True) as prog:
                 paths = generate_dataset(manifest, out_dir, workers=workers, extra_overrides=list(set_),
-                                         duration=duration, progress=prog)
+                                         duration=duration, progress=prog, clean=clean)
             for p in paths:
                 typer.echo(str(p))
             if contact_sheet is not None and paths:

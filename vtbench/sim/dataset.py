@@ -6,6 +6,8 @@ A manifest (``datasets/<name>/manifest.toml`` in the current folder, or built in
     name = "paper-sim"
     description = "..."
     set = ["camera.noise_sigma=2.0"]        # optional overrides for every trial
+    realism = ["sensors.drift_max=16"]     # optional realism block: overrides for every trial
+                                           # unless generated --clean (docs/sim.md)
 
     [[trial]]
     id = "can_1"                           # folder name of the trial
@@ -13,10 +15,11 @@ A manifest (``datasets/<name>/manifest.toml`` in the current folder, or built in
     scenario = "can-grasp"                 # built-in name or a .toml next to the manifest
     seed = 101
     set = ["hand.palm_gap_m=0.02"]          # optional overrides for this trial
+    realism = ["appearance.object_specular=0.3"]  # optional: this trial's part of the realism
     condition = "clean"                    # free text, copied into the output manifest
 
 The generated dataset folder holds one trial folder per entry and a ``manifest.toml`` with
-``trials = [...]`` and each trial's condition (a record; :func:`vtbench.io.trial.find_trials`
+``trials = [...]``, ``realism = true|false`` and each trial's condition (a record; :func:`vtbench.io.trial.find_trials`
 finds the trials by path).
 """
 
@@ -43,6 +46,7 @@ class TrialEntry:
     set: list[str] = field(default_factory=list)
     condition: str = ""
     model_dir: str | None = None
+    realism: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -52,6 +56,13 @@ class Manifest:
     trials: list[TrialEntry]
     set: list[str]
     path: Path
+    realism: list[str] = field(default_factory=list)
+
+    def overrides(self, trial: TrialEntry, clean: bool = False) -> list[str]:
+        """The overrides of ``trial``: the manifest's, its realism block and the trial's
+        (without the realism block when ``clean``)."""
+        real = [] if clean else self.realism + trial.realism
+        return self.set + real + trial.set
 
 
 def builtin_datasets() -> list[str]:
@@ -83,7 +94,7 @@ def load_manifest(path: str | Path) -> Manifest:
     entries = d.get("trial")
     if not isinstance(entries, list) or not entries:
         raise VtbenchError("the manifest lists no [[trial]] tables", path)
-    known = {"id", "object", "scenario", "seed", "set", "condition", "model_dir"}
+    known = {"id", "object", "scenario", "seed", "set", "condition", "model_dir", "realism"}
     out = []
     for k, e in enumerate(entries):
         extra = set(e) - known
@@ -100,20 +111,30 @@ def load_manifest(path: str | Path) -> Manifest:
             sc = str(local)
         md = e.get("model_dir")
         out.append(TrialEntry(id=str(e["id"]), object=str(e["object"]), scenario=sc, seed=int(e["seed"]),
-                              set=[str(s) for s in e.get("set", [])], condition=str(e.get("condition", "")),
-                              model_dir=str((path.parent / md).resolve()) if md else None))
+                              set=_strings(e, "set", path), condition=str(e.get("condition", "")),
+                              model_dir=str((path.parent / md).resolve()) if md else None,
+                              realism=_strings(e, "realism", path)))
     ids = [t.id for t in out]
     if len(set(ids)) != len(ids):
         raise VtbenchError(f"trial ids must be unique, got {ids}", path)
     return Manifest(name=str(d.get("name", path.parent.name)), description=str(d.get("description", "")),
-                    trials=out, set=[str(s) for s in d.get("set", [])], path=path)
+                    trials=out, set=_strings(d, "set", path), path=path, realism=_strings(d, "realism", path))
+
+
+def _strings(d: dict[str, Any], key: str, path: Path) -> list[str]:
+    """``d[key]`` as a list of ``section.key=value`` strings (missing: empty)."""
+    v = d.get(key, [])
+    if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+        raise VtbenchError(f"{key} must be a list of \"section.key=value\" strings, got {v!r}", path)
+    return list(v)
 
 
 def generate_dataset(manifest_path: str | Path, out_dir: str | Path, *, workers: int = 1,
                      extra_overrides: list[str] | None = None, duration: float | None = None,
-                     progress: Any = None) -> list[Path]:
+                     progress: Any = None, clean: bool = False) -> list[Path]:
     """Generate every trial of the manifest under ``out_dir``; returns the trial folders.
-    ``progress``: a ``rich.progress.Progress`` (one task per trial) or None."""
+    ``progress``: a ``rich.progress.Progress`` (one task per trial) or None. ``clean``: without
+    the manifest's realism block (the clean condition to compare against)."""
     m = load_manifest(manifest_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,7 +143,7 @@ def generate_dataset(manifest_path: str | Path, out_dir: str | Path, *, workers:
             raise VtbenchError(f"trial folder {t.id} exists already; choose a new --out", out)
     paths = []
     for t in m.trials:
-        sc = load_scenario(t.scenario, m.set + t.set + list(extra_overrides or []))
+        sc = load_scenario(t.scenario, m.overrides(t, clean) + list(extra_overrides or []))
         if duration is not None:
             sc = with_duration(sc, duration)
         cb = None
@@ -132,7 +153,8 @@ def generate_dataset(manifest_path: str | Path, out_dir: str | Path, *, workers:
         paths.append(generate_trial(sc, t.object, t.seed, out / t.id, cb, workers=workers, trial_id=t.id,
                                     model_dir=t.model_dir))
     lines = [f"name = {_q(m.name)}", f"description = {_q(m.description)}",
-             "trials = [" + ", ".join(_q(t.id) for t in m.trials) + "]", ""]
+             "trials = [" + ", ".join(_q(t.id) for t in m.trials) + "]",
+             f"realism = {'true' if (m.realism or any(t.realism for t in m.trials)) and not clean else 'false'}", ""]
     for t in m.trials:
         lines += ["[[trial]]", f"id = {_q(t.id)}", f"object = {_q(t.object)}", f"scenario = {_q(Path(t.scenario).stem)}",
                   f"seed = {t.seed}", f"condition = {_q(t.condition)}", ""]

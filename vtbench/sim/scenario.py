@@ -74,7 +74,7 @@ class CameraCfg:
     noise_sigma: float = 2.0
     shot_noise: float = 0.02
     motion_blur_samples: int = 1
-    exposure_ms: float = 12.0
+    exposure_ms: float = 20.0  # the motion blur's exposure (docs/sim.md: <= 33 ms at 30 fps, anti-flicker 10 ms steps)
     ssaa: int = 1
     light_change: float = 0.0  # relative change of the light over the trial (0.15: +-15 %, slow); 0: steady
 
