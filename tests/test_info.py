@@ -29,7 +29,7 @@ def test_info_shows_the_configuration_eval_would_use(tmp_path, capsys):
     assert f"digest {cfg.digest()}" in out  # the digest vtbench eval stamps into metrics.json
     full = cfg.to_dict()
     n_keys = sum(len(v) for v in full.values())
-    assert sum(1 for x in out.splitlines() if re.match(r"^│\s*(vision|tactile|fusion|fusion-adaptive|eval)\s*│", x)) == n_keys
+    assert sum(1 for x in out.splitlines() if re.match(r"^│\s*(vision|tactile|fusion|fusion-adaptive|eval|contact|events)\s*│", x)) == n_keys
     assert main(["info"]) == 0
     plain = capsys.readouterr().out
     assert "configuration in force (defaults" in plain and "--set" not in _row(plain, "n_particles")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -78,12 +79,11 @@ def unclosed_reason(t) -> str | None:  # t: Trial
     return "unclosed recording (" + ", ".join(why) + (", repaired" if t.meta.extra.get("repaired") else "") + ")"
 
 
-def _trials(path: Path) -> None:
+def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] / [events] rules find the events
     from rich.console import Console
     from rich.table import Table
 
-    from vtbench.hand.contact import ContactRule
-    from vtbench.hand.events import MotionRule, grasp_events
+    from vtbench.hand.events import grasp_events
     from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
@@ -99,7 +99,7 @@ def _trials(path: Path) -> None:
         if why:
             unclosed.append(f"{t.path}: {why}")
         dur = (max(t.frame_t_ns[-1], t.hand.t_ns[-1] if len(t.hand) else 0) - t.frame_t_ns[0]) / 1e9
-        ge, _ = grasp_events(t.hand, t.events, ContactRule(threshold=t.meta.hand.contact_threshold), MotionRule())
+        ge, _ = grasp_events(t.hand, t.events, *cfg.grasp_rules(t.meta.hand.contact_threshold))
         found = [n for n, v in (("close", ge.close_command_ns), ("contact", ge.first_contact_ns),
                                 ("open", ge.open_command_ns)) if v is not None]
         table.add_row(
@@ -126,11 +126,11 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         from vtbench.evaluation.config import load_config
 
-        load_config(config, overrides)  # a bad --config/--set is one line, before any table
+        cfg = load_config(config, overrides)  # a bad --config/--set is one line, before any table
         if path is None:
             _versions()
             _config(config, overrides)
         else:
-            _trials(path)
+            _trials(path, cfg)
             if config is not None or overrides:
                 _config(config, overrides)

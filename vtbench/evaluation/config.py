@@ -6,6 +6,8 @@
 [fusion]           # vtbench.fusion.ekf.FusionParams fields (variant "paper")
 [fusion-adaptive]  # FusionParams fields (variant "adaptive")
 [eval]             # EvalSettings fields
+[contact]          # vtbench.hand.contact.ContactRule fields (threshold 0: the trial's own)
+[events]           # vtbench.hand.events.MotionRule fields (grasp commands from joint motion)
 ```
 
 Unknown sections or keys are errors. ``vtbench tune`` writes such a file; ``vtbench eval
@@ -27,12 +29,14 @@ from vtbench.config import apply_overrides, check_types, read_toml
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import registry
 from vtbench.fusion.ekf import FusionParams
+from vtbench.hand.contact import ContactRule
+from vtbench.hand.events import MotionRule
 from vtbench.io import atomic
 from vtbench.tactile.params import TactileParams
 from vtbench.vision.params import VisionParams
 
 ESTIMATORS = tuple(registry.default_names())  # the default set (the demo, `vtbench eval`)
-SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval")  # the parameter sets
+SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval", "contact", "events")  # the parameter sets
 
 
 @dataclass
@@ -49,6 +53,20 @@ def _fusion_defaults(variant: str) -> dict[str, Any]:
     return dataclasses.asdict(FusionParams(variant=variant))
 
 
+def _contact_defaults() -> dict[str, Any]:
+    """ContactRule's fields; ``threshold`` 0 = the trial's own (meta.json ``hand.contact_threshold``)."""
+    return {**dataclasses.asdict(ContactRule()), "threshold": 0.0}
+
+
+def grasp_rules(contact: dict[str, Any], events: dict[str, Any], trial_threshold: float) -> tuple[ContactRule, MotionRule]:
+    """The contact and motion rules of a trial from the ``[contact]`` / ``[events]`` settings
+    (``contact.threshold`` 0: the trial's recorded ``trial_threshold``)."""
+    c = {**_contact_defaults(), **contact}
+    if not c["threshold"]:
+        c["threshold"] = float(trial_threshold)
+    return ContactRule.from_dict(c), MotionRule(**{**dataclasses.asdict(MotionRule()), **events})
+
+
 def default_config() -> dict[str, dict[str, Any]]:
     """The full default configuration as a nested dict (every key present, for overrides)."""
     return {
@@ -57,6 +75,8 @@ def default_config() -> dict[str, dict[str, Any]]:
         "fusion": _fusion_defaults("paper"),
         "fusion-adaptive": _fusion_defaults("adaptive"),
         "eval": dataclasses.asdict(EvalSettings()),
+        "contact": _contact_defaults(),
+        "events": dataclasses.asdict(MotionRule()),
     }
 
 
@@ -67,6 +87,12 @@ class EvalConfig:
     fusion: FusionParams = field(default_factory=FusionParams)
     fusion_adaptive: FusionParams = field(default_factory=lambda: FusionParams(variant="adaptive"))
     eval: EvalSettings = field(default_factory=EvalSettings)
+    contact: dict[str, Any] = field(default_factory=_contact_defaults)
+    events: dict[str, Any] = field(default_factory=lambda: dataclasses.asdict(MotionRule()))
+
+    def grasp_rules(self, trial_threshold: float) -> tuple[ContactRule, MotionRule]:
+        """The trial's :class:`ContactRule` and :class:`MotionRule` (:func:`grasp_rules`)."""
+        return grasp_rules(self.contact, self.events, trial_threshold)
 
     def vision_params(self) -> VisionParams:
         return VisionParams.from_dict(self.vision)
@@ -81,6 +107,8 @@ class EvalConfig:
         full["fusion"] = dataclasses.asdict(self.fusion)
         full["fusion-adaptive"] = dataclasses.asdict(self.fusion_adaptive)
         full["eval"] = dataclasses.asdict(self.eval)
+        full["contact"].update(self.contact)
+        full["events"].update(self.events)
         return full
 
     def digest(self) -> str:
@@ -101,7 +129,10 @@ class EvalConfig:
                     **{**_fusion_defaults("adaptive"), **d.get("fusion-adaptive", {}), "variant": "adaptive"}
                 ),
                 eval=EvalSettings(**d.get("eval", {})),
+                contact={**_contact_defaults(), **d.get("contact", {})},
+                events={**dataclasses.asdict(MotionRule()), **d.get("events", {})},
             )
+            cfg.grasp_rules(ContactRule().threshold)  # the rules' own checks, now
         except (TypeError, ValueError) as e:
             raise VtbenchError(f"bad config value: {e}", where) from None
         for est in registry.REGISTRY:  # validate every estimator's parameters now, not mid-run

@@ -8,7 +8,7 @@ kept.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -45,6 +45,8 @@ class TrialContext:
     groundtruth: GroundTruth
     truth: Truth | None
     store: DerivedStore
+    contact_rule: ContactRule | None = None  # None: the default rule at the trial's own threshold
+    motion_rule: MotionRule = field(default_factory=MotionRule)
 
     @property
     def trial_id(self) -> str:
@@ -57,8 +59,13 @@ class TrialContext:
 
     @cached_property
     def _grasp(self) -> tuple[GraspEvents, ContactDetection]:
-        rule = ContactRule(threshold=float(self.trial.meta.hand.contact_threshold))
-        return grasp_events(self.trial.hand, self.trial.events, rule, MotionRule())
+        rule = self.contact_rule or ContactRule(threshold=float(self.trial.meta.hand.contact_threshold))
+        return grasp_events(self.trial.hand, self.trial.events, rule, self.motion_rule)
+
+    def with_rules(self, contact_rule: ContactRule, motion_rule: MotionRule) -> TrialContext:
+        """The same trial read with other contact / motion rules (the eval config's
+        ``[contact]`` / ``[events]``): events, contacts and phases follow them."""
+        return replace(self, contact_rule=contact_rule, motion_rule=motion_rule)
 
     @property
     def events(self) -> GraspEvents:

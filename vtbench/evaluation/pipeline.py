@@ -78,8 +78,10 @@ class TrialEvaluation:
 
 
 def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int) -> dict[str, Any]:
+    # the contact and motion rules in full (threshold 0: the trial's own): the report reads the
+    # trial's events with the rules its metrics were computed with
     return {"config": cfg.digest(), "seed": int(seed), "runs": int(runs), "estimators": wanted,
-            "version": METRICS_VERSION}
+            "version": METRICS_VERSION, "contact": dict(cfg.contact), "events": dict(cfg.events)}
 
 
 def up_to_date(store: DerivedStore, cfg: EvalConfig, estimators: list[str], runs: int, seed: int) -> dict[str, Any] | None:
@@ -112,6 +114,7 @@ def compute(
     it (the fusions are cheap; iterate on them without re-running the estimators)."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
+    ctx = ctx.with_rules(*cfg.grasp_rules(ctx.trial.meta.hand.contact_threshold))
     wanted = registry.resolve(estimators)
     report = progress or (lambda stage, frac: None)
     seconds: dict[str, float] = {}

@@ -151,8 +151,8 @@ class HandGeometry:
         dl = u(length_tol_m, 6)
         dp = u(pad_tol_m, 7)
         return HandGeometry(
-            proximal_length_m=tuple(np.asarray(nom.proximal_length_m) + dl[:3]),  # type: ignore[arg-type]
-            distal_length_m=tuple(np.asarray(nom.distal_length_m) + dl[3:]),  # type: ignore[arg-type]
+            proximal_length_m=tuple(np.asarray(nom.proximal_length_m) + dl[:3]),
+            distal_length_m=tuple(np.asarray(nom.distal_length_m) + dl[3:]),
             pad_thickness_m=tuple(np.asarray(nom.pad_thickness_m) + dp),
         )
 

@@ -22,6 +22,7 @@ from vtbench import metrics
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import errors as err
 from vtbench.evaluation import registry
+from vtbench.evaluation.config import grasp_rules
 from vtbench.evaluation.context import TrialContext, load_context
 from vtbench.hand.events import PHASES
 from vtbench.io.derived import DerivedStore
@@ -54,7 +55,11 @@ def load_evaluated(trial_dirs: list[Path]) -> list[EvaluatedTrial]:
         if not store.has_metrics() or not store.has_errors():
             raise VtbenchError("trial has not been evaluated: run `vtbench eval` on it first", trial.path)
         ctx = load_context(trial)
-        out.append(EvaluatedTrial(ctx, ctx.store.read_metrics(), ctx.store.read_errors()))
+        metrics = ctx.store.read_metrics()
+        stamp = metrics.get("stamp", {})
+        if "contact" in stamp and "events" in stamp:  # the rules the metrics were computed with
+            ctx = ctx.with_rules(*grasp_rules(stamp["contact"], stamp["events"], trial.meta.hand.contact_threshold))
+        out.append(EvaluatedTrial(ctx, metrics, ctx.store.read_errors()))
     if not out:
         raise VtbenchError("no evaluated trials to report on")
     return out

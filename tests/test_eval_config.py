@@ -1,0 +1,64 @@
+"""The contact and motion rules as eval settings: ``[contact]`` / ``[events]`` in the config and
+``--set``, type-checked, in the digest and the metrics stamp, and read by the trial context."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.trialfactory import default_meta
+from vtbench.errors import VtbenchError
+from vtbench.evaluation.config import load_config
+from vtbench.evaluation.context import TrialContext
+from vtbench.evaluation.pipeline import _stamp
+from vtbench.io.derived import DerivedStore
+from vtbench.io.trial import N_SENSORS, SENSOR_NAMES, TrialWriter, load_trial
+
+
+def _pressed_trial(root: Path, counts: float) -> Path:
+    """3 s at 40 Hz, close command at 0.5 s, sensor f1_2 pressed by ``counts`` from 1 to 2 s."""
+    rng = np.random.default_rng(0)
+    meta = default_meta()
+    k = SENSOR_NAMES.index("f1_2")
+    with TrialWriter(root, meta) as w:
+        for i in range(3):
+            w.add_frame(int(i * 1e9), rng.integers(0, 255, (meta.camera.height, meta.camera.width, 3), dtype=np.uint8))
+        for j in range(120):
+            t = j / 40
+            p = rng.normal(0, 1.0, N_SENSORS)
+            p[k] += counts if 1.0 <= t < 2.0 else 0.0
+            w.add_hand(int(t * 1e9), 0.0, [0.1, 0.2, 0.3], [0.0, 0.1, 0.0], p, p > 20)
+        w.add_event(int(0.5e9), "close_command")
+        w.add_event(int(2.5e9), "open_command")
+    return root
+
+
+def test_rules_are_settings_checked_stamped_and_used(tmp_path):
+    base = load_config(None)
+    c0, m0 = base.grasp_rules(20.0)
+    assert c0.threshold == 20.0 and c0.spike_half_window == 3 and m0.move_rad == 0.05  # threshold 0: the trial's
+    cfg = load_config(None, ["contact.threshold=50", "contact.spike_half_window=2", "events.move_rad=0.08"])
+    c, m = cfg.grasp_rules(20.0)
+    assert (c.threshold, c.spike_half_window, m.move_rad) == (50.0, 2, 0.08)
+    assert cfg.digest() != base.digest() and cfg.to_dict()["contact"]["spike_half_window"] == 2
+    stamp = _stamp(cfg, ["tactile"], 1, 0)
+    assert stamp["contact"]["threshold"] == 50 and stamp["events"]["move_rad"] == 0.08
+    for bad, needle in [("contact.min_sensors=1.5", "contact.min_sensors must be an integer"),
+                        ("contact.spike_k=-1", "contact.spike_k must be a non-negative"),
+                        ("events.start_rad=0.1", "below events.move_rad"),
+                        ("contact.hampel=3", "no key 'hampel'")]:
+        with pytest.raises(VtbenchError, match=needle):
+            load_config(None, [bad])
+    f = tmp_path / "c.toml"
+    f.write_text('[contact]\nspike_k = "four"\n')
+    with pytest.raises(VtbenchError, match=r"c.toml.*contact.spike_k must be a number"):
+        load_config(f)
+    # the trial context reads its events with the configured rules: 30 counts is a contact at
+    # the trial's threshold 20, none at 50
+    trial = load_trial(_pressed_trial(tmp_path / "t", 30.0))
+    ctx = TrialContext(trial, None, None, DerivedStore.of(trial))  # type: ignore[arg-type]
+    t1 = ctx.with_rules(*base.grasp_rules(trial.meta.hand.contact_threshold)).first_contact_ns
+    assert t1 is not None and abs(t1 - 1e9) <= 25e6
+    assert ctx.with_rules(*cfg.grasp_rules(trial.meta.hand.contact_threshold)).first_contact_ns is None
