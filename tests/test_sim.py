@@ -402,3 +402,25 @@ def test_hand_as_built_is_the_hand_that_grasps_and_renders(plan):
     np.testing.assert_allclose(rendered, T_cam_wrist @ hand.link_poses(st)["f1_distal"], atol=1e-12)
     nominal = T_cam_wrist @ ReflexHand().link_poses(st)["f1_distal"]
     assert np.linalg.norm(rendered[:3, 3] - nominal[:3, 3]) > 1e-6
+
+
+def test_quick_demo_trials_take_the_realism_block(tmp_path, monkeypatch):
+    """`vtbench demo --quick` generates its trials with paper-sim's realism block (the can with
+    can_1's glossy wrapper), and without it when clean."""
+    from vtbench import demo
+
+    made: dict[tuple[bool, str], object] = {}
+
+    def fake_generate(sc, obj, seed, out, cb=None, **kw):
+        made[(clean, kw["trial_id"])] = sc
+
+    monkeypatch.setattr(demo, "generate_trial", fake_generate)
+    for clean in (False, True):
+        demo._generate(tmp_path / str(clean), True, 1, None, clean)
+    real_box, real_can = made[(False, "box_quick")], made[(False, "can_quick")]
+    clean_box, clean_can = made[(True, "box_quick")], made[(True, "can_quick")]
+    assert real_box.sensors.drift_max > 0 and real_box.hand.link_length_tol_m > 0 and real_box.camera.motion_blur_samples > 1
+    assert real_can.appearance.object_specular > 0 and real_box.appearance.object_specular == 0
+    assert clean_box.sensors.drift_max == 0 and clean_can.appearance.object_specular == 0
+    assert clean_box.hand.link_length_tol_m == 0 and clean_box.camera.motion_blur_samples == 1
+    assert real_box.scene.object_scale == clean_box.scene.object_scale != [1.0, 1.0, 1.0]
