@@ -2,6 +2,7 @@
 
 from vtbench.hand.reflex import (
     LINKS,
+    HandGeometry,
     HandState,
     ReflexHand,
     SensorFrames,
@@ -13,6 +14,7 @@ from vtbench.hand.reflex import (
 
 __all__ = [
     "LINKS",
+    "HandGeometry",
     "HandState",
     "ReflexHand",
     "SensorFrames",
