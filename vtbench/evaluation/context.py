@@ -8,8 +8,9 @@ kept.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +19,13 @@ from numpy.typing import NDArray
 
 from vtbench.fusion.ekf import FingerMotion
 from vtbench.fusion.inputs import finger_motion, hand_tag_covariance
-from vtbench.groundtruth.io import GroundTruth, load_groundtruth
+from vtbench.groundtruth.io import (
+    GROUNDTRUTH_FILE,
+    SUMMARY_FILE,
+    GroundTruth,
+    gt_dir,
+    load_groundtruth,
+)
 from vtbench.hand.contact import ContactDetection, ContactRule
 from vtbench.hand.events import GraspEvents, MotionRule, grasp_contacts, grasp_events, phase_of
 from vtbench.io.derived import DerivedStore
@@ -64,7 +71,10 @@ class TrialContext:
 
     def with_rules(self, contact_rule: ContactRule, motion_rule: MotionRule) -> TrialContext:
         """The same trial read with other contact / motion rules (the eval config's
-        ``[contact]`` / ``[events]``): events, contacts and phases follow them."""
+        ``[contact]`` / ``[events]``): events, contacts and phases follow them. The context
+        itself (and what it has loaded) when the rules are already these."""
+        if contact_rule == self.contact_rule and motion_rule == self.motion_rule:
+            return self
         return replace(self, contact_rule=contact_rule, motion_rule=motion_rule)
 
     @property
@@ -132,3 +142,39 @@ def load_context(trial: Trial | str | Path, *, check_frames: bool = True) -> Tri
     if not isinstance(trial, Trial):
         trial = load_trial(trial, check_frames=check_frames)
     return TrialContext(trial, load_groundtruth(trial), load_truth(trial), DerivedStore.of(trial))
+
+
+def cached_context(trial_dir: str | Path,
+                   rules: Callable[[float], tuple[ContactRule, MotionRule]] | None = None) -> TrialContext:
+    """:func:`load_context` of ``trial_dir``, kept for the next call in this process (a worker
+    running several units of one trial loads it once) while its ground truth files are the
+    same files (re-annotating replaces them, which loads the context again). ``rules``: the
+    contact and motion rules for the trial's contact threshold (``EvalConfig.grasp_rules``)."""
+    key = (str(trial_dir), _gt_stamp(Path(trial_dir)))
+    ctx = _cached_context(*key)
+    if rules is None:
+        return ctx
+    return _cached_with_rules(*key, *rules(ctx.trial.meta.hand.contact_threshold))
+
+
+@lru_cache(maxsize=6)
+def _cached_with_rules(trial_dir: str, gt_stamp: tuple[tuple[int, int, int], ...], contact_rule: ContactRule,
+                       motion_rule: MotionRule) -> TrialContext:
+    return _cached_context(trial_dir, gt_stamp).with_rules(contact_rule, motion_rule)
+
+
+def _gt_stamp(trial_dir: Path) -> tuple[tuple[int, int, int], ...]:
+    out = []
+    for name in (GROUNDTRUTH_FILE, SUMMARY_FILE):
+        try:
+            st = (gt_dir(trial_dir) / name).stat()
+        except OSError:
+            out.append((0, 0, 0))
+        else:
+            out.append((st.st_ino, st.st_mtime_ns, st.st_size))
+    return tuple(out)
+
+
+@lru_cache(maxsize=6)
+def _cached_context(trial_dir: str, gt_stamp: tuple[tuple[int, int, int], ...]) -> TrialContext:
+    return load_context(trial_dir)
