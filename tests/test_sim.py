@@ -304,9 +304,20 @@ def test_paper_sim_manifest(tmp_path):
     ids = [t.id for t in m.trials]
     assert ids == ["can_1", "can_2", "can_3", "box_1", "box_2"]
     assert [t.object for t in m.trials] == ["chips_can"] * 3 + ["cracker_box"] * 2
-    scen = {t.id: load_scenario(t.scenario, m.set + t.set) for t in m.trials}  # every override valid
+    scen = {t.id: load_scenario(t.scenario, m.overrides(t)) for t in m.trials}  # every override valid
     assert scen["can_2"].appearance.finger_pattern and scen["box_2"].appearance.finger_pattern
     assert scen["can_3"].name == "occlusion" and scen["box_1"].name == "side-grasp"
+    # the realism block is on by default and off with clean=True; the clean trial has every knob off
+    clean = {t.id: load_scenario(t.scenario, m.overrides(t, clean=True)) for t in m.trials}
+    for tid, sc in scen.items():
+        c = clean[tid]
+        assert sc.sensors.drift_max > 0 and sc.hand.link_length_tol_m > 0 and sc.hand.pad_thickness_tol_m > 0
+        assert sc.tags.hand_mount_error_m > 0 and sc.camera.light_change > 0 and sc.camera.motion_blur_samples > 1
+        assert (c.sensors.drift_max, c.sensors.spike_rate_hz, c.sensors.dead_sensors, c.sensors.crosstalk,
+                c.sensors.encoder_offset_rad, c.hand.link_length_tol_m, c.hand.pad_thickness_tol_m,
+                c.tags.hand_mount_error_m, c.camera.light_change, c.appearance.object_specular) == (0,) * 10
+        assert c.camera.motion_blur_samples == 1 and c.scene.object_scale == sc.scene.object_scale
+    assert scen["can_1"].appearance.object_specular > 0 and scen["box_1"].appearance.object_specular == 0
     bad = tmp_path / "manifest.toml"
     bad.write_text('[[trial]]\nid = "a"\nobject = "cracker_box"\nscenario = "side-grasp"\nseed = "x"\n')
     with pytest.raises(VtbenchError, match="seed must be an integer"):
@@ -354,3 +365,62 @@ def test_hand_tag_mounting_error_is_in_plane_and_seeded():
     assert 0.8 < ang.std() < 1.2
     assert np.array_equal(mounting_error(named_rng(7, "realism"), 0.001, 1.0),
                           mounting_error(named_rng(7, "realism"), 0.001, 1.0))
+
+
+def test_hand_as_built_is_the_hand_that_grasps_and_renders(plan):
+    """With the link-length and pad tolerances on, the rig grasps, senses and renders the built
+    hand (seeded, within the tolerances) and the clean trial keeps the nominal one: the built
+    hand's pads press no deeper than the squeeze allowance (against the box's analytic
+    distance), and the rendered links sit where the built hand's kinematics put them."""
+    from vtbench.hand.reflex import HandGeometry, HandState, ReflexHand
+    from vtbench.objects import get_object
+    from vtbench.sim.rig import frame_poses, plan_trial
+    from vtbench.sim.scenario import load_scenario
+
+    assert plan.hand_geometry == HandGeometry()
+    tol = ["hand.link_length_tol_m=0.0003", "hand.pad_thickness_tol_m=0.0003"]
+    built = plan_trial(load_scenario("side-grasp", SETTINGS + tol), get_object("cracker_box"), SEED)
+    dev = built.info["hand_geometry_error_m"]
+    assert all(0 < abs(x) <= 0.0003 for v in dev.values() for x in v)
+    assert built.hand_geometry != HandGeometry()
+    hand = ReflexHand(built.hand_geometry)
+    tm = built.object_model.trimesh()
+    grasp = np.flatnonzero(built.contact_true.any(axis=1))
+    assert len(grasp) > 10
+    deepest = 0.0
+    for i in grasp[::3]:
+        st = HandState(built.scenario.hand.preshape, built.hand_true_proximal[i], built.hand_true_distal[i])
+        P = np.concatenate([_box_surface_points(ext, T) for link, ext, T in hand.collision_boxes_wrist(st)
+                            if link != "base"])
+        deepest = max(deepest, float(_box_depth(tm, pose.apply(pose.invert(built.hand_T_wrist_object[i]), P)).max()))
+    assert 0.3 * built.scenario.grasp.squeeze_depth_m < deepest <= built.scenario.grasp.squeeze_depth_m + 0.0005
+    k = int(np.flatnonzero(built.frame_joints[:, 4] > 0.1)[0])  # a frame with a curled distal link
+    J = built.frame_joints[k]
+    st = HandState(J[0], J[1:4], J[4:7])
+    T_cam_wrist = built.T_cam_world @ built.frame_T_world_wrist[k]
+    rendered = frame_poses(built, k)[0]["hand_f1_distal"]
+    np.testing.assert_allclose(rendered, T_cam_wrist @ hand.link_poses(st)["f1_distal"], atol=1e-12)
+    nominal = T_cam_wrist @ ReflexHand().link_poses(st)["f1_distal"]
+    assert np.linalg.norm(rendered[:3, 3] - nominal[:3, 3]) > 1e-6
+
+
+def test_quick_demo_trials_take_the_realism_block(tmp_path, monkeypatch):
+    """`vtbench demo --quick` generates its trials with paper-sim's realism block (the can with
+    can_1's glossy wrapper), and without it when clean."""
+    from vtbench import demo
+
+    made: dict[tuple[bool, str], object] = {}
+
+    def fake_generate(sc, obj, seed, out, cb=None, **kw):
+        made[(clean, kw["trial_id"])] = sc
+
+    monkeypatch.setattr(demo, "generate_trial", fake_generate)
+    for clean in (False, True):
+        demo._generate(tmp_path / str(clean), True, 1, None, clean)
+    real_box, real_can = made[(False, "box_quick")], made[(False, "can_quick")]
+    clean_box, clean_can = made[(True, "box_quick")], made[(True, "can_quick")]
+    assert real_box.sensors.drift_max > 0 and real_box.hand.link_length_tol_m > 0 and real_box.camera.motion_blur_samples > 1
+    assert real_can.appearance.object_specular > 0 and real_box.appearance.object_specular == 0
+    assert clean_box.sensors.drift_max == 0 and clean_can.appearance.object_specular == 0
+    assert clean_box.hand.link_length_tol_m == 0 and clean_box.camera.motion_blur_samples == 1
+    assert real_box.scene.object_scale == clean_box.scene.object_scale != [1.0, 1.0, 1.0]

@@ -8,7 +8,8 @@ kept.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,8 @@ class TrialContext:
     groundtruth: GroundTruth
     truth: Truth | None
     store: DerivedStore
+    contact_rule: ContactRule | None = None  # None: the default rule at the trial's own threshold
+    motion_rule: MotionRule = field(default_factory=MotionRule)
 
     @property
     def trial_id(self) -> str:
@@ -63,8 +66,16 @@ class TrialContext:
 
     @cached_property
     def _grasp(self) -> tuple[GraspEvents, ContactDetection]:
-        rule = ContactRule(threshold=float(self.trial.meta.hand.contact_threshold))
-        return grasp_events(self.trial.hand, self.trial.events, rule, MotionRule())
+        rule = self.contact_rule or ContactRule(threshold=float(self.trial.meta.hand.contact_threshold))
+        return grasp_events(self.trial.hand, self.trial.events, rule, self.motion_rule)
+
+    def with_rules(self, contact_rule: ContactRule, motion_rule: MotionRule) -> TrialContext:
+        """The same trial read with other contact / motion rules (the eval config's
+        ``[contact]`` / ``[events]``): events, contacts and phases follow them. The context
+        itself (and what it has loaded) when the rules are already these."""
+        if contact_rule == self.contact_rule and motion_rule == self.motion_rule:
+            return self
+        return replace(self, contact_rule=contact_rule, motion_rule=motion_rule)
 
     @property
     def events(self) -> GraspEvents:
@@ -133,11 +144,23 @@ def load_context(trial: Trial | str | Path, *, check_frames: bool = True) -> Tri
     return TrialContext(trial, load_groundtruth(trial), load_truth(trial), DerivedStore.of(trial))
 
 
-def cached_context(trial_dir: str | Path) -> TrialContext:
+def cached_context(trial_dir: str | Path,
+                   rules: Callable[[float], tuple[ContactRule, MotionRule]] | None = None) -> TrialContext:
     """:func:`load_context` of ``trial_dir``, kept for the next call in this process (a worker
     running several units of one trial loads it once) while its ground truth files are the
-    same files (re-annotating replaces them, which loads the context again)."""
-    return _cached_context(str(trial_dir), _gt_stamp(Path(trial_dir)))
+    same files (re-annotating replaces them, which loads the context again). ``rules``: the
+    contact and motion rules for the trial's contact threshold (``EvalConfig.grasp_rules``)."""
+    key = (str(trial_dir), _gt_stamp(Path(trial_dir)))
+    ctx = _cached_context(*key)
+    if rules is None:
+        return ctx
+    return _cached_with_rules(*key, *rules(ctx.trial.meta.hand.contact_threshold))
+
+
+@lru_cache(maxsize=6)
+def _cached_with_rules(trial_dir: str, gt_stamp: tuple[tuple[int, int, int], ...], contact_rule: ContactRule,
+                       motion_rule: MotionRule) -> TrialContext:
+    return _cached_context(trial_dir, gt_stamp).with_rules(contact_rule, motion_rule)
 
 
 def _gt_stamp(trial_dir: Path) -> tuple[tuple[int, int, int], ...]:

@@ -84,8 +84,10 @@ class TrialEvaluation:
 
 
 def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int) -> dict[str, Any]:
+    # the contact and motion rules in full (threshold 0: the trial's own): the report reads the
+    # trial's events with the rules its metrics were computed with
     return {"config": cfg.digest(), "seed": int(seed), "runs": int(runs), "estimators": wanted,
-            "version": METRICS_VERSION}
+            "version": METRICS_VERSION, "contact": dict(cfg.contact), "events": dict(cfg.events)}
 
 
 def up_to_date(store: DerivedStore, cfg: EvalConfig, estimators: list[str], runs: int, seed: int) -> dict[str, Any] | None:
@@ -119,6 +121,7 @@ def compute(
     estimators). :func:`evaluate_many` runs the same steps as units on workers."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
+    ctx = ctx.with_rules(*cfg.grasp_rules(ctx.trial.meta.hand.contact_threshold))
     wanted = registry.resolve(estimators)
     report = progress or (lambda stage, frac: None)
     seconds: dict[str, float] = {}
@@ -149,6 +152,7 @@ def run_estimator(ctx: TrialContext, est: Estimator, cfg: EvalConfig, run: int, 
     CPU seconds of this process meanwhile. ``first``: run 0's track of an estimator that
     ``checks_repeat``, taken as this run's when :meth:`Estimator.repeats` says it is (vision
     whose every detection has the same outcome with this run's seed)."""
+    ctx = ctx.with_rules(*cfg.grasp_rules(ctx.trial.meta.hand.contact_threshold))  # itself when set already
     params = est.params(cfg)
     s = run_seed(seed, ctx.trial_id, run)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -166,6 +170,7 @@ def finish_evaluation(ctx: TrialContext, tracks: dict[str, list[EstimateTrack]],
                       stage_cpu_seconds: dict[str, float] | None = None) -> TrialEvaluation:
     """The evaluation of every run's tracks (``tracks[name][k]``, registry order): the first
     detections (Table 2), errors, metrics; a VtbenchError when no estimator gave any pose."""
+    ctx = ctx.with_rules(*cfg.grasp_rules(ctx.trial.meta.hand.contact_threshold))
     initial = [_initial_detection(tr, ctx.groundtruth, k) for k, tr in enumerate(tracks.get("vision", []))]
     warnings = no_pose_warnings(tracks)
     if all(not any(tr.valid.any() for tr in runs_) for runs_ in tracks.values()):
@@ -428,8 +433,8 @@ def estimate_unit(trial_dir: Path, name: str, cfg: EvalConfig, run: int, seed: i
                   upstream: dict[str, EstimateTrack], reuse_upstream: bool,
                   first: EstimateTrack | None) -> tuple[EstimateTrack, float, float]:
     """Worker unit: :func:`run_estimator` on the trial at ``trial_dir``."""
-    return run_estimator(cached_context(trial_dir), registry.get(name), cfg, run, seed, upstream, reuse_upstream,
-                         first)
+    return run_estimator(cached_context(trial_dir, cfg.grasp_rules), registry.get(name), cfg, run, seed, upstream,
+                         reuse_upstream, first)
 
 
 def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse: bool,
@@ -442,7 +447,7 @@ def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse
 def errors_unit(trial_dir: Path, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, runs: int, seed: int,
                 seconds: dict[str, float], cpu: dict[str, float]) -> TrialEvaluation:
     """Worker unit: :func:`finish_evaluation` of the trial at ``trial_dir``."""
-    return finish_evaluation(cached_context(trial_dir), tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds,
+    return finish_evaluation(cached_context(trial_dir, cfg.grasp_rules), tracks, cfg, runs=runs, seed=seed, stage_seconds=seconds,
                              stage_cpu_seconds=cpu)
 
 
