@@ -424,3 +424,30 @@ def test_quick_demo_trials_take_the_realism_block(tmp_path, monkeypatch):
     assert clean_box.sensors.drift_max == 0 and clean_can.appearance.object_specular == 0
     assert clean_box.hand.link_length_tol_m == 0 and clean_box.camera.motion_blur_samples == 1
     assert real_box.scene.object_scale == clean_box.scene.object_scale != [1.0, 1.0, 1.0]
+
+
+def test_motion_blur_samples_follow_the_image_motion() -> None:
+    """The exposure gets ~1 px between sub-samples: none when nothing moves a pixel, ceil(d) + 1
+    for a motion of d pixels (hand-computed: a lateral shift and a spin at 0.5 m, f = 600 px),
+    never more than the scenario's motion_blur_samples."""
+    from types import SimpleNamespace
+
+    from vtbench.hand.reflex import HandGeometry
+    from vtbench.sim.rig import blur_samples
+
+    verts = np.array([[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0], [0.0, 0.02, 0.0]])  # bounding radius 5 cm
+    plan = SimpleNamespace(object_model=SimpleNamespace(mesh=SimpleNamespace(vertices=verts)),
+                           hand_geometry=HandGeometry(), camera_true=SimpleNamespace(K=np.diag([600.0, 600.0, 1.0])))
+    at = np.eye(4)
+    at[2, 3] = 0.5
+    shifted = at.copy()
+    shifted[0, 3] += 0.001  # 1 mm at 0.5 m: 1.2 px
+    assert blur_samples(plan, [{"object": at}, {"object": at}], 5) == 1
+    assert blur_samples(plan, [{"object": at}, {"object": shifted}], 5) == 3
+    spun = at.copy()
+    a = 0.02  # rad about the optical axis: the probe 5 cm out moves 600 * 0.05 * 0.02 / 0.5 = 1.2 px
+    spun[:3, :3] = [[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]]
+    assert blur_samples(plan, [{"object": at}, {"object": spun}], 5) == 3
+    far = at.copy()
+    far[0, 3] += 0.01  # 12 px
+    assert blur_samples(plan, [{"object": at}, {"object": far}], 5) == 5

@@ -735,36 +735,71 @@ def scene_assets(plan: TrialPlan) -> SceneAssets:
 
 def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
     """Camera-frame poses of the moving bodies at frame ``i``: one dict per motion-blur
-    sub-sample (one dict without motion blur)."""
+    sub-sample (one dict without motion blur). With ``camera.motion_blur_samples`` = n > 1 the
+    exposure is sampled so that no point of a moving body moves more than about a pixel
+    between sub-samples: 1 sample when the fastest point moves less than a pixel during the
+    exposure, else ``ceil(d) + 1`` for a motion of d pixels, at most n (:func:`blur_samples`)."""
     sc = plan.scenario
     n = sc.camera.motion_blur_samples
     if plan.path is None or plan.object_path is None or plan.phys_t is None or plan.phys_joints is None:
         raise ValueError("frame_poses needs a plan from plan_trial (with its paths and physics samples)")
-    if n <= 1:
-        items = [(plan.frame_T_world_wrist[i], plan.frame_T_world_object[i], plan.frame_joints[i])]
-    else:
-        exp = sc.camera.exposure_ms * 1e-3
-        ts = plan.frame_t[i] + np.linspace(-exp / 2, exp / 2, n)
-        Tw = plan.path(ts)
-        To = plan.object_path(ts)
-        J = np.stack([np.interp(ts, plan.phys_t, plan.phys_joints[:, k]) for k in range(7)], axis=1)
-        items = list(zip(Tw, To, J))
     hand = _hand(plan.hand_geometry)
+    if n <= 1:
+        return [_body_poses(plan, hand, plan.frame_T_world_wrist[i], plan.frame_T_world_object[i],
+                            plan.frame_joints[i])]
+    exp = sc.camera.exposure_ms * 1e-3
+    ends = plan.frame_t[i] + np.array([-exp / 2, exp / 2])
+    k = blur_samples(plan, [_body_poses(plan, hand, *pose_) for pose_ in _timeline_poses(plan, ends)], n)
+    ts = plan.frame_t[i] + (np.linspace(-exp / 2, exp / 2, k) if k > 1 else np.zeros(1))
+    return [_body_poses(plan, hand, *pose_) for pose_ in _timeline_poses(plan, ts)]
+
+
+def _timeline_poses(plan: TrialPlan, ts: Array) -> list[tuple[Array, Array, Array]]:
+    """(T_world_wrist, T_world_object, joints (7,)) at times ``ts`` (K,) of the physics timeline."""
+    assert plan.path is not None and plan.object_path is not None and plan.phys_t is not None
+    assert plan.phys_joints is not None
+    J = np.stack([np.interp(ts, plan.phys_t, plan.phys_joints[:, k]) for k in range(7)], axis=1)
+    return list(zip(plan.path(ts), plan.object_path(ts), J))
+
+
+def _body_poses(plan: TrialPlan, hand: ReflexHand, T_world_wrist: Array, T_world_object: Array,
+                joints: Array) -> dict[str, Array]:
+    """Camera-frame pose (4, 4) of every rendered moving body for one hand and object pose."""
+    R, t = hand.link_poses_batch([joints[0]], joints[1:4][None], joints[4:7][None])
     Tcw = plan.T_cam_world
+    Tcam_w = Tcw @ T_world_wrist
+    Tcam_o = Tcw @ T_world_object
     tag_of = {t.mount: t for t in plan.tags}
-    out = []
-    for Tw, To, J in items:
-        R, t = hand.link_poses_batch([J[0]], J[1:4][None], J[4:7][None])
-        Tcam_w = Tcw @ Tw
-        Tcam_o = Tcw @ To
-        d = {"object": Tcam_o,
-             "tag_object": Tcam_o @ tag_of["object"].T_mount_tag,
-             "tag_hand": Tcam_w @ (tag_of["hand"].T_mount_tag if plan.T_wrist_hand_tag_true is None
-                                   else plan.T_wrist_hand_tag_true)}
-        for k, name in enumerate(LINKS):
-            d[f"hand_{name}"] = Tcam_w @ pose.make(R[0, k], t[0, k])
-        out.append(d)
-    return out
+    d = {"object": Tcam_o,
+         "tag_object": Tcam_o @ tag_of["object"].T_mount_tag,
+         "tag_hand": Tcam_w @ (tag_of["hand"].T_mount_tag if plan.T_wrist_hand_tag_true is None
+                               else plan.T_wrist_hand_tag_true)}
+    for k, name in enumerate(LINKS):
+        d[f"hand_{name}"] = Tcam_w @ pose.make(R[0, k], t[0, k])
+    return d
+
+
+def blur_samples(plan: TrialPlan, ends: list[dict[str, Array]], n_max: int) -> int:
+    """Sub-samples the exposure between the body poses ``ends`` (its start and end) needs:
+    d = the largest image motion (pixels, the true camera) of a probe point of a moving body
+    (each body's origin and the ends of its axes at the body's reach: the object's bounding
+    radius, or the longest finger for the hand's bodies); 1 when d < 1 px, else
+    ``min(n_max, ceil(d) + 1)``."""
+    r_obj = float(np.max(np.linalg.norm(np.asarray(plan.object_model.mesh.vertices), axis=1)))
+    g = plan.hand_geometry
+    r_hand = float(max(g.proximal_length_m) + max(g.distal_length_m))
+    K = plan.camera_true.K
+    d = 0.0
+    for name, T0 in ends[0].items():
+        r = r_obj if name in ("object", "tag_object") else r_hand
+        probe = np.vstack([np.zeros(3), r * np.eye(3)])
+        uv = []
+        for T in (T0, ends[-1][name]):
+            p = probe @ T[:3, :3].T + T[:3, 3]
+            z = np.maximum(p[:, 2], 1e-3)
+            uv.append(np.stack([K[0, 0] * p[:, 0] / z, K[1, 1] * p[:, 1] / z], axis=1))
+        d = max(d, float(np.max(np.linalg.norm(uv[1] - uv[0], axis=1))))
+    return 1 if d < 1.0 else int(min(n_max, math.ceil(d) + 1))
 
 
 @lru_cache(maxsize=4)
