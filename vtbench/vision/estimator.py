@@ -238,7 +238,6 @@ def run_frames(
     if hand_joints is not None and T_cam_wrist is not None:
         occluder = HandOccluder(camera, params)
     pipe = (pipeline or VisionPipeline)(obj, camera, params, seed=seed, use_cache=use_cache)
-    pre, prox, dist = hand_joints if hand_joints is not None else (None, None, None)
     T_cam = np.full((F, 4, 4), np.nan)
     T_wo = np.full((F, 4, 4), np.nan)
     valid = np.zeros(F, bool)
@@ -258,7 +257,10 @@ def run_frames(
             raise VtbenchError(f"more frames than the {F} frame times given")
         Tw = T_cam_wrist[i] if T_cam_wrist is not None else None
         has_hand = Tw is not None and bool(np.all(np.isfinite(Tw)))
-        hand_fn = _hand_depth_fn(occluder, Tw, float(pre[i]), prox[i], dist[i]) if occluder is not None and has_hand else None
+        hand_fn = None
+        if occluder is not None and hand_joints is not None and Tw is not None and has_hand:
+            pre, prox, dist = hand_joints
+            hand_fn = _hand_depth_fn(occluder, Tw, float(pre[i]), prox[i], dist[i])
         est = pipe.step(frame, hand_fn)
         modes.append(est.mode)
         rel[i] = est.reliability
