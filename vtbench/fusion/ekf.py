@@ -433,7 +433,7 @@ def fuse(
             F_k = ekf.last_F
         else:
             F_k = np.eye(ekf.n)
-        before = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True)) if ekf.initialized else None
+        before = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True)) if smooth and ekf.initialized else None
         if ekf.initialized or kind != 0:
             last_t = t if last_t is None else max(last_t, t)
 
@@ -487,8 +487,9 @@ def fuse(
         out_valid.append(bool(fresh))
         out_mode.append(mode or ("predicted" if fresh else "lost"))
         out_bias.append(float(ekf.extra[0]) if use_bias else np.nan)
-        after = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True))
-        hist.append((before or after, F_k, after))
+        if smooth:  # the backward pass needs every step; a causal filter keeps none (memory flat in length)
+            after = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True))
+            hist.append((before or after, F_k, after))
 
     if smooth and hist:
         sm = _rts(hist)
