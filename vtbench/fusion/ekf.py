@@ -295,24 +295,38 @@ def _camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
     return out
 
 
-def _rts(hist: list[tuple]) -> list[tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]:
-    """Rauch-Tung-Striebel smoothing of an error-state filter's history: ``hist[k] = ((T, extra,
-    P) predicted at step k, F of that prediction, (T, extra, P) after its update)``. Backwards,
-    ``G = P_k F_(k+1)^T P_(k+1|k)^-1``, ``x_k^s = x_k [+] G (x_(k+1)^s [-] x_(k+1|k))``,
-    ``P_k^s = P_k + G (P_(k+1)^s - P_(k+1|k)) G^T``. Returns (T, extra, P) per step."""
-    K = len(hist)
-    out: list = [None] * K
-    out[-1] = hist[-1][2]
+def _rts(prior: StepStates, F: NDArray[np.float64], post: StepStates) -> StepStates:
+    """Rauch-Tung-Striebel smoothing of an error-state filter's K steps: ``prior`` the states
+    predicted at each step, ``F`` (K, n, n) the Jacobian of that prediction, ``post`` the states
+    after its update. Backwards, ``G = P_k F_(k+1)^T P_(k+1|k)^-1``,
+    ``x_k^s = x_k [+] G (x_(k+1)^s [-] x_(k+1|k))``, ``P_k^s = P_k + G (P_(k+1)^s - P_(k+1|k)) G^T``.
+    Returns the smoothed states."""
+    K = len(F)
+    out = StepStates(post.T.copy(), post.extra.copy(), post.P.copy())
     for k in range(K - 2, -1, -1):
-        T_k, b_k, P_k = hist[k][2]
-        (T_p, b_p, P_p), F, _ = hist[k + 1]
-        T_n, b_n, P_n = out[k + 1]
-        G = np.linalg.solve(P_p.T, (P_k @ F.T).T).T
-        d = np.concatenate([pose.boxminus(T_n, T_p), b_n - b_p])
+        G = np.linalg.solve(prior.P[k + 1].T, (post.P[k] @ F[k + 1].T).T).T
+        d = np.concatenate([pose.boxminus(out.T[k + 1], prior.T[k + 1]), out.extra[k + 1] - prior.extra[k + 1]])
         g = G @ d
-        P_s = P_k + G @ (P_n - P_p) @ G.T
-        out[k] = (pose.boxplus(T_k, g[:6]), b_k + g[6:], 0.5 * (P_s + P_s.T))
+        P_s = post.P[k] + G @ (out.P[k + 1] - prior.P[k + 1]) @ G.T
+        out.T[k], out.extra[k], out.P[k] = pose.boxplus(post.T[k], g[:6]), post.extra[k] + g[6:], 0.5 * (P_s + P_s.T)
     return out
+
+
+@dataclass
+class StepStates:
+    """The filter's state at each of K steps: poses ``T`` (K, 4, 4), extra states ``extra``
+    (K, n_extra), error-state covariances ``P`` (K, n, n)."""
+
+    T: NDArray[np.float64]
+    extra: NDArray[np.float64]
+    P: NDArray[np.float64]
+
+    @staticmethod
+    def empty(K: int, n: int, n_extra: int) -> StepStates:
+        return StepStates(np.full((K, 4, 4), np.nan), np.zeros((K, n_extra)), np.full((K, n, n), np.nan))
+
+    def set(self, k: int, T: NDArray[np.float64], extra: NDArray[np.float64], P: NDArray[np.float64]) -> None:
+        self.T[k], self.extra[k], self.P[k] = T, extra, P
 
 
 def fuse(
@@ -410,13 +424,18 @@ def fuse(
     last_meas_t: int | None = None
     last_vision: tuple[int, int] | None = None  # (t_ns, row)
     last_tactile: tuple[int, int] | None = None
-    out_t: list[int] = []
-    out_T: list[NDArray[np.float64]] = []
-    out_P: list[NDArray[np.float64]] = []
-    out_valid: list[bool] = []
+    # one row per output step (at most one per event), preallocated: memory flat in trial length
+    K = len(events)
+    out_t = np.zeros(K, np.int64)
+    out_T = np.full((K, 4, 4), np.nan)
+    out_P = np.full((K, 6, 6), np.nan)
+    out_valid = np.zeros(K, bool)
     out_mode: list[str] = []
-    out_bias: list[float] = []
-    hist: list[tuple] = []  # per output event: (T, extra, P) before and after the update, F of its prediction
+    out_bias = np.full(K, np.nan)
+    if smooth:  # the backward pass needs each step's predicted and updated state and its F
+        prior, post = StepStates.empty(K, ekf.n, ekf.extra.size), StepStates.empty(K, ekf.n, ekf.extra.size)
+        F_hist = np.zeros((K, ekf.n, ekf.n))
+    k_out = 0
 
     for t, kind, i in events:
         in_grasp = in_grasp_lo <= t < in_grasp_hi
@@ -481,38 +500,40 @@ def fuse(
         if not ekf.initialized:
             continue
         fresh = last_meas_t is not None and t - last_meas_t <= (coast_ns if held else coast_free_ns)
-        out_t.append(t)
-        out_T.append(ekf.T.copy() if fresh else np.full((4, 4), np.nan))
-        out_P.append(ekf.P[:6, :6].copy() if fresh else np.full((6, 6), np.nan))
-        out_valid.append(bool(fresh))
+        out_t[k_out] = t
+        if fresh:
+            out_T[k_out], out_P[k_out] = ekf.T, ekf.P[:6, :6]
+        out_valid[k_out] = fresh
         out_mode.append(mode or ("predicted" if fresh else "lost"))
-        out_bias.append(float(ekf.extra[0]) if use_bias else np.nan)
-        if smooth:  # the backward pass needs every step; a causal filter keeps none (memory flat in length)
-            after = (ekf.T.copy(), ekf.extra.copy(), np.array(ekf.P, copy=True))
-            hist.append((before or after, F_k, after))
+        if use_bias:
+            out_bias[k_out] = float(ekf.extra[0])
+        if smooth:
+            post.set(k_out, ekf.T, ekf.extra, ekf.P)
+            prior.set(k_out, *(before or (ekf.T, ekf.extra, ekf.P)))
+            F_hist[k_out] = F_k
+        k_out += 1
 
-    if smooth and hist:
-        sm = _rts(hist)
-        for k, (T_s, b_s, P_s) in enumerate(sm):
-            if out_valid[k]:
-                out_T[k], out_P[k] = T_s, P_s[:6, :6]
-                if use_bias:
-                    out_bias[k] = float(b_s[0])
-    if not out_t:
+    if k_out == 0:
         return EstimateTrack.empty(name)
+    if smooth:
+        sm = _rts(StepStates(prior.T[:k_out], prior.extra[:k_out], prior.P[:k_out]), F_hist[:k_out],
+                  StepStates(post.T[:k_out], post.extra[:k_out], post.P[:k_out]))
+        ok = out_valid[:k_out]
+        out_T[:k_out][ok], out_P[:k_out][ok] = sm.T[ok], sm.P[ok][:, :6, :6]
+        if use_bias:
+            out_bias[:k_out][ok] = sm.extra[ok][:, 0]
     # several events can share a timestamp: keep the last state at each time
-    t_arr = np.asarray(out_t, dtype=np.int64)
+    t_arr = out_t[:k_out]
     keep = np.r_[t_arr[1:] != t_arr[:-1], True]
     idx = np.flatnonzero(keep)
-    P = np.asarray(out_P)[idx]
-    extra = {"depth_bias": np.asarray(out_bias)[idx]} if use_bias else {}
+    extra = {"depth_bias": out_bias[idx]} if use_bias else {}
     return EstimateTrack(
         estimator=name,
         t_ns=t_arr[idx],
-        T_wrist_object=np.asarray(out_T)[idx],
-        valid=np.asarray(out_valid)[idx],
-        cov=P,
-        confidence=np.where(np.asarray(out_valid)[idx], 1.0, 0.0),
+        T_wrist_object=out_T[idx],
+        valid=out_valid[idx],
+        cov=out_P[idx],
+        confidence=np.where(out_valid[idx], 1.0, 0.0),
         mode=[out_mode[k] for k in idx],
         extra=extra,
     )
