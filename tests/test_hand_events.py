@@ -77,6 +77,32 @@ def test_press_found_drift_and_spikes_not() -> None:
     assert det.touching[inside].all() and not det.touching[t < CONTACT_S].any()
 
 
+def test_drift_during_a_press_is_taken_out_of_its_force() -> None:
+    """+30 counts of linear drift on a pressed cell: the causal baseline, frozen over the press,
+    leaves up to 13 counts of it in the force; bridged from the quiet readings before the close
+    to those after the release, the force is the press's 60 counts to the noise."""
+    s = sensor_index_of("f1_3")
+    h = _stream(drift_sensor=s)
+    t = h.t_ns / 1e9
+    inside = (t >= CONTACT_S + 0.1) & (t < OPEN_S)
+    for bridge, tol in ((False, None), (True, 2.0)):
+        det = detect_contacts(h.t_ns, h.pressure, ContactRule(bridge_presses=bridge),
+                              quiet_until_ns=int(CLOSE_S * 1e9), released_ns=int(OPEN_S * 1e9))
+        force = (det.filtered - det.baseline)[inside, s]
+        assert det.contact[inside, s].all()
+        if tol is None:
+            assert force.max() - 60.0 > 10.0
+        else:
+            assert np.abs(force - 60.0).max() <= tol, np.abs(force - 60.0).max()
+    # with no readings after the release there is nothing to bridge to: the causal baseline
+    cut = t < OPEN_S + 1.3
+    det = detect_contacts(h.t_ns[cut], h.pressure[cut], ContactRule(), quiet_until_ns=int(CLOSE_S * 1e9),
+                          released_ns=int(OPEN_S * 1e9))
+    ref = detect_contacts(h.t_ns[cut], h.pressure[cut], ContactRule(bridge_presses=False),
+                          quiet_until_ns=int(CLOSE_S * 1e9))
+    np.testing.assert_array_equal(det.baseline, ref.baseline)
+
+
 def test_saturated_press_is_contact_and_constant_cell_reported() -> None:
     h = _stream()
     p = h.pressure.copy()

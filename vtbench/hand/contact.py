@@ -16,7 +16,12 @@ four ways, and each has its own remedy here (``docs/tactile.md`` states the rule
 - **chatter** -> a sensor is in contact while its filtered reading is more than ``threshold``
   above its baseline, and contacts shorter than ``min_duration_s`` are dropped; the baseline
   stays frozen until the reading falls below ``baseline + release_fraction * threshold``
-  (hysteresis), so the tail of a press never leaks into the baseline.
+  (hysteresis), so the tail of a press never leaks into the baseline. Offline, a drift during a
+  press is seen after it: when the stream goes on past the open command, the baseline over the
+  grasp moves linearly from the quiet readings before the close to those after the release
+  (``bridge_presses``), so the forces eq. 9 weighs are not off by the drift accumulated while
+  the cell was pressed. (Readings between two presses cannot give it: a cell the object still
+  rests on reads a few counts of load below the threshold.)
 - **saturation and dead cells** -> a saturated cell reads a constant high value while pressed,
   which the rule above keeps as contact; a cell that reads the same value for the whole stream
   (stuck, or never touched) can never rise above its own baseline and is reported in
@@ -57,10 +62,20 @@ class ContactRule:
     """Contacts shorter than this are dropped [s] (4 samples at 40 Hz)."""
     min_sensors: int = 1
     """The hand touches something while at least this many sensors are pressed."""
+    bridge_presses: bool = True
+    """Interpolate the baseline over each press to the one found after the release (offline)."""
+    release_s: float = 1.2
+    """Time from the open command until the fingers are off the object [s]: the motors' whole
+    3.6 rad of travel at the driver's default 3.0 rad/s. The readings after it give the
+    after-grasp baseline of ``bridge_presses``."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.type in (bool, "bool"):
+                if not isinstance(v, bool):
+                    raise VtbenchError(f"contact.{f.name} must be true or false, got {v!r}")
+                continue
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v < 0:
                 raise VtbenchError(f"contact.{f.name} must be a non-negative number, got {v!r}")
         if not 0.0 < self.release_fraction <= 1.0:
@@ -125,16 +140,50 @@ def drop_short_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
     return out
 
 
+def _follow(filt: NDArray[np.float64], dt: NDArray[np.float64], b0: NDArray[np.float64], on: float, off: float,
+            max_rate: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The causal baseline of ``filt`` (N, S) from ``b0`` (S,): frozen while pressed (hysteresis
+    between ``on`` and ``off`` counts above it), else following the reading at most ``max_rate``
+    counts/s; ``dt`` (N,) seconds since the previous sample. Returns (baseline, pressed) (N, S)."""
+    n, s = filt.shape
+    baseline = np.empty((n, s))
+    pressed = np.zeros((n, s), dtype=bool)
+    state = np.zeros(s, dtype=bool)
+    b = b0
+    for k in range(n):
+        rise = filt[k] - b
+        state = np.where(state, rise > off, rise > on)
+        pressed[k] = state
+        baseline[k] = b
+        step = max_rate * dt[k]
+        b = np.where(state, b, b + np.clip(rise, -step, step))
+    return baseline, pressed
+
+
+def _hysteresis(rise: NDArray[np.float64], on: float, off: float) -> NDArray[np.bool_]:
+    """(N, S) pressed state of readings ``rise`` above their baseline: on above ``on``, off below ``off``."""
+    pressed = np.zeros(rise.shape, dtype=bool)
+    state = np.zeros(rise.shape[1], dtype=bool)
+    for k in range(len(rise)):
+        state = np.where(state, rise[k] > off, rise[k] > on)
+        pressed[k] = state
+    return pressed
+
+
 def detect_contacts(
     t_ns: NDArray[np.int64], pressure: NDArray[np.float64], rule: ContactRule,
-    quiet_until_ns: int | None = None,
+    quiet_until_ns: int | None = None, released_ns: int | None = None,
 ) -> ContactDetection:
     """Robust per-sensor contact from a pressure stream.
 
     ``t_ns`` (N,) strictly increasing; ``pressure`` (N, S) offset-subtracted counts. The initial
     baseline is the median of the filtered readings in the ``rule.baseline_s`` before
     ``quiet_until_ns`` (the close command when known: nothing should touch the hand before it),
-    else in the first ``rule.baseline_s`` of the stream.
+    else in the first ``rule.baseline_s`` of the stream. ``released_ns`` (the open command when
+    known) starts the after-grasp stretch: with ``rule.bridge_presses``, a known close command and
+    at least ``rule.baseline_s / 2`` of readings from ``released_ns + rule.release_s`` to the end,
+    the baseline over the grasp is interpolated linearly in time from the quiet stretch before the
+    close to the median of the last ``rule.baseline_s`` of those readings (drift during a press).
     """
     t = np.asarray(t_ns, dtype=np.int64)
     p = np.asarray(pressure, dtype=float)
@@ -145,24 +194,27 @@ def detect_contacts(
         z = np.zeros((0, s))
         return ContactDetection(z.astype(bool), np.zeros(0, bool), z, z, np.zeros(s, np.int64), np.zeros(s, bool))
     filt, spikes = hampel(p, rule.spike_half_window, rule.spike_k, 0.5 * rule.threshold)
-    quiet_end = int(t[0] + rule.baseline_s * 1e9) if quiet_until_ns is None else int(quiet_until_ns)
-    quiet = (t >= quiet_end - int(rule.baseline_s * 1e9)) & (t < quiet_end)
+    win_ns = int(rule.baseline_s * 1e9)
+    quiet_end = int(t[0] + win_ns) if quiet_until_ns is None else int(quiet_until_ns)
+    quiet = (t >= quiet_end - win_ns) & (t < quiet_end)
     if not quiet.any():
-        quiet = t <= t[0] + int(rule.baseline_s * 1e9)
-    b = np.median(filt[quiet], axis=0)
+        quiet = t <= t[0] + win_ns
     dt = np.diff(t, prepend=t[0]) / 1e9
     on, off = rule.threshold, rule.release_fraction * rule.threshold
-    baseline = np.empty((n, s))
-    pressed = np.zeros((n, s), dtype=bool)  # hysteresis state: the baseline is frozen while pressed
-    state = np.zeros(s, dtype=bool)
-    for k in range(n):
-        rise = filt[k] - b
-        state = np.where(state, rise > off, rise > on)
-        pressed[k] = state
-        baseline[k] = b
-        step = rule.drift_rate_per_s * dt[k]
-        b = np.where(state, b, b + np.clip(rise, -step, step))
+    baseline, pressed = _follow(filt, dt, np.median(filt[quiet], axis=0), on, off, rule.drift_rate_per_s)
     rate = 1e9 / float(np.median(np.diff(t))) if n > 1 else 40.0
+    if rule.bridge_presses and quiet_until_ns is not None and released_ns is not None:
+        after = t >= max(int(released_ns) + int(rule.release_s * 1e9), int(t[-1]) - win_ns)
+        if after.sum() >= max(2, 0.5 * rule.baseline_s * rate):
+            # offline: over the grasp, the baseline moves linearly from the quiet stretch before
+            # the close command to the one after the release (thermal drift seen on both sides)
+            t0, k1 = int(t[quiet].max()), int(np.flatnonzero(after)[0])
+            grasp = (t > t0) & (t < t[k1])
+            w = ((t[grasp] - t0) / float(t[k1] - t0))[:, None]
+            b1 = np.median(filt[after], axis=0)
+            baseline[grasp] = (1.0 - w) * np.median(filt[quiet], axis=0) + w * b1
+            baseline[k1:], _ = _follow(filt[k1:], dt[k1:], b1, on, off, rule.drift_rate_per_s)
+            pressed = _hysteresis(filt - baseline, on, off)
     min_len = int(math.ceil(rule.min_duration_s * rate - 1e-9))
     contact = drop_short_runs(filt - baseline > on, min_len)
     touching = drop_short_runs((pressed.sum(axis=1) >= max(1, rule.min_sensors))[:, None], min_len)[:, 0]

@@ -147,7 +147,8 @@ def grasp_events(
     else:
         source = "inferred"
         t_close, t_open, how = infer_commands(hand, motion_rule)
-    det = detect_contacts(hand.t_ns, hand.pressure, contact_rule, quiet_until_ns=t_close)
+    det = detect_contacts(hand.t_ns, hand.pressure, contact_rule, quiet_until_ns=t_close,
+                          released_ns=None if t_open is None else int(t_open))
     any_c = det.touching
     after = any_c & (hand.t_ns >= (t_close if t_close is not None else np.iinfo(np.int64).min))
     if t_open is not None:
