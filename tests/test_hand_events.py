@@ -79,13 +79,13 @@ def test_press_found_drift_and_spikes_not() -> None:
 
 def test_drift_during_a_press_is_taken_out_of_its_force() -> None:
     """+30 counts of linear drift on a pressed cell: the causal baseline, frozen over the press,
-    leaves up to 13 counts of it in the force; bridged from the quiet readings before the close
-    to those after the release, the force is the press's 60 counts to the noise."""
+    leaves up to 13 counts of it in the force; moved towards the readings after the release, the
+    force is the press's 60 counts to the noise (+-1 count, the drift rounded to counts)."""
     s = sensor_index_of("f1_3")
     h = _stream(drift_sensor=s)
     t = h.t_ns / 1e9
     inside = (t >= CONTACT_S + 0.1) & (t < OPEN_S)
-    for bridge, tol in ((False, None), (True, 2.0)):
+    for bridge, tol in ((False, None), (True, 3.0)):
         det = detect_contacts(h.t_ns, h.pressure, ContactRule(bridge_presses=bridge),
                               quiet_until_ns=int(CLOSE_S * 1e9), released_ns=int(OPEN_S * 1e9))
         force = (det.filtered - det.baseline)[inside, s]
@@ -93,7 +93,8 @@ def test_drift_during_a_press_is_taken_out_of_its_force() -> None:
         if tol is None:
             assert force.max() - 60.0 > 10.0
         else:
-            assert np.abs(force - 60.0).max() <= tol, np.abs(force - 60.0).max()
+            err = np.abs(force - 60.0)
+            assert err.max() <= tol and err.mean() <= 1.0, (err.max(), err.mean())
     # with no readings after the release there is nothing to bridge to: the causal baseline
     cut = t < OPEN_S + 1.3
     det = detect_contacts(h.t_ns[cut], h.pressure[cut], ContactRule(), quiet_until_ns=int(CLOSE_S * 1e9),

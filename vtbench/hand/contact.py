@@ -17,11 +17,12 @@ four ways, and each has its own remedy here (``docs/tactile.md`` states the rule
   above its baseline, and contacts shorter than ``min_duration_s`` are dropped; the baseline
   stays frozen until the reading falls below ``baseline + release_fraction * threshold``
   (hysteresis), so the tail of a press never leaks into the baseline. Offline, a drift during a
-  press is seen after it: when the stream goes on past the open command, the baseline over the
-  grasp moves linearly from the quiet readings before the close to those after the release
+  press is seen after it: when the stream goes on past the open command and the fingers are off
+  the object for its last ``baseline_s``, those readings give the baseline after the grasp, and
+  during each press the baseline moves linearly from its value at the press's start to that one
   (``bridge_presses``), so the forces eq. 9 weighs are not off by the drift accumulated while
-  the cell was pressed. (Readings between two presses cannot give it: a cell the object still
-  rests on reads a few counts of load below the threshold.)
+  the cell was pressed. The anchors are the data's own (a press's start, the stream's end), not
+  the command times, so a command dated a few ms differently changes nothing.
 - **saturation and dead cells** -> a saturated cell reads a constant high value while pressed,
   which the rule above keeps as contact; a cell that reads the same value for the whole stream
   (stuck, or never touched) can never rise above its own baseline and is reported in
@@ -63,7 +64,7 @@ class ContactRule:
     min_sensors: int = 1
     """The hand touches something while at least this many sensors are pressed."""
     bridge_presses: bool = True
-    """Interpolate the baseline over each press to the one found after the release (offline)."""
+    """During each press the baseline moves towards the one after the release (offline drift)."""
     release_s: float = 1.2
     """Time from the open command until the fingers are off the object [s]: the motors' whole
     3.6 rad of travel at the driver's default 3.0 rad/s. The readings after it give the
@@ -140,34 +141,38 @@ def drop_short_runs(mask: NDArray[np.bool_], min_len: int) -> NDArray[np.bool_]:
     return out
 
 
-def _follow(filt: NDArray[np.float64], dt: NDArray[np.float64], b0: NDArray[np.float64], on: float, off: float,
-            max_rate: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """The causal baseline of ``filt`` (N, S) from ``b0`` (S,): frozen while pressed (hysteresis
-    between ``on`` and ``off`` counts above it), else following the reading at most ``max_rate``
-    counts/s; ``dt`` (N,) seconds since the previous sample. Returns (baseline, pressed) (N, S)."""
+def _follow(t_s: NDArray[np.float64], filt: NDArray[np.float64], b0: NDArray[np.float64], on: float, off: float,
+            max_rate: float, after: tuple[NDArray[np.float64], float] | None = None,
+            ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The baseline of ``filt`` (N, S) at times ``t_s`` (N,) [s] from ``b0`` (S,): following the
+    reading at most ``max_rate`` counts/s while not pressed (hysteresis between ``on`` and
+    ``off`` counts above it); while pressed, frozen at its value at the press's start, or with
+    ``after = (b1 (S,), t1)`` (the baseline after the grasp, at time t1) moved linearly from that
+    value towards b1, reached at t1 (the drift during the press). Returns (baseline, pressed) (N, S)."""
     n, s = filt.shape
     baseline = np.empty((n, s))
     pressed = np.zeros((n, s), dtype=bool)
     state = np.zeros(s, dtype=bool)
-    b = b0
+    b = np.array(b0, dtype=float)
+    b_start, t_start = b.copy(), np.zeros(s)
+    dt = np.diff(t_s, prepend=t_s[0])
     for k in range(n):
+        if after is not None:
+            b1, t1 = after
+            span = t1 - t_start
+            moving = state & (span > 0)
+            w = np.clip((t_s[k] - t_start) / np.where(moving, span, 1.0), 0.0, 1.0)
+            b = np.where(moving, b_start + w * (b1 - b_start), b)
         rise = filt[k] - b
-        state = np.where(state, rise > off, rise > on)
+        new = np.where(state, rise > off, rise > on)
+        start = new & ~state
+        b_start, t_start = np.where(start, b, b_start), np.where(start, t_s[k], t_start)
+        state = new
         pressed[k] = state
         baseline[k] = b
         step = max_rate * dt[k]
         b = np.where(state, b, b + np.clip(rise, -step, step))
     return baseline, pressed
-
-
-def _hysteresis(rise: NDArray[np.float64], on: float, off: float) -> NDArray[np.bool_]:
-    """(N, S) pressed state of readings ``rise`` above their baseline: on above ``on``, off below ``off``."""
-    pressed = np.zeros(rise.shape, dtype=bool)
-    state = np.zeros(rise.shape[1], dtype=bool)
-    for k in range(len(rise)):
-        state = np.where(state, rise[k] > off, rise[k] > on)
-        pressed[k] = state
-    return pressed
 
 
 def detect_contacts(
@@ -179,11 +184,10 @@ def detect_contacts(
     ``t_ns`` (N,) strictly increasing; ``pressure`` (N, S) offset-subtracted counts. The initial
     baseline is the median of the filtered readings in the ``rule.baseline_s`` before
     ``quiet_until_ns`` (the close command when known: nothing should touch the hand before it),
-    else in the first ``rule.baseline_s`` of the stream. ``released_ns`` (the open command when
-    known) starts the after-grasp stretch: with ``rule.bridge_presses``, a known close command and
-    at least ``rule.baseline_s / 2`` of readings from ``released_ns + rule.release_s`` to the end,
-    the baseline over the grasp is interpolated linearly in time from the quiet stretch before the
-    close to the median of the last ``rule.baseline_s`` of those readings (drift during a press).
+    else in the first ``rule.baseline_s`` of the stream. ``released_ns`` is the open command when
+    known: with ``rule.bridge_presses``, if the last ``rule.baseline_s`` of the stream start at
+    least ``rule.release_s`` after it, their median is the baseline after the grasp, which each
+    press's baseline moves towards (:func:`_follow`).
     """
     t = np.asarray(t_ns, dtype=np.int64)
     p = np.asarray(pressure, dtype=float)
@@ -199,22 +203,17 @@ def detect_contacts(
     quiet = (t >= quiet_end - win_ns) & (t < quiet_end)
     if not quiet.any():
         quiet = t <= t[0] + win_ns
-    dt = np.diff(t, prepend=t[0]) / 1e9
     on, off = rule.threshold, rule.release_fraction * rule.threshold
-    baseline, pressed = _follow(filt, dt, np.median(filt[quiet], axis=0), on, off, rule.drift_rate_per_s)
+    t_s = (t - t[0]) / 1e9
     rate = 1e9 / float(np.median(np.diff(t))) if n > 1 else 40.0
-    if rule.bridge_presses and quiet_until_ns is not None and released_ns is not None:
-        after = t >= max(int(released_ns) + int(rule.release_s * 1e9), int(t[-1]) - win_ns)
-        if after.sum() >= max(2, 0.5 * rule.baseline_s * rate):
-            # offline: over the grasp, the baseline moves linearly from the quiet stretch before
-            # the close command to the one after the release (thermal drift seen on both sides)
-            t0, k1 = int(t[quiet].max()), int(np.flatnonzero(after)[0])
-            grasp = (t > t0) & (t < t[k1])
-            w = ((t[grasp] - t0) / float(t[k1] - t0))[:, None]
-            b1 = np.median(filt[after], axis=0)
-            baseline[grasp] = (1.0 - w) * np.median(filt[quiet], axis=0) + w * b1
-            baseline[k1:], _ = _follow(filt[k1:], dt[k1:], b1, on, off, rule.drift_rate_per_s)
-            pressed = _hysteresis(filt - baseline, on, off)
+    after: tuple[NDArray[np.float64], float] | None = None
+    if rule.bridge_presses and released_ns is not None:
+        # offline: the last baseline_s of the stream, if the fingers are off the object by then,
+        # give the baseline after the grasp; each press's baseline moves towards it
+        last = t >= t[-1] - win_ns
+        if t[last][0] >= int(released_ns) + int(rule.release_s * 1e9) and last.sum() >= max(2, 0.5 * rule.baseline_s * rate):
+            after = (np.median(filt[last], axis=0), float(np.mean(t_s[last])))
+    baseline, pressed = _follow(t_s, filt, np.median(filt[quiet], axis=0), on, off, rule.drift_rate_per_s, after)
     min_len = int(math.ceil(rule.min_duration_s * rate - 1e-9))
     contact = drop_short_runs(filt - baseline > on, min_len)
     touching = drop_short_runs((pressed.sum(axis=1) >= max(1, rule.min_sensors))[:, None], min_len)[:, 0]
