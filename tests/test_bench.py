@@ -28,6 +28,22 @@ def test_parse_sections():
     assert bench_run.parse_sections("render, pf") == ["pf", "render"]  # canonical order
     with pytest.raises(VtbenchError, match="nope"):
         bench_run.parse_sections("pf,nope")
+    assert "memory" not in bench_run.parse_sections(None)  # tens of minutes: only when named
+    assert bench_run.parse_sections("memory,pf") == ["pf", "memory"]
+
+
+@pytest.mark.skipif(not os.path.isfile("/proc/self/status"), reason="VmHWM of /proc (Linux)")
+def test_child_peak_rss_is_the_childs_own(tmp_path):
+    """`vtbench --help` in a child reads tens of MB although this process holds 400 MB more
+    (Linux carries the parent's high-water mark into a child's ru_maxrss); a failing child is a
+    one-line error."""
+    import numpy as np
+
+    big = np.ones(400 * 2**20 // 8)  # this process: +400 MB resident
+    small = bench_run.child_peak_rss_mb(["--help"])
+    assert 10.0 < small < 350.0 and big.sum() > 0
+    with pytest.raises(VtbenchError, match="exited with 2"):
+        bench_run.child_peak_rss_mb(["eval", str(tmp_path / "missing")])
 
 
 def test_target_met():

@@ -24,6 +24,7 @@ import math
 import os
 import platform
 import resource
+import shutil
 import subprocess
 import tempfile
 import time
@@ -49,6 +50,8 @@ from vtbench.sim.rig import generate_trial
 from vtbench.sim.scenario import with_duration
 
 SECTIONS = ("pf", "vision", "render", "eval", "hand", "objects", "bop", "record", "sim", "annotate")
+EXTRA_SECTIONS = ("memory",)  # only when named in --only: they take tens of minutes
+MEMORY_LENGTH_FACTOR = 10  # the long trial of the memory section: 10x --duration (5 min for 30 s)
 CORE_SECTIONS = ("pf", "vision", "render", "eval")
 BACKENDS = ("fcl", "open3d", "grid", "grid-generic")
 PF_N = (100, 1000, 10000)
@@ -360,8 +363,6 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
     cfg = load_config(None, eval_trial_overrides(ctx.quick)[1])
     with tempfile.TemporaryDirectory(prefix="vtbench-bench-") as tmp:
         if ctx.trial is not None:
-            import shutil
-
             src = Path(ctx.trial)
             load_trial(src)  # validate before copying
             trial_dir = Path(tmp) / src.name
@@ -446,6 +447,54 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
     return figs
 
 
+# run in the child: the CLI, then its own peak RSS (VmHWM, kB) into the file argv[1]. Not
+# wait4/RUSAGE_CHILDREN: Linux carries the parent's high-water mark over fork + exec into the
+# child's ru_maxrss, so a child of a large bench process would read at least the parent's size.
+_CHILD_HWM = ("import sys\nfrom vtbench.cli.main import main\nrc = main(sys.argv[2:])\n"
+              "hwm = [ln.split()[1] for ln in open('/proc/self/status') if ln.startswith('VmHWM:')]\n"
+              "open(sys.argv[1], 'w').write(hwm[0] if hwm else '')\nraise SystemExit(rc)")
+
+
+def child_peak_rss_mb(cli_args: list[str]) -> float:
+    """Run ``vtbench <cli_args>`` in a fresh Python process and return that process's own peak
+    resident set size (MB, ``VmHWM`` of ``/proc/self/status`` as it finishes; Linux only)."""
+    import sys
+
+    if not Path("/proc/self/status").is_file():
+        raise VtbenchError("the memory section reads /proc/self/status (Linux only)")
+    with tempfile.TemporaryDirectory(prefix="vtbench-bench-hwm-") as tmp:
+        out, log = Path(tmp) / "hwm", Path(tmp) / "stderr"
+        with log.open("wb") as err:  # a file, not a pipe: a full pipe would block the child
+            rc = subprocess.run([sys.executable, "-c", _CHILD_HWM, str(out), *cli_args],
+                                stdout=subprocess.DEVNULL, stderr=err).returncode
+        text = log.read_text(errors="replace").strip()
+        if rc != 0:
+            raise VtbenchError(f"vtbench {' '.join(cli_args)} exited with {rc}: {text.splitlines()[-1] if text else ''}")
+        return float(out.read_text()) / 1024.0
+
+
+def section_memory(ctx: Ctx) -> dict[str, float]:
+    """Peak RSS of ``vtbench eval`` (ground truth included, all estimators, 1 run, 1 worker), each
+    in a fresh process, on the side-grasp trial of ``--duration`` and on one
+    ``MEMORY_LENGTH_FACTOR`` times as long: the ratio says whether memory grows with length."""
+    short = min(ctx.duration_s, 4.0) if ctx.quick else ctx.duration_s
+    figs: dict[str, float] = {}
+    with tempfile.TemporaryDirectory(prefix="vtbench-bench-mem-") as tmp:
+        for key, dur in (("short", short), ("long", short * MEMORY_LENGTH_FACTOR)):
+            ctx.progress(f"memory: generating a {dur:g} s synthetic trial")
+            trial_dir = make_eval_trial(Path(tmp) / key, dur, ctx.seed, ctx.quick)
+            ctx.progress(f"memory: vtbench eval of the {dur:g} s trial in a child process")
+            cfg_args = [a for o in eval_trial_overrides(ctx.quick)[1] for a in ("--set", o)]
+            figs[f"mem.eval_{key}.peak_rss_mb"] = child_peak_rss_mb(
+                ["eval", str(trial_dir), "--runs", "1", "--workers", "1", *cfg_args])
+            figs[f"mem.eval_{key}.duration_s"] = dur
+            shutil.rmtree(trial_dir)
+    figs["mem.eval_long_ratio"] = figs["mem.eval_long.peak_rss_mb"] / figs["mem.eval_short.peak_rss_mb"]
+    ctx.notes["memory"] = (f"peak RSS (the child's own VmHWM) of `vtbench eval --runs 1 --workers 1` in a fresh process, annotate "
+                           f"included, side-grasp trials of {short:g} s and {short * MEMORY_LENGTH_FACTOR:g} s, seed {ctx.seed}")
+    return figs
+
+
 def section_hand(ctx: Ctx) -> dict[str, float]:
     with one_core(ctx.pin):
         return flatten("hand", bench_hand(n_states=500 if ctx.quick else 5000, repeats=1 if ctx.quick else 5,
@@ -492,6 +541,7 @@ SECTION_FUNCS: dict[str, Callable[[Ctx], dict[str, float]]] = {
     "record": section_record,
     "sim": _generic("sim"),
     "annotate": _generic("annotate"),
+    "memory": section_memory,
 }
 
 # sections whose area module is optional: absent module -> unavailable (not an error)
@@ -500,10 +550,11 @@ def parse_sections(text: str | None) -> list[str]:
     if not text or text.strip() == "all":
         return list(SECTIONS)
     names = [s.strip() for s in text.split(",") if s.strip()]
-    bad = [n for n in names if n not in SECTIONS]
+    known = SECTIONS + EXTRA_SECTIONS
+    bad = [n for n in names if n not in known]
     if bad:
-        raise VtbenchError(f"--only: unknown section(s) {bad}; choose from {', '.join(SECTIONS)}")
-    return [s for s in SECTIONS if s in names]
+        raise VtbenchError(f"--only: unknown section(s) {bad}; choose from {', '.join(known)}")
+    return [s for s in known if s in names]
 
 
 def _reason(e: BaseException) -> str:

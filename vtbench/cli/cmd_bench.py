@@ -17,7 +17,8 @@ def register(app: typer.Typer) -> None:
         json_path: Path | None = typer.Option(None, "--json", help="Write the figures to this JSON file."),
         quick: bool = typer.Option(False, "--quick", help="Fast smoke run (small N, few frames, 4 s trial)."),
         only: str | None = typer.Option(None, "--only", help="Comma list of sections: pf, vision, render, eval, "
-                                        "hand, objects, bop, record, sim, annotate (default all)."),
+                                        "hand, objects, bop, record, sim, annotate (default all); memory (peak RSS of "
+                                        "eval on the trial and on one 10x as long) only when named."),
         duration: float = typer.Option(30.0, "--duration", help="Length of the synthetic eval trial (s)."),
         trial: Path | None = typer.Option(None, "--trial", help="Measure eval on (a copy of) this trial instead."),
         seed: int = typer.Option(0, "--seed"),
