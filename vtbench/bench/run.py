@@ -9,7 +9,8 @@ Headline keys (``docs/performance.md``): ``pf.<backend>.<N>`` (particle-filter s
 signed-distance backends ``fcl``, ``open3d``, ``grid``) and ``pf.<backend>.<N>.ratio_to_fcl``;
 ``vision.detect_ms`` and ``vision.track_fps`` (640x480); ``render_fps``; ``eval_rtf`` (evaluation
 seconds / trial seconds of ``eval`` with all estimators on a synthetic trial) and
-``eval_rtf.<stage>``; ``peak_rss_mb``.
+``eval_rtf.<stage>``; ``peak_rss_mb``; ``mem.eval_long_ratio`` (peak RSS of eval on a trial 10x as
+long over the trial's; the ``memory`` section, run only when named in ``--only``).
 
 Measurement: the process (every thread of it) is pinned to one CPU while a section measures
 (``one_core``), OpenCV is limited to one thread and open3d renderers get ``nthreads=1``; the CLI
@@ -26,6 +27,7 @@ import platform
 import resource
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -458,8 +460,6 @@ _CHILD_HWM = ("import sys\nfrom vtbench.cli.main import main\nrc = main(sys.argv
 def child_peak_rss_mb(cli_args: list[str]) -> float:
     """Run ``vtbench <cli_args>`` in a fresh Python process and return that process's own peak
     resident set size (MB, ``VmHWM`` of ``/proc/self/status`` as it finishes; Linux only)."""
-    import sys
-
     if not Path("/proc/self/status").is_file():
         raise VtbenchError("the memory section reads /proc/self/status (Linux only)")
     with tempfile.TemporaryDirectory(prefix="vtbench-bench-hwm-") as tmp:
