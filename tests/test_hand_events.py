@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vtbench.errors import VtbenchError
-from vtbench.hand.contact import ContactRule, detect_contacts, drop_short_runs, hampel
+from vtbench.hand.contact import ContactRule, _follow, detect_contacts, drop_short_runs, hampel
 from vtbench.hand.events import MotionRule, grasp_contacts, grasp_events, infer_commands, phase_of
 from vtbench.hand.reflex import sensor_index as sensor_index_of
 from vtbench.io.trial import N_SENSORS, Event, HandStream
@@ -102,6 +102,29 @@ def test_drift_during_a_press_is_taken_out_of_its_force() -> None:
     ref = detect_contacts(h.t_ns[cut], h.pressure[cut], ContactRule(bridge_presses=False),
                           quiet_until_ns=int(CLOSE_S * 1e9))
     np.testing.assert_array_equal(det.baseline, ref.baseline)
+
+
+def test_a_load_left_after_the_release_is_not_taken_for_drift() -> None:
+    """The object rests on a finger cell after the release (+35 counts to the end of the
+    stream): that is not drift, so the cell keeps its frozen baseline and stays in contact for
+    the whole press; a bridge to the loaded reading would end the contact half way."""
+    h = _stream()
+    p = h.pressure.copy()
+    s = sensor_index_of("f3_3")
+    t = h.t_ns / 1e9
+    p[t >= CONTACT_S, s] += 35.0
+    inside = (t >= CONTACT_S + 0.1) & (t < OPEN_S)
+    det = detect_contacts(h.t_ns, p, ContactRule(), quiet_until_ns=int(CLOSE_S * 1e9), released_ns=int(OPEN_S * 1e9))
+    assert det.contact[inside, s].all()
+    # a cell that unloads at the release keeps its force
+    f13 = sensor_index_of("f1_3")
+    assert np.abs((det.filtered - det.baseline)[inside, f13] - 60.0).max() <= 3.0
+    # what a bridge to the loaded reading would do
+    last = t >= t[-1] - 0.5
+    quiet = (t >= CLOSE_S - 0.5) & (t < CLOSE_S)
+    base, _ = _follow(t - t[0], det.filtered, np.median(det.filtered[quiet], axis=0), 20.0, 10.0, 5.0,
+                      (np.median(det.filtered[last], axis=0), float(np.mean(t[last] - t[0]))))
+    assert not ((det.filtered - base)[inside, s] > 20.0).all()
 
 
 def test_saturated_press_is_contact_and_constant_cell_reported() -> None:

@@ -147,8 +147,8 @@ def _follow(t_s: NDArray[np.float64], filt: NDArray[np.float64], b0: NDArray[np.
     """The baseline of ``filt`` (N, S) at times ``t_s`` (N,) [s] from ``b0`` (S,): following the
     reading at most ``max_rate`` counts/s while not pressed (hysteresis between ``on`` and
     ``off`` counts above it); while pressed, frozen at its value at the press's start, or with
-    ``after = (b1 (S,), t1)`` (the baseline after the grasp, at time t1) moved linearly from that
-    value towards b1, reached at t1 (the drift during the press). Returns (baseline, pressed) (N, S)."""
+    ``after = (b1 (S,), t1)`` (the baseline after the grasp, at time t1; NaN: none) moved
+    linearly from that value towards b1, reached at t1 (the drift during the press). Returns (baseline, pressed) (N, S)."""
     n, s = filt.shape
     baseline = np.empty((n, s))
     pressed = np.zeros((n, s), dtype=bool)
@@ -160,7 +160,7 @@ def _follow(t_s: NDArray[np.float64], filt: NDArray[np.float64], b0: NDArray[np.
         if after is not None:
             b1, t1 = after
             span = t1 - t_start
-            moving = state & (span > 0)
+            moving = state & (span > 0) & np.isfinite(b1)
             w = np.clip((t_s[k] - t_start) / np.where(moving, span, 1.0), 0.0, 1.0)
             b = np.where(moving, b_start + w * (b1 - b_start), b)
         rise = filt[k] - b
@@ -187,7 +187,9 @@ def detect_contacts(
     else in the first ``rule.baseline_s`` of the stream. ``released_ns`` is the open command when
     known: with ``rule.bridge_presses``, if the last ``rule.baseline_s`` of the stream start at
     least ``rule.release_s`` after it, their median is the baseline after the grasp, which each
-    press's baseline moves towards (:func:`_follow`).
+    press's baseline moves towards (:func:`_follow`), except on cells pressed at the open command
+    that still read ``rule.threshold`` above their before-grasp baseline at the end without
+    having fallen by as much (a load left on them).
     """
     t = np.asarray(t_ns, dtype=np.int64)
     p = np.asarray(pressure, dtype=float)
@@ -212,7 +214,14 @@ def detect_contacts(
         # give the baseline after the grasp; each press's baseline moves towards it
         last = t >= t[-1] - win_ns
         if t[last][0] >= int(released_ns) + int(rule.release_s * 1e9) and last.sum() >= max(2, 0.5 * rule.baseline_s * rate):
-            after = (np.median(filt[last], axis=0), float(np.mean(t_s[last])))
+            b0, b1 = np.median(filt[quiet], axis=0), np.median(filt[last], axis=0)
+            # a cell pressed at the open command that still reads a contact's worth above its
+            # before-grasp baseline at the end, having not fallen by one, carries the object
+            # (left resting on the palm): not drift
+            at_open = (t >= int(released_ns) - win_ns) & (t < int(released_ns))
+            r_open = np.median(filt[at_open], axis=0) if at_open.any() else b0
+            left_on = (r_open - b0 > on) & (b1 - b0 > on) & (r_open - b1 <= on)
+            after = (np.where(left_on, np.nan, b1), float(np.mean(t_s[last])))
     baseline, pressed = _follow(t_s, filt, np.median(filt[quiet], axis=0), on, off, rule.drift_rate_per_s, after)
     min_len = int(math.ceil(rule.min_duration_s * rate - 1e-9))
     contact = drop_short_runs(filt - baseline > on, min_len)
