@@ -138,5 +138,5 @@ def test_quick_run_has_every_headline_figure(tmp_path):
     stages = [k for k in d if k.startswith("eval_rtf.")]
     assert {"eval_rtf.vision", "eval_rtf.tactile", "eval_rtf.fusion", "eval_rtf.fusion-adaptive"} <= set(stages)
     # the per-stage factors add up to the total (the remainder is loading and errors)
-    parts = sum(d[f"eval_rtf.{s}"] for s in ("vision", "tactile", "fusion", "fusion-adaptive", "other"))
+    parts = sum(d[f"eval_rtf.{s}"] for s in (*bench_run.ESTIMATORS, "other"))
     assert parts == pytest.approx(d["eval_rtf"], rel=1e-6)
