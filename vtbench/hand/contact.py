@@ -208,13 +208,14 @@ def detect_contacts(
     on, off = rule.threshold, rule.release_fraction * rule.threshold
     t_s = (t - t[0]) / 1e9
     rate = 1e9 / float(np.median(np.diff(t))) if n > 1 else 40.0
+    b0 = np.median(filt[quiet], axis=0)
     after: tuple[NDArray[np.float64], float] | None = None
     if rule.bridge_presses and released_ns is not None:
         # offline: the last baseline_s of the stream, if the fingers are off the object by then,
         # give the baseline after the grasp; each press's baseline moves towards it
         last = t >= t[-1] - win_ns
         if t[last][0] >= int(released_ns) + int(rule.release_s * 1e9) and last.sum() >= max(2, 0.5 * rule.baseline_s * rate):
-            b0, b1 = np.median(filt[quiet], axis=0), np.median(filt[last], axis=0)
+            b1 = np.median(filt[last], axis=0)
             # a cell pressed at the open command that still reads a contact's worth above its
             # before-grasp baseline at the end, having not fallen by one, carries the object
             # (left resting on the palm): not drift
@@ -222,7 +223,7 @@ def detect_contacts(
             r_open = np.median(filt[at_open], axis=0) if at_open.any() else b0
             left_on = (r_open - b0 > on) & (b1 - b0 > on) & (r_open - b1 <= on)
             after = (np.where(left_on, np.nan, b1), float(np.mean(t_s[last])))
-    baseline, pressed = _follow(t_s, filt, np.median(filt[quiet], axis=0), on, off, rule.drift_rate_per_s, after)
+    baseline, pressed = _follow(t_s, filt, b0, on, off, rule.drift_rate_per_s, after)
     min_len = int(math.ceil(rule.min_duration_s * rate - 1e-9))
     contact = drop_short_runs(filt - baseline > on, min_len)
     touching = drop_short_runs((pressed.sum(axis=1) >= max(1, rule.min_sensors))[:, None], min_len)[:, 0]
