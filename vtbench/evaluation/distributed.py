@@ -10,6 +10,7 @@ functions must be importable top-level functions so they can be pickled.
 
 from __future__ import annotations
 
+import graphlib
 import heapq
 from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -110,37 +111,14 @@ def critical_path(units: Sequence[Unit]) -> dict[Hashable, float]:
             if d not in by_key:
                 raise ValueError(f"unit {u.key!r} depends on unknown unit {d!r}")
             children[d].append(u.key)
+    try:  # dependencies first
+        order = list(graphlib.TopologicalSorter({u.key: u.deps for u in units}).static_order())
+    except graphlib.CycleError as e:
+        raise ValueError(f"dependency cycle through units {e.args[1]!r}") from None
     rank: dict[Hashable, float] = {}
-    for u in reversed(_topological(units)):
-        rank[u.key] = u.cost + max((rank[c] for c in children[u.key]), default=0.0)
+    for key in reversed(order):
+        rank[key] = by_key[key].cost + max((rank[c] for c in children[key]), default=0.0)
     return rank
-
-
-def _topological(units: Sequence[Unit]) -> list[Unit]:
-    by_key = {u.key: u for u in units}
-    order: list[Unit] = []
-    state: dict[Hashable, int] = {}  # 1 visiting, 2 done
-    for root in units:
-        stack: list[tuple[Unit, int]] = [(root, 0)]
-        while stack:
-            u, i = stack.pop()
-            if i == 0:
-                if state.get(u.key) == 2:
-                    continue
-                if state.get(u.key) == 1:
-                    raise ValueError(f"dependency cycle through unit {u.key!r}")
-                state[u.key] = 1
-            if i < len(u.deps):
-                stack.append((u, i + 1))
-                d = by_key[u.deps[i]]
-                if state.get(d.key) == 1:
-                    raise ValueError(f"dependency cycle through unit {d.key!r}")
-                if state.get(d.key) != 2:
-                    stack.append((d, 0))
-            else:
-                state[u.key] = 2
-                order.append(u)
-    return order
 
 
 def run_units(
