@@ -181,15 +181,21 @@ class PoseEKF:
     def nis(self, T_meas: NDArray[np.float64], C: NDArray[np.float64], h: NDArray[np.float64] | None = None) -> float:
         """The normalised innovation squared ``y^T (H P H^T + C)^-1 y`` of one pose reading with
         covariance ``C`` (6, 6), ``y = z [-] h(x)``, ``H = [I6 | h]`` (``h`` as in :meth:`update`)."""
+        H, y = self._innovation(T_meas, h)
+        S = H @ np.asarray(self.kf.P, float) @ H.T + C
+        return float(y @ np.linalg.solve(S, y))
+
+    def _innovation(self, T_meas: NDArray[np.float64], h: NDArray[np.float64] | None
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One pose reading's Jacobian ``H = [I6 | h]`` (6, n) and innovation ``y = z [-] h(x)``
+        (6,); ``h`` (6, n_extra) how it moves with the extra states (None: independent)."""
         H = np.zeros((6, self.n))
         H[:, :6] = np.eye(6)
         pred = self.T
         if h is not None and self.n > 6:
             H[:, 6:] = h
             pred = pose.boxplus(self.T, h @ self.extra)
-        y = pose.boxminus(T_meas, pred)
-        S = H @ np.asarray(self.kf.P, float) @ H.T + C
-        return float(y @ np.linalg.solve(S, y))
+        return H, pose.boxminus(T_meas, pred)
 
     def update(self, measurements: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
                sensitivities: list[NDArray[np.float64] | None] | None = None) -> None:
@@ -199,18 +205,10 @@ class PoseEKF:
         if not measurements:
             return
         m = len(measurements)
-        ne = self.n - 6
         sens = sensitivities or [None] * m
-        H = np.zeros((6 * m, self.n))
-        ys = []
-        for i, ((Tm, _), hi) in enumerate(zip(measurements, sens)):
-            H[6 * i : 6 * i + 6, :6] = np.eye(6)
-            pred = self.T
-            if hi is not None and ne:
-                H[6 * i : 6 * i + 6, 6:] = hi
-                pred = pose.boxplus(self.T, hi @ self.extra)
-            ys.append(pose.boxminus(Tm, pred))
-        y = np.concatenate(ys)[:, None]
+        Hy = [self._innovation(Tm, hi) for (Tm, _), hi in zip(measurements, sens)]
+        H = np.vstack([H_i for H_i, _ in Hy])
+        y = np.concatenate([y_i for _, y_i in Hy])[:, None]
         R = np.zeros((6 * m, 6 * m))
         for i, (_, Ri) in enumerate(measurements):
             R[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] = Ri
