@@ -225,8 +225,8 @@ def test_compiled_step_helpers_match_numpy_reference() -> None:
     np.testing.assert_allclose(R, quat_to_matrix(q), atol=1e-14)
     rv = rng.normal(0, 0.3, (50, 3))
     rv[0] = 0.0
-    q2 = q.copy()
-    kernels.rotate_left(q2, rv)
+    q2 = q.copy()  # the rotation of the system model alone (sigma_r 1: the draws themselves)
+    kernels.system_noise(t.copy(), q2, np.empty((0, 3)), 0.0, rv, 1.0)
     want = quat_mul(rotvec_to_quat(rv), q)
     np.testing.assert_allclose(q2, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-14)
     q_m, t_m = q[7], t[7]

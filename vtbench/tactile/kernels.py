@@ -389,14 +389,6 @@ def index_frames(R: NDArray[np.float64], t: NDArray[np.float64], origin: NDArray
             F[9 + r, i] = (R[i, 0, r] * t[i, 0] + R[i, 1, r] * t[i, 1] + R[i, 2, r] * t[i, 2] + origin[r]) * inv
 
 
-@njit(cache=True, nogil=True)
-def rotate_left(q: NDArray[np.float64], rv: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
-    """In place q_i <- normalise(quat(rv_i) * q_i): rotation vectors rv (N, 3) applied on the
-    left (the wrist frame) of the quaternions q (N, 4)."""
-    for i in range(q.shape[0]):
-        _rotate_left_one(q, i, rv[i, 0], rv[i, 1], rv[i, 2])
-
-
 @njit(cache=True, inline="always")
 def _rotate_left_one(q: NDArray[np.float64], i: int, vx: float, vy: float, vz: float) -> None:  # pragma: no cover
     """q_i <- normalise(quat(v) * q_i) for the rotation vector v = (vx, vy, vz)."""
