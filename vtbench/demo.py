@@ -129,7 +129,7 @@ def _generate(data: Path, quick: bool, workers: int, progress, clean: bool = Fal
     for tid, obj, scenario, s, overrides in QUICK_TRIALS:
         if (data / tid / "meta.json").is_file():
             continue
-        real = [] if clean else paper.realism + like[QUICK_LIKE[tid]].realism
+        real = paper.realism_of(like[QUICK_LIKE[tid]], clean)
         sc = with_duration(load_scenario(scenario, real + overrides), QUICK_DURATION_S)
         cb = None
         if progress is not None:

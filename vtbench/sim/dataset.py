@@ -58,11 +58,14 @@ class Manifest:
     path: Path
     realism: list[str] = field(default_factory=list)
 
+    def realism_of(self, trial: TrialEntry, clean: bool = False) -> list[str]:
+        """The realism block of ``trial``: the manifest's and the trial's own (none when ``clean``)."""
+        return [] if clean else self.realism + trial.realism
+
     def overrides(self, trial: TrialEntry, clean: bool = False) -> list[str]:
         """The overrides of ``trial``: the manifest's, its realism block and the trial's
         (without the realism block when ``clean``)."""
-        real = [] if clean else self.realism + trial.realism
-        return self.set + real + trial.set
+        return self.set + self.realism_of(trial, clean) + trial.set
 
 
 def builtin_datasets() -> list[str]:
@@ -154,7 +157,7 @@ def generate_dataset(manifest_path: str | Path, out_dir: str | Path, *, workers:
                                     model_dir=t.model_dir))
     lines = [f"name = {_q(m.name)}", f"description = {_q(m.description)}",
              "trials = [" + ", ".join(_q(t.id) for t in m.trials) + "]",
-             f"realism = {'true' if (m.realism or any(t.realism for t in m.trials)) and not clean else 'false'}", ""]
+             f"realism = {'true' if any(m.realism_of(t, clean) for t in m.trials) else 'false'}", ""]
     for t in m.trials:
         lines += ["[[trial]]", f"id = {_q(t.id)}", f"object = {_q(t.object)}", f"scenario = {_q(Path(t.scenario).stem)}",
                   f"seed = {t.seed}", f"condition = {_q(t.condition)}", ""]
