@@ -748,10 +748,12 @@ def frame_poses(plan: TrialPlan, i: int) -> list[dict[str, Array]]:
         return [_body_poses(plan, hand, plan.frame_T_world_wrist[i], plan.frame_T_world_object[i],
                             plan.frame_joints[i])]
     exp = sc.camera.exposure_ms * 1e-3
-    ends = plan.frame_t[i] + np.array([-exp / 2, exp / 2])
-    k = blur_samples(plan, [_body_poses(plan, hand, *pose_) for pose_ in _timeline_poses(plan, ends)], n)
-    ts = plan.frame_t[i] + (np.linspace(-exp / 2, exp / 2, k) if k > 1 else np.zeros(1))
-    return [_body_poses(plan, hand, *pose_) for pose_ in _timeline_poses(plan, ts)]
+    ends = [_body_poses(plan, hand, *pose_) for pose_ in _timeline_poses(plan, plan.frame_t[i] + np.array([-exp / 2, exp / 2]))]
+    k = blur_samples(plan, ends, n)
+    if k == 1:
+        return [_body_poses(plan, hand, *_timeline_poses(plan, plan.frame_t[i] + np.zeros(1))[0])]
+    inner = plan.frame_t[i] + np.linspace(-exp / 2, exp / 2, k)[1:-1]  # the ends are computed already
+    return [ends[0], *(_body_poses(plan, hand, *pose_) for pose_ in _timeline_poses(plan, inner)), ends[1]]
 
 
 def _timeline_poses(plan: TrialPlan, ts: Array) -> list[tuple[Array, Array, Array]]:
