@@ -64,12 +64,10 @@ def bench_record(n_messages: int = 2000, n_frames: int = 30, rate_hz: float = 10
         # the recorder's path: PNG encoding in 2 worker threads, written in order
         from concurrent.futures import ThreadPoolExecutor
 
-        import cv2
-
         w2 = TrialWriter(Path(tmp) / "t2", TrialMeta("b", "record", ObjectRef("bench"), cam, HandInfo(), []))
         t0 = time.perf_counter()
         with ThreadPoolExecutor(2) as pool:
-            futs = [pool.submit(lambda: cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])[1].tobytes())
+            futs = [pool.submit(encode_png, img)
                     for _ in range(n_frames)]
             for i, f in enumerate(futs):
                 w2.add_frame_png(i + 1, f.result())

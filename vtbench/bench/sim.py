@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vtbench.io.trial import encode_png
 from vtbench.objects import get_object
 from vtbench.sim.camera import FrameRenderer
 from vtbench.sim.rig import frame_poses, generate_trial, plan_trial, scene_assets
@@ -23,8 +24,6 @@ from vtbench.sim.scenario import load_scenario, with_duration
 
 
 def bench_sim(quick: bool = False, seed: int = 0, n_frames: int = 60) -> dict[str, float]:
-    import cv2
-
     sc = load_scenario("side-grasp", ["timing.time_scale=0.5"] if quick else [])
     obj = get_object(sc.object)
     obj.trimesh()
@@ -45,7 +44,7 @@ def bench_sim(quick: bool = False, seed: int = 0, n_frames: int = 60) -> dict[st
     wall = (time.perf_counter() - w0) / n
     c0 = time.process_time()
     for img in imgs[:10]:
-        cv2.imencode(".png", img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+        encode_png(img)
     png = (time.process_time() - c0) / min(10, len(imgs))
     return {
         "plan_s": plan_s,

@@ -31,9 +31,11 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -223,13 +225,23 @@ def _distort_pixels(uv: NDArray[np.float64], camera: CameraInfo) -> NDArray[np.f
 def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4) -> NDArray[np.float32]:
     """Normalised 2-D Gaussian kernel of covariance ``cov`` (2, 2) [px^2] (x = column), each tap
     the Gaussian's mean over its pixel (``sub`` x ``sub`` samples: exact also below 1 px)."""
-    half = int(np.clip(np.ceil(3.0 * np.sqrt(np.max(np.linalg.eigvalsh(cov))) + 0.5), 1, max_half))
+    a, b, d = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+    top = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)  # the larger eigenvalue
+    half = min(max(math.ceil(3.0 * math.sqrt(top) + 0.5), 1), max_half)
     g = (np.arange((2 * half + 1) * sub) + 0.5) / sub - half - 0.5
     P = np.linalg.inv(cov)
     x, y = g[None, :], g[:, None]  # x = column
     w = np.exp(-0.5 * (P[0, 0] * x * x + (P[0, 1] + P[1, 0]) * x * y + P[1, 1] * y * y))
     w = w.reshape(2 * half + 1, sub, 2 * half + 1, sub).sum(axis=(1, 3))
     return (w / w.sum()).astype(np.float32)
+
+
+@lru_cache(maxsize=256)
+def _tag_template(tag_id: int, family: str, pixels_per_bit: int) -> NDArray[np.float32]:
+    """The tag image as ECC's float template, read-only (a few sizes per tag over a trial)."""
+    t = tag_image(tag_id, family=family, pixels_per_bit=pixels_per_bit).astype(np.float32)
+    t.flags.writeable = False
+    return t
 
 
 def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], tag_id: int, family: str,
@@ -266,8 +278,8 @@ def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64
 
     nb = bits_per_side(family)
     side = float(np.mean(np.linalg.norm(corners - np.roll(corners, -1, axis=0), axis=1)))
-    ppb = int(np.clip(round(side / (nb - 2)), 3, 16))
-    full = tag_image(tag_id, family=family, pixels_per_bit=ppb).astype(np.float32)
+    ppb = min(max(round(side / (nb - 2)), 3), 16)
+    full = _tag_template(int(tag_id), family, ppb)
     n_full = full.shape[0]
     a, b = ppb - 0.5, (nb - 1) * ppb - 0.5  # black-square corners in full-template pixels
     tc = np.array([[a, b], [b, b], [b, a], [a, a]], np.float32)  # BL, BR, TR, TL
@@ -300,10 +312,11 @@ def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64
         cut = np.clip(np.ceil(np.maximum(0.5 * ppb, ppb - (ppb * scale - 2.0 * sigma) / scale)), 0, ppb).astype(int)
         t = np.ascontiguousarray(t[cut[1]: n_full - cut[1], cut[0]: n_full - cut[0]])
         shift = np.array([[1.0, 0.0, cut[0]], [0.0, 1.0, cut[1]], [0.0, 0.0, 1.0]])
+        unshift = np.array([[1.0, 0.0, -cut[0]], [0.0, 1.0, -cut[1]], [0.0, 0.0, 1.0]])
         start = max(fits.values(), key=lambda f: f[0])[1] if fits else H_full0  # warm start
         try:
             cc, H = cv2.findTransformECC(t, roi, (start @ shift).astype(np.float32), cv2.MOTION_HOMOGRAPHY, crit, None, 1)
-            H_full = H.astype(np.float64) @ np.linalg.inv(shift)
+            H_full = H.astype(np.float64) @ unshift
         except cv2.error:
             cc, H_full = -1.0, start
         fits[key] = (float(cc) if np.isfinite(cc) else -1.0, H_full)
@@ -747,12 +760,15 @@ def annotate_trial(
 
     # detections table
     rows = []
-    for d in dets:
+    vec7 = np.full((len(dets), 7), np.nan)
+    solved = [i for i, d in enumerate(dets) if d.sols]
+    if solved:
+        vec7[solved] = pose.to_vec7(np.stack([dets[i].T for i in solved]))
+    for d, v in zip(dets, vec7):
         row: dict[str, Any] = {"frame": d.frame, "t_ns": int(trial.frame_t_ns[d.frame]), "tag_id": d.tag_id,
                                "family": d.family, "mount": d.mount}
         for k in range(4):
             row[f"c{k}_u"], row[f"c{k}_v"] = float(d.corners_raw[k, 0]), float(d.corners_raw[k, 1])
-        v = pose.to_vec7(d.T) if d.sols else np.full(7, np.nan)
         row.update(dict(zip(pose_columns("T_cam_tag"), v)))
         row.update({"reproj_err_px": d.err, "alt_reproj_err_px": d.alt_err, "decision_margin": d.decision_margin,
                     "hamming": d.hamming, "side_px": d.side_px, "ambiguous": int(d.ambiguous),

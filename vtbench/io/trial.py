@@ -701,10 +701,24 @@ def _fmt(v: float) -> str:
 
 def encode_png(image_bgr: NDArray[np.uint8], level: int = 1) -> bytes:
     """Lossless PNG bytes of an (H, W, 3) BGR image (for :meth:`TrialWriter.add_frame_png`;
-    encoding can then happen in another thread or process)."""
+    encoding can then happen in another thread or process).
+
+    ``level`` 1 (the default): zlib's run-length strategy with every row filtered "Up". Camera
+    frames carry sensor noise that LZ77 matching and libpng's adaptive filter choice spend time
+    on for nothing: against level 1 with zlib's and libpng's defaults, 6 % smaller, encoded in
+    half the time and decoded in 0.73 of it (docs/performance.md, sixth session). ``level`` 0:
+    stored, unfiltered (1.7x larger, the fastest to write and read); 2-9: zlib's full search at
+    that level with libpng's adaptive filters (slower, smaller on smooth images). The image data
+    goes in IDAT chunks of up to 1 MiB (3 for a 640 x 480 frame instead of 66)."""
     import cv2
 
-    ok, buf = cv2.imencode(".png", image_bgr, [cv2.IMWRITE_PNG_COMPRESSION, int(level)])
+    level = int(level)
+    params = [cv2.IMWRITE_PNG_COMPRESSION, level, cv2.IMWRITE_PNG_ZLIBBUFFER_SIZE, 1 << 20]
+    if level == 0:
+        params += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE]
+    elif level == 1:
+        params += [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE, cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_UP]
+    ok, buf = cv2.imencode(".png", image_bgr, params)
     if not ok:
         raise VtbenchError(f"cannot encode a frame of shape {np.shape(image_bgr)} as PNG")
     return buf.tobytes()
