@@ -114,3 +114,55 @@ def tgz_of(folder: Path, arcroot: str) -> bytes:
     with tarfile.open(fileobj=buf, mode="w:gz") as tf:
         tf.add(folder, arcname=arcroot)
     return buf.getvalue()
+
+
+def _cube_corners(size: float) -> tuple[np.ndarray, np.ndarray]:
+    """(24, 3) vertices (4 per face, in FACES order, corners of _QUADS) and (12, 3) faces."""
+    v = np.array([[size / 2 * c for c in p] for f in FACES for p in _QUADS[f]], float)
+    faces = np.array([[4 * i + a, 4 * i + b, 4 * i + c] for i in range(6) for a, b, c in ((0, 1, 2), (0, 2, 3))])
+    return v, faces
+
+
+def write_ply_bop(folder: Path, *, size: float = 0.05, name: str = "obj_000001.ply",
+                  image_name: str = "obj_000001.png") -> Path:
+    """A textured PLY as the BOP models are: vertices split per face, ``texture_u``/``texture_v``
+    per vertex, the image named by ``comment TextureFile`` (written by hand); returns the file."""
+    folder.mkdir(parents=True, exist_ok=True)
+    v, faces = _cube_corners(size)
+    uv = []
+    for i in range(6):
+        u0, v0, u1, v1 = face_uv_rect(i)
+        uv += [(u0, v0), (u1, v0), (u1, v1), (u0, v1)]
+    lines = ["ply", "format ascii 1.0", f"comment TextureFile {image_name}", f"element vertex {len(v)}",
+             "property float x", "property float y", "property float z",
+             "property float texture_u", "property float texture_v",
+             f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
+    lines += [f"{p[0]:.6f} {p[1]:.6f} {p[2]:.6f} {t[0]:.6f} {t[1]:.6f}" for p, t in zip(v, uv)]
+    lines += ["3 " + " ".join(str(int(k)) for k in f) for f in faces]
+    (folder / name).write_text("\n".join(lines) + "\n")
+    assert cv2.imwrite(str(folder / image_name), cube_texture())
+    return folder / name
+
+
+def write_ply_vertex_colors(folder: Path, *, size: float = 0.05, name: str = "scan.ply") -> Path:
+    """A PLY with colours per vertex (8 shared vertices, colour FACE_COLORS-free: each vertex
+    its own RGB from its coordinates), written by hand; returns the file."""
+    folder.mkdir(parents=True, exist_ok=True)
+    corners = sorted({p for f in FACES for p in _QUADS[f]})
+    idx = {p: i for i, p in enumerate(corners)}
+    lines = ["ply", "format ascii 1.0", f"element vertex {len(corners)}",
+             "property float x", "property float y", "property float z",
+             "property uchar red", "property uchar green", "property uchar blue",
+             "element face 12", "property list uchar int vertex_indices", "end_header"]
+    lines += [f"{size / 2 * p[0]:.6f} {size / 2 * p[1]:.6f} {size / 2 * p[2]:.6f} "
+              + " ".join(str(c) for c in vertex_rgb(p)) for p in corners]
+    for f in FACES:
+        q = [idx[p] for p in _QUADS[f]]
+        lines += [f"3 {q[0]} {q[1]} {q[2]}", f"3 {q[0]} {q[2]} {q[3]}"]
+    (folder / name).write_text("\n".join(lines) + "\n")
+    return folder / name
+
+
+def vertex_rgb(p: tuple[int, int, int]) -> tuple[int, int, int]:
+    """The colour (RGB) of the vertex-coloured cube's corner ``p`` (coordinates in {-1, 1})."""
+    return (40 + 200 * (p[0] > 0), 30 + 180 * (p[1] > 0), 20 + 220 * (p[2] > 0))

@@ -138,10 +138,16 @@ def test_load_google_layout_keeps_per_corner_uvs(tmp_path):
         m = load_model_dir(p)
         assert m.name == "003_cracker_box" and m.source == "ycb" and m.credit == YCB_CREDIT
         assert m.model_dir == obj / "google_16k"
-    np.testing.assert_allclose(m.extents, [0.05] * 3, atol=1e-9)
+    _check_cube(m)
+    assert m.symmetric is False
+
+
+def _check_cube(m: ObjectModel) -> None:
+    """The factory's 5 cm cube: merged, closed, and each triangle's texture colour that of the
+    face it lies on (the writers are independent of the loader)."""
+    np.testing.assert_allclose(m.extents, [0.05] * 3, atol=1e-6)
     assert len(m.mesh.vertices) == 8 and m.n_triangles == 12  # merged by position across seams
     assert m.trimesh().is_watertight
-    # each triangle's texture colour is that of the face it lies on (independent writer)
     t = m.mesh.vertices[m.mesh.faces]
     normals = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     got = _sample_texture(m.mesh, m.mesh.uv.mean(axis=1))
@@ -150,7 +156,57 @@ def test_load_google_layout_keeps_per_corner_uvs(tmp_path):
         face = ("+" if n[k] > 0 else "-") + "xyz"[k]
         assert tuple(int(x) for x in c) == of.FACE_COLORS[face]
     assert np.all(_uv_signed_areas(m.mesh) > 0)
-    assert m.symmetric is False
+
+
+def test_load_bop_ply_and_glb(tmp_path):
+    """A BOP-style textured PLY (written by hand: per-vertex texture_u/v, ``comment
+    TextureFile``) and the cube re-exported as GLB by trimesh load as the OBJ does."""
+    ply = of.write_ply_bop(tmp_path / "bop" / "models")
+    for p in (ply, ply.parent):  # the file, or a folder holding one PLY
+        m = load_model_dir(p)
+        assert m.name == "obj_000001" and m.source == "obj"
+        _check_cube(m)
+    cube = load_model_dir(of.write_cube_folder(tmp_path / "cube"))
+    import trimesh
+    from PIL import Image
+
+    tm = trimesh.Trimesh(cube.mesh.vertices[cube.mesh.faces].reshape(-1, 3), np.arange(36).reshape(-1, 3),
+                         visual=trimesh.visual.TextureVisuals(
+                             uv=cube.mesh.uv.reshape(-1, 2), image=Image.fromarray(of.cube_texture()[..., ::-1])),
+                         process=False)
+    (tmp_path / "glb").mkdir()
+    tm.export(tmp_path / "glb" / "cube.glb")
+    _check_cube(load_model_dir(tmp_path / "glb"))
+
+
+def test_vertex_colours_are_baked_into_a_texture(tmp_path):
+    """Colours per vertex (a hand-written PLY): at every face corner the texture holds the
+    vertex's colour exactly, and at a face's centroid the mean of its corners' (bilinear lookup,
+    as the renderer does; +-1 for rounding)."""
+    m = load_model_dir(of.write_ply_vertex_colors(tmp_path / "scan"))
+    assert m.trimesh().is_watertight and m.n_triangles == 12
+    H, W = m.mesh.texture.shape[:2]
+
+    def bilinear(uv: np.ndarray) -> np.ndarray:
+        x, y = uv[:, 0] * W - 0.5, (1 - uv[:, 1]) * H - 0.5
+        x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+        fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+        t = m.mesh.texture.astype(float)
+        return ((1 - fx) * (1 - fy) * t[y0, x0] + fx * (1 - fy) * t[y0, x0 + 1]
+                + (1 - fx) * fy * t[y0 + 1, x0] + fx * fy * t[y0 + 1, x0 + 1])
+
+    corners = m.mesh.vertices[m.mesh.faces] / 0.025  # (F, 3, 3) in {-1, 1}
+    want = np.array([[of.vertex_rgb(tuple(int(round(c)) for c in p))[::-1] for p in f] for f in corners], float)
+    got = bilinear(m.mesh.uv.reshape(-1, 2).astype(float)).reshape(-1, 3, 3)
+    np.testing.assert_allclose(got, want, atol=1e-3)  # UVs are float32
+    np.testing.assert_allclose(bilinear(m.mesh.uv.mean(axis=1).astype(float)), want.mean(axis=1), atol=1.0)
+    assert np.all(_uv_signed_areas(m.mesh) != 0)
+
+
+def test_mesh_file_of_another_kind_is_refused(tmp_path):
+    (tmp_path / "m.stl").write_text("solid x\nendsolid x\n")
+    with pytest.raises(VtbenchError, match=r"not a mesh file \(\.stl\)"):
+        find_mesh_file(tmp_path / "m.stl")
 
 
 def test_load_berkeley_and_plain_layouts(tmp_path):
@@ -278,3 +334,22 @@ def test_top_tag_mount_lies_on_the_top_face():
     assert np.all(np.abs(corners[:, 0]) < CRACKER_BOX_SIZE[0] / 2)
     with pytest.raises(VtbenchError, match="does not fit"):
         top_tag_mount("chips_can", 0.07)
+
+
+def test_convert_a_model_in_millimetres(tmp_path, capsys):
+    """A BOP model in millimetres is refused with the command that converts it, and that
+    command writes a textured OBJ folder in metres that loads as the original cube."""
+    from vtbench.cli.main import main
+
+    ply = of.write_ply_bop(tmp_path / "models", size=50.0)
+    with pytest.raises(VtbenchError, match="millimetres.*objects convert"):
+        load_model_dir(ply)
+    assert main(["objects", "convert", str(ply), str(tmp_path / "cube_m"), "--scale", "0.001"]) == 0
+    m = load_model_dir(tmp_path / "cube_m")
+    assert m.name == "cube_m"
+    _check_cube(m)
+    capsys.readouterr()
+    assert main(["objects", "convert", str(ply), str(tmp_path / "cube_m"), "--scale", "0.001"]) == 2  # exists
+    assert main(["objects", "convert", str(ply), str(tmp_path / "other"), "--scale", "-1"]) == 2
+    assert "--scale must be a positive number" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists()

@@ -114,6 +114,23 @@ def register(app: typer.Typer) -> None:
             t.add_row("credit", m.credit)
         Console().print(t)
 
+    @sub.command("convert", help="Write a model (OBJ, glTF/GLB or PLY; textured or coloured per vertex) as a "
+                 "textured OBJ folder, optionally scaled (--scale 0.001 for a model in millimetres).")
+    def objects_convert(
+        src: str = typer.Argument(..., help="Model folder or mesh file."),
+        out: str = typer.Argument(..., help="New folder for textured.obj, textured.mtl and the texture."),
+        scale: float = typer.Option(1.0, "--scale", help="Multiply the vertices by this (0.001: mm -> m)."),
+    ) -> None:
+        from pathlib import Path
+
+        from vtbench.io.atomic import check_writable_dir
+        from vtbench.objects.ycb import convert_model
+
+        check_writable_dir(Path(out), "the converted model")
+        m = convert_model(src, out, scale=scale)
+        ex = " x ".join(f"{x * 100:.1f}" for x in m.extents)
+        typer.echo(f"wrote {out}: {m.n_triangles} triangles, {ex} cm; use it as --object-dir {out}")
+
     @sub.command("fetch", help="Download a YCB model (e.g. 003_cracker_box) into the cache.")
     def objects_fetch(
         name: str = typer.Argument(..., help="YCB id, e.g. 003_cracker_box or 001_chips_can."),

@@ -15,7 +15,7 @@ def register(app: typer.Typer) -> None:
     @app.command("sim", help="Generate synthetic trial folders with known truth (the synthetic rig).")
     def sim_cmd(
         object_name: str = typer.Option(None, "--object", help="Object registry name (default: the scenario's object)."),
-        object_dir: Path = typer.Option(None, "--object-dir", help="A YCB or OBJ model folder to use as the object."),
+        object_dir: Path = typer.Option(None, "--object-dir", help="A model folder (YCB layouts, one OBJ, glTF or PLY) or mesh file to use as the object."),
         scenario: str = typer.Option("side-grasp", "--scenario", help="Built-in scenario name or a scenario .toml file."),
         dataset: str = typer.Option(None, "--dataset", help="Generate every trial of a dataset manifest (name under datasets/ or a manifest.toml)."),
         seed: int = typer.Option(0, "--seed", help="Seed of every random choice of the trial."),

@@ -101,10 +101,10 @@ def get_object(name: str, *, model_dir: str | Path | None = None) -> ObjectModel
 def is_known_name(name: str, model_dir: str | Path | None = None) -> bool:
     """True if ``name`` names an object :func:`get_object` can resolve here, or a paper YCB id
     (a known name even before its fetch), without loading any mesh."""
-    if model_dir is not None and Path(model_dir).expanduser().is_dir():
+    if model_dir is not None and Path(model_dir).expanduser().exists():  # a folder or a mesh file
         return True
     return (name in STANDIN_NAMES or name in PAPER_OBJECTS or _cached_model_dir(name) is not None
-            or Path(name).expanduser().is_dir())
+            or Path(name).expanduser().exists())
 
 
 def list_objects() -> list[ObjectInfo]:

@@ -6,11 +6,14 @@ Supported layouts (``docs/objects.md``), searched in this order inside the given
   ``textured.mtl`` and ``texture_map.png``;
 - YCB berkeley meshes: ``poisson/`` then ``tsdf/`` holding ``textured.obj``, ``textured.mtl``,
   ``textured.png``;
-- the folder itself holding ``textured.obj`` or exactly one ``*.obj`` (with its MTL and image).
+- the folder itself holding ``textured.obj`` or exactly one ``*.obj`` (with its MTL and image);
+  else exactly one glTF (``*.glb``, ``*.gltf``) or PLY (``*.ply``: a texture named by a
+  ``comment TextureFile`` line, or colours per vertex or face, baked by
+  :mod:`vtbench.objects.bake`).
 
 The folder may be the object folder (``003_cracker_box/``), the layout folder
 (``003_cracker_box/google_16k/``), an extraction root holding exactly one object folder, or the
-OBJ file itself.
+mesh file itself.
 """
 
 from __future__ import annotations
@@ -22,11 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from vtbench.errors import VtbenchError
+from vtbench.objects.bake import bake_corner_colors
 from vtbench.objects.model import YCB_CREDIT, ObjectModel, weld_vertices
 from vtbench.objects.repair import repair_mesh
 from vtbench.render.mesh import TexturedMesh
 
 LAYOUTS = ("google_16k", "google_64k", "google_512k", "poisson", "tsdf")
+#: mesh files a folder is searched for, in this order (one format wins before the next is asked)
+MESH_SUFFIXES = (".obj", ".glb", ".gltf", ".ply")
 YCB_LAYOUTS = frozenset(LAYOUTS)
 MAX_EXTENT_M = 2.0
 log = logging.getLogger(__name__)
@@ -45,12 +51,14 @@ _YCB_ID = re.compile(r"^\d{3}-?[a-z]?_[A-Za-z0-9_\-]+$")
 
 
 def find_mesh_file(path: str | Path) -> tuple[Path, str]:
-    """The OBJ to load for ``path`` and the layout name ("google_16k", ..., "poisson", "tsdf",
-    or "obj"). Raises :class:`VtbenchError` when the folder holds no mesh."""
+    """The mesh file to load for ``path`` and the layout name ("google_16k", ..., "poisson",
+    "tsdf", or "obj" for any other file). Raises :class:`VtbenchError` when the folder holds no
+    mesh."""
     p = Path(path).expanduser()
     if p.is_file():
-        if p.suffix.lower() != ".obj":
-            raise VtbenchError("not an OBJ file; give a model folder or a textured .obj", p)
+        if p.suffix.lower() not in MESH_SUFFIXES:
+            raise VtbenchError(f"not a mesh file ({p.suffix or 'no suffix'}); give a model folder or a textured "
+                               f"{', '.join(MESH_SUFFIXES)} file", p)
         layout = p.parent.name if p.parent.name in YCB_LAYOUTS else "obj"
         return p, layout
     if not p.is_dir():
@@ -61,12 +69,13 @@ def find_mesh_file(path: str | Path) -> tuple[Path, str]:
             return f, lay
     if (p / "textured.obj").is_file():
         return p / "textured.obj", (p.name if p.name in YCB_LAYOUTS else "obj")
-    objs = sorted(p.glob("*.obj"))
-    if len(objs) == 1:
-        return objs[0], (p.name if p.name in YCB_LAYOUTS else "obj")
-    if len(objs) > 1:
-        names = ", ".join(o.name for o in objs[:5])
-        raise VtbenchError(f"folder holds {len(objs)} OBJ files ({names}); give the .obj file itself", p)
+    for suffix in MESH_SUFFIXES:
+        found = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() == suffix)
+        if len(found) == 1:
+            return found[0], (p.name if p.name in YCB_LAYOUTS else "obj")
+        if len(found) > 1:
+            names = ", ".join(o.name for o in found[:5])
+            raise VtbenchError(f"folder holds {len(found)} {suffix} files ({names}); give the mesh file itself", p)
     subdirs = [d for d in p.iterdir() if d.is_dir() and not d.name.startswith(".")]
     if len(subdirs) == 1:  # an extraction root holding one object folder
         try:
@@ -75,7 +84,7 @@ def find_mesh_file(path: str | Path) -> tuple[Path, str]:
             pass
     raise VtbenchError(
         "no mesh found: expected google_16k/textured.obj, poisson/textured.obj, tsdf/textured.obj "
-        "or one textured .obj file",
+        "or one textured .obj, .glb, .gltf or .ply file",
         p,
     )
 
@@ -103,33 +112,48 @@ def _texture_bgr(visual, where: Path) -> np.ndarray:
 
 
 def load_mesh_file(mesh_file: Path) -> TexturedMesh:
-    """Parse one textured OBJ into a :class:`TexturedMesh` with per-corner UVs and vertices
-    merged by position (so the mesh can be watertight across texture seams)."""
+    """Parse one mesh file (OBJ with its MTL and image, glTF/GLB, PLY) into a
+    :class:`TexturedMesh` with per-corner UVs and vertices merged by position (so the mesh can
+    be watertight across texture seams). Colours per vertex or per face (no UVs) are baked into
+    a texture (:mod:`vtbench.objects.bake`)."""
     import trimesh
 
+    kind = mesh_file.suffix.lower().lstrip(".")
+    what = kind.upper()
     # process=False keeps the per-(v, vt) vertex split trimesh makes, so visual.uv[faces] are the
     # per-corner UVs. Do NOT pass maintain_order=True: with it, trimesh 4.x keeps one UV per
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
     try:
-        tm = trimesh.load(mesh_file, file_type="obj", process=False, force="mesh")
+        tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh")
     except Exception as e:  # trimesh raises many types on malformed files
         detail = " ".join(str(e).split())[:160]  # one line
-        raise VtbenchError(f"cannot parse OBJ: {type(e).__name__}: {detail}", mesh_file) from None
+        raise VtbenchError(f"cannot parse {what}: {type(e).__name__}: {detail}", mesh_file) from None
     if not isinstance(tm, trimesh.Trimesh) or len(tm.faces) == 0:
-        raise VtbenchError("OBJ holds no triangles", mesh_file)
+        raise VtbenchError(f"{what} holds no triangles", mesh_file)
+    faces = np.asarray(tm.faces, dtype=np.int64)
+    verts = np.asarray(tm.vertices, dtype=np.float64)
     visual = tm.visual
     uv = getattr(visual, "uv", None)
-    if getattr(visual, "kind", None) != "texture" or uv is None or len(uv) != len(tm.vertices):
-        raise VtbenchError("untextured: the mesh has no UV coordinates (vt lines) or no material; "
-                           "give a textured OBJ with its .mtl and image", mesh_file)
-    texture = _texture_bgr(visual, mesh_file)
-    faces = np.asarray(tm.faces, dtype=np.int64)
-    corner_uv = np.asarray(uv, dtype=np.float64)[faces]  # (F, 3, 2)
-    verts = np.asarray(tm.vertices, dtype=np.float64)
+    if getattr(visual, "kind", None) == "texture" and uv is not None and len(uv) == len(tm.vertices):
+        texture = _texture_bgr(visual, mesh_file)
+        corner_uv = np.asarray(uv, dtype=np.float64)[faces]  # (F, 3, 2)
+    elif getattr(visual, "kind", None) in ("vertex", "face"):
+        if visual.kind == "vertex":
+            rgb = np.asarray(visual.vertex_colors, dtype=np.float64)[:, :3][faces]  # (F, 3, 3)
+        else:
+            rgb = np.repeat(np.asarray(visual.face_colors, dtype=np.float64)[:, None, :3], 3, axis=1)
+        if not np.all(np.isfinite(rgb)):
+            raise VtbenchError("mesh has non-finite colours", mesh_file)
+        corner_uv, texture = bake_corner_colors(rgb)
+        log.info("%s: colours per %s baked into a %d x %d texture", mesh_file, visual.kind,
+                 texture.shape[1], texture.shape[0])
+    else:
+        raise VtbenchError("untextured: the mesh has neither texture coordinates with an image (vt lines and "
+                           "a material for OBJ) nor colours per vertex or face; give a textured model", mesh_file)
     if not np.all(np.isfinite(verts)) or not np.all(np.isfinite(corner_uv)):
         raise VtbenchError("mesh has non-finite vertex or UV values", mesh_file)
     v, f = weld_vertices(verts, faces)
-    return TexturedMesh(v, f, corner_uv.astype(np.float32), texture)
+    return TexturedMesh(v, f, np.asarray(corner_uv, np.float32), texture)
 
 
 def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh:
@@ -140,7 +164,8 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh
     if float(ext.max()) > MAX_EXTENT_M:
         raise VtbenchError(
             f"model extents {np.round(ext, 3).tolist()} exceed {MAX_EXTENT_M} m: the file is "
-            "probably in millimetres; scale it by 0.001 (vtbench works in metres)",
+            "probably in millimetres (vtbench works in metres); convert it with "
+            "'vtbench objects convert MODEL OUT_FOLDER --scale 0.001'",
             where,
         )
     if not float(ext.min()) > 0:
@@ -209,3 +234,35 @@ def export_obj_folder(mesh: TexturedMesh, folder: str | Path) -> Path:
     for fname, data in files.items():
         (folder / fname).write_bytes(data)
     return folder
+
+
+def convert_model(src: str | Path, out: str | Path, *, scale: float = 1.0) -> ObjectModel:
+    """Load the model at ``src`` (any layout or format :func:`find_mesh_file` accepts), scale
+    its vertices by ``scale`` (0.001: millimetres to metres), repair it as every loader does and
+    write it as a textured OBJ folder ``out`` (which must not exist or be empty; written in a
+    temporary sibling and renamed, so a failed conversion leaves nothing). Returns the model
+    loaded back from ``out``."""
+    import shutil
+    import tempfile
+
+    if not (np.isfinite(scale) and scale > 0):
+        raise VtbenchError(f"--scale must be a positive number, got {scale}")
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise VtbenchError("output exists and is not an empty folder; give a new folder", out)
+    mesh_file, layout = find_mesh_file(src)
+    mesh = load_mesh_file(mesh_file)
+    if scale != 1.0:
+        mesh = TexturedMesh(mesh.vertices * float(scale), mesh.faces, mesh.uv, mesh.texture)
+    mesh = check_geometry(mesh, mesh_file, layout)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        export_obj_folder(mesh, tmp)
+        if out.exists():
+            out.rmdir()
+        tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return load_model_dir(out)
