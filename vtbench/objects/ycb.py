@@ -23,6 +23,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.objects.bake import bake_corner_colors
@@ -133,19 +134,21 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     faces = np.asarray(tm.faces, dtype=np.int64)
     verts = np.asarray(tm.vertices, dtype=np.float64)
     visual = tm.visual
+    kind_of_colour = getattr(visual, "kind", None)
     uv = getattr(visual, "uv", None)
-    if getattr(visual, "kind", None) == "texture" and uv is not None and len(uv) == len(tm.vertices):
+    corner_uv: NDArray[np.floating]
+    if kind_of_colour == "texture" and uv is not None and len(uv) == len(tm.vertices):
         texture = _texture_bgr(visual, mesh_file)
         corner_uv = np.asarray(uv, dtype=np.float64)[faces]  # (F, 3, 2)
-    elif getattr(visual, "kind", None) in ("vertex", "face"):
-        if visual.kind == "vertex":
+    elif isinstance(visual, trimesh.visual.ColorVisuals) and kind_of_colour in ("vertex", "face"):
+        if kind_of_colour == "vertex":
             rgb = np.asarray(visual.vertex_colors, dtype=np.float64)[:, :3][faces]  # (F, 3, 3)
         else:
             rgb = np.repeat(np.asarray(visual.face_colors, dtype=np.float64)[:, None, :3], 3, axis=1)
         if not np.all(np.isfinite(rgb)):
             raise VtbenchError("mesh has non-finite colours", mesh_file)
         corner_uv, texture = bake_corner_colors(rgb)
-        log.info("%s: colours per %s baked into a %d x %d texture", mesh_file, visual.kind,
+        log.info("%s: colours per %s baked into a %d x %d texture", mesh_file, kind_of_colour,
                  texture.shape[1], texture.shape[0])
     else:
         raise VtbenchError("untextured: the mesh has neither texture coordinates with an image (vt lines and "
