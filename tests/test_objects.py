@@ -170,13 +170,20 @@ def test_load_bop_ply_and_glb(tmp_path):
     import trimesh
     from PIL import Image
 
-    tm = trimesh.Trimesh(cube.mesh.vertices[cube.mesh.faces].reshape(-1, 3), np.arange(36).reshape(-1, 3),
-                         visual=trimesh.visual.TextureVisuals(
-                             uv=cube.mesh.uv.reshape(-1, 2), image=Image.fromarray(of.cube_texture()[..., ::-1])),
-                         process=False)
-    (tmp_path / "glb").mkdir()
-    tm.export(tmp_path / "glb" / "cube.glb")
-    _check_cube(load_model_dir(tmp_path / "glb"))
+    def glb(factor: list[int], folder: str) -> ObjectModel:
+        mat = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(of.cube_texture()[..., ::-1]),
+                                                  baseColorFactor=factor)
+        tm = trimesh.Trimesh(cube.mesh.vertices[cube.mesh.faces].reshape(-1, 3), np.arange(36).reshape(-1, 3),
+                             visual=trimesh.visual.TextureVisuals(uv=cube.mesh.uv.reshape(-1, 2), material=mat),
+                             process=False)
+        (tmp_path / folder).mkdir()
+        tm.export(tmp_path / folder / "cube.glb")
+        return load_model_dir(tmp_path / folder)
+
+    _check_cube(glb([255, 255, 255, 255], "glb"))
+    half = glb([255, 128, 0, 255], "glb_factor")  # glTF: the colour is the texture times the factor (RGB)
+    want = np.rint(of.cube_texture() * (np.array([0, 128, 255]) / 255.0))  # BGR
+    np.testing.assert_array_equal(half.mesh.texture, want.astype(np.uint8))
 
 
 def test_vertex_colours_are_baked_into_a_texture(tmp_path):

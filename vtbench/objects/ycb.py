@@ -100,15 +100,22 @@ def object_name_for(mesh_file: Path, layout: str) -> str:
 
 
 def _texture_bgr(visual, where: Path) -> np.ndarray:
+    """The material's texture image as (H, W, 3) uint8 BGR: an OBJ's ``map_Kd`` image, or a
+    glTF base-colour texture times its ``baseColorFactor`` (as the glTF spec defines it)."""
     mat = getattr(visual, "material", None)
-    img = None
+    img, factor = None, None
     if mat is not None:
         img = getattr(mat, "image", None)
         if img is None:
             img = getattr(mat, "baseColorTexture", None)
+            factor = getattr(mat, "baseColorFactor", None)
     if img is None:
         raise VtbenchError("untextured: the material has no texture image (check map_Kd in the .mtl and that the image file exists)", where)
     arr = np.asarray(img.convert("RGB"), dtype=np.uint8)
+    if factor is not None:
+        f = np.asarray(factor, dtype=np.float64).ravel()[:3] / 255.0  # trimesh keeps it as uint8 RGBA
+        if f.shape == (3,) and not np.all(f == 1.0):
+            arr = np.clip(np.rint(arr * f), 0, 255).astype(np.uint8)
     return np.ascontiguousarray(arr[..., ::-1])
 
 
