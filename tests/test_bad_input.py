@@ -857,6 +857,87 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# inputs broken in ways not listed before (sixth session)
+# --------------------------------------------------------------------------------------------
+
+
+def _hand_rows(trial: Path, edit: Callable[[list[list[str]]], None]) -> None:
+    """Edit hand.csv as rows of fields (header first)."""
+    p = trial / "hand" / "hand.csv"
+    rows = [ln.split(",") for ln in p.read_text().splitlines()]
+    edit(rows)
+    p.write_text("".join(",".join(r) + "\n" for r in rows))
+
+
+def _shift_hand(trial: Path, fn: Callable[[int], str]) -> None:
+    def edit(rows: list[list[str]]) -> None:
+        for r in rows[1:]:
+            r[0] = fn(int(r[0]))
+    _hand_rows(trial, edit)
+
+
+@case("info: hand.csv not UTF-8")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    p.write_bytes(p.read_bytes() + b"\xff\n")
+    return ["info", str(t)], ["hand.csv", "not UTF-8", "0xff"]
+
+
+@case("info: hand.csv t_ns beyond 64 bits")
+def _(tmp, t):
+    _hand_rows(t, lambda rows: rows[3].__setitem__(0, "9" * 30))
+    return ["info", str(t)], ["hand.csv", "t_ns", "'" + "9" * 30 + "'", "64-bit"]
+
+
+@case("info: hand.csv t_ns a non-ASCII digit")
+def _(tmp, t):
+    _hand_rows(t, lambda rows: rows[3].__setitem__(0, "\u00b2"))
+    return ["info", str(t)], ["hand.csv", "t_ns", "'\u00b2'", "integers"]
+
+
+@case("info: hand.csv t_ns in seconds")
+def _(tmp, t):
+    _shift_hand(t, lambda v: repr(v / 1e9))
+    return ["info", str(t)], ["hand.csv", "t_ns", "looks like seconds", "1e9"]
+
+
+@case("info: complete trial, hand.csv last line cut short")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    p.write_bytes(p.read_bytes()[:-30])
+    return ["info", str(t)], ["hand.csv", "line 9 has", "cut short"]
+
+
+@case("info: meta.json nested too deeply")
+def _(tmp, t):
+    (t / "meta.json").write_text("[" * 100_000 + "]" * 100_000)
+    return ["info", str(t)], ["meta.json", "nested too deeply"]
+
+
+@case("annotate --wrist: t_ns not integers")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags=d["tags"][1:]))
+    cols = ",".join(f"T_cam_wrist_{c}" for c in ("qx", "qy", "qz", "qw", "tx", "ty", "tz"))
+    w = _file(tmp / "wrist.csv", f"t_ns,{cols}\n0.5,0,0,0,1,0,0,0.5\n1e30,0,0,0,1,0,0,0.5\n")
+    return ["annotate", str(t), "--wrist", str(w)], ["wrist.csv", "t_ns", "'0.5'"]
+
+
+@case("annotate --wrist: file not UTF-8")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags=d["tags"][1:]))
+    w = tmp / "wrist.csv"
+    w.write_bytes(b"t_ns,x\n\xff\n")
+    return ["annotate", str(t), "--wrist", str(w)], ["wrist.csv", "not UTF-8"]
+
+
+@case("import frames --tags TOML not UTF-8")
+def _(tmp, t):
+    tags = tmp / "tags.toml"
+    tags.write_bytes(b"# \xe9tiquettes\n[[tags]]\nid = 0\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), ["tags.toml", "not UTF-8"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 

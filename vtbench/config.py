@@ -37,9 +37,13 @@ def read_toml(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
+        return tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is allowed
     except tomllib.TOMLDecodeError as e:
         raise VtbenchError(f"bad TOML: {e}", path) from None
+    except UnicodeDecodeError as e:
+        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    except RecursionError:
+        raise VtbenchError("bad TOML: nested too deeply", path) from None
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from vtbench import pose
 from vtbench.config import read_toml
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import pose_columns, read_csv_table, read_json
+from vtbench.io.trial import _ints, pose_columns, read_csv_table, read_json
 
 WRIST_COLUMNS = tuple(pose_columns("T_cam_wrist"))
 
@@ -74,19 +74,24 @@ def load_wrist(path: str | Path) -> ExternalWrist:
         return ExternalWrist(path, digest, None, T[None])
     if suffix != ".csv":
         raise VtbenchError(f"wrist poses must be a .csv track or a .toml/.json fixed transform, got {suffix!r}", path)
-    header = path.read_text(encoding="utf-8", errors="replace").splitlines()[:1]
+    header = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()[:1]
     time_col = "t_s" if header and "t_s" in header[0].split(",") else "t_ns"
     tab = read_csv_table(path, (time_col, *WRIST_COLUMNS))
     try:
         vals = np.array([[float(v) for v in tab[c]] for c in WRIST_COLUMNS]).T.reshape(-1, 7)
-        t = np.array([float(v) for v in tab[time_col]])
+        t = np.array([float(v) for v in tab[time_col]]) if time_col == "t_s" else None
     except ValueError as e:
         raise VtbenchError(f"wrist poses must be numbers: {e}", path) from None
-    if len(t) == 0:
+    if len(vals) == 0:
         raise VtbenchError("the wrist pose track has no rows", path)
-    if not (np.all(np.isfinite(vals)) and np.all(np.isfinite(t))):
+    if not (np.all(np.isfinite(vals)) and (t is None or np.all(np.isfinite(t)))):
         raise VtbenchError("the wrist pose track has NaN or infinite values", path)
-    t_ns = np.round(t * 1e9).astype(np.int64) if time_col == "t_s" else t.astype(np.int64)
+    if t is not None and np.any(np.abs(t) > 9.2e9):
+        raise VtbenchError(f"t_s has {t[np.argmax(np.abs(t))]!r}, beyond the int64 nanosecond range", path)
+    # t_ns: integer nanoseconds, as in the trial (a float or an out-of-range value is refused)
+    t_ns = np.round(t * 1e9).astype(np.int64) if t is not None else _ints(tab["t_ns"], "t_ns", path)
+    if t is None:
+        t = t_ns
     bad = np.flatnonzero(np.diff(t_ns) <= 0)
     if len(bad):
         raise VtbenchError(f"{time_col} must be strictly increasing: row {bad[0] + 2} is {t[bad[0] + 1]} after {t[bad[0]]}", path)

@@ -13,6 +13,7 @@ import csv
 import json
 import math
 import os
+import re
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -381,28 +382,42 @@ def read_json(path: Path) -> Any:
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is allowed
     except json.JSONDecodeError as e:
         raise VtbenchError(f"bad JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
-    except UnicodeDecodeError:
-        raise VtbenchError("not UTF-8 text", path) from None
+    except UnicodeDecodeError as e:
+        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    except RecursionError:
+        raise VtbenchError("bad JSON: nested too deeply", path) from None
 
 
 def read_csv_table(
     path: Path, columns: Sequence[str], *, allow_partial_tail: bool = False, numeric: Iterable[str] = ()
 ) -> dict[str, list[str]]:
-    """Read a CSV whose header is exactly ``columns`` (order checked), as column -> list of
-    strings. With ``allow_partial_tail`` a last line cut short (a crash mid-write) is dropped."""
+    """Read a CSV whose header has exactly ``columns`` (in any order; vtbench writes them in
+    this order), as column -> list of strings. A UTF-8 byte-order mark, CRLF line ends and
+    empty lines at the end are accepted. With ``allow_partial_tail`` a last line cut short (a
+    crash mid-write) is dropped."""
     if not path.is_file():
         raise VtbenchError("file is missing", path)
-    with open(path, newline="", encoding="utf-8") as fh:
-        text = fh.read()
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            text = fh.read()
+    except UnicodeDecodeError as e:
+        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    except OSError as e:
+        raise VtbenchError(f"cannot read the file ({e.strerror})", path) from None
     partial = bool(text) and not text.endswith("\n")
-    rows = list(csv.reader(text.splitlines()))
+    try:
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as e:
+        raise VtbenchError(f"not a CSV file ({e})", path) from None
+    while rows and not rows[-1]:
+        rows.pop()  # empty lines at the end
     if not rows:
         raise VtbenchError(f"file is empty; expected header {','.join(columns)}", path)
     header = rows[0]
-    if header != list(columns):
+    if sorted(header) != sorted(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]
         detail = []
@@ -411,19 +426,37 @@ def read_csv_table(
         if extra:
             detail.append(f"unexpected {extra[:5]}{'...' if len(extra) > 5 else ''}")
         if not detail:
-            detail.append("columns out of order")
+            dup = sorted({c for c in header if header.count(c) > 1})
+            detail.append(f"duplicated {dup[:5]}")
         raise VtbenchError(f"wrong columns: {'; '.join(detail)}", path)
     body = rows[1:]
     if partial and allow_partial_tail and body:
         # a line without its newline was cut mid-write (even if its field count looks right)
         body = body[:-1]
+    cols = [(header.index(c), c) for c in columns]
     out: dict[str, list[str]] = {c: [] for c in columns}
     for lineno, row in enumerate(body, start=2):
         if len(row) != len(columns):
-            raise VtbenchError(f"line {lineno} has {len(row)} fields, expected {len(columns)}", path)
-        for c, v in zip(columns, row):
-            out[c].append(v)
+            torn = partial and lineno == len(body) + 1
+            raise VtbenchError(f"line {lineno} has {len(row)} fields, expected {len(columns)}"
+                               + (" (the last line is cut short, no newline at its end: an interrupted write?)"
+                                  if torn else ""), path)
+        for j, c in cols:
+            out[c].append(row[j])
     return out
+
+
+def ends_with_newline(path: Path) -> bool:
+    """Whether the file ``path`` is empty or ends with a newline, as every CSV vtbench writes
+    does: one that does not was cut short (a truncated copy, a full disk)."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.seek(0, os.SEEK_END) == 0:
+                return True
+            fh.seek(-1, os.SEEK_END)
+            return fh.read(1) == b"\n"
+    except OSError:
+        return True  # not readable: the reader that follows says so
 
 
 def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
@@ -438,14 +471,23 @@ def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
     return a
 
 
+_INT_RE = re.compile(r"[+-]?[0-9]+")
+
+
 def _ints(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
-    try:
-        return np.array([int(v) for v in values], dtype=np.int64)
-    except ValueError:
-        bad = next(v for v in values if not v.lstrip("-").isdigit())
-        raise VtbenchError(
-            f"column {col!r} must hold integers (nanoseconds for t_ns), got {bad!r}", path
-        ) from None
+    """``values`` as int64: plain decimal integers (optional sign, ASCII digits) in range; else a
+    VtbenchError quoting the first bad one (with a hint when it looks like seconds)."""
+    unit = " (nanoseconds)" if col == "t_ns" else ""
+    for i, v in enumerate(values):
+        if not _INT_RE.fullmatch(v.strip()):
+            hint = ""
+            if col.startswith("t_") and _is_float(v) and any(ch in v for ch in ".eE") and abs(float(v)) < 1e7:
+                hint = f"; {v.strip()!r} looks like seconds: write integer nanoseconds (seconds x 1e9)"
+            raise VtbenchError(f"column {col!r} must hold integers{unit}, got {v!r} at data row {i + 1}{hint}", path)
+        if not -(2**63) <= int(v) < 2**63:
+            raise VtbenchError(f"column {col!r} has {v!r} at data row {i + 1}, out of the 64-bit integer range{unit}",
+                               path)
+    return np.array([int(v) for v in values], dtype=np.int64)
 
 
 def _is_float(v: str) -> bool:

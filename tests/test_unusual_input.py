@@ -1,0 +1,110 @@
+"""Valid but unusual input is accepted and read exactly as its usual form.
+
+A file saved by a spreadsheet or a Windows editor (UTF-8 byte-order mark, CRLF line ends, an
+empty last line), a CSV whose columns come in another order, OpenCV's 8-, 12- and 14-
+coefficient distortion models, frames saved as grayscale, RGBA or 16-bit PNG: each is read as
+the file vtbench itself would have written. The broken counterparts are in
+``tests/test_bad_input.py`` (sixth session).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from trialfactory import make_trial
+
+from vtbench.estimates import EstimateTrack
+from vtbench.evaluation.errors import frame_errors
+from vtbench.io.trial import FRAME_TIMES_FILE, HAND_FILE, CameraInfo, load_trial, read_csv_table
+
+
+@pytest.fixture(scope="module")
+def template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_trial(tmp_path_factory.mktemp("unusual_template") / "trial", n_frames=5)
+
+
+@pytest.fixture
+def trial(template: Path, tmp_path: Path) -> Path:
+    t = tmp_path / "trial"
+    shutil.copytree(template, t)
+    return t
+
+
+def _same_streams(a: Path, b: Path) -> None:
+    ta, tb = load_trial(a), load_trial(b)
+    assert np.array_equal(ta.frame_t_ns, tb.frame_t_ns) and ta.frame_files == tb.frame_files
+    for f in ("t_ns", "preshape", "proximal", "distal", "pressure", "contact"):
+        assert np.array_equal(getattr(ta.hand, f), getattr(tb.hand, f)), f
+    assert ta.events == tb.events
+    assert ta.meta.to_json() == tb.meta.to_json()
+
+
+def _rewrite(path: Path, fn) -> None:
+    path.write_bytes(fn(path.read_bytes()))
+
+
+@pytest.mark.parametrize("rel", [HAND_FILE, FRAME_TIMES_FILE, "events.csv", "meta.json"])
+def test_byte_order_mark_is_accepted(template: Path, trial: Path, rel: str) -> None:
+    _rewrite(trial / rel, lambda b: b"\xef\xbb\xbf" + b)
+    _same_streams(template, trial)
+
+
+@pytest.mark.parametrize("rel", [HAND_FILE, FRAME_TIMES_FILE, "events.csv"])
+def test_crlf_and_empty_last_lines_are_accepted(template: Path, trial: Path, rel: str) -> None:
+    _rewrite(trial / rel, lambda b: b.replace(b"\n", b"\r\n") + b"\r\n\n")
+    _same_streams(template, trial)
+
+
+def test_hand_columns_in_another_order_are_read_by_name(template: Path, trial: Path) -> None:
+    p = trial / HAND_FILE
+    rows = [ln.split(",") for ln in p.read_text().splitlines()]
+    order = list(reversed(range(len(rows[0]))))
+    p.write_text("".join(",".join(r[i] for i in order) + "\n" for r in rows))
+    _same_streams(template, trial)
+
+
+def test_timestamps_columns_in_another_order(template: Path, trial: Path) -> None:
+    p = trial / FRAME_TIMES_FILE
+    rows = [ln.split(",") for ln in p.read_text().splitlines()]
+    p.write_text("".join(f"{r[2]},{r[0]},{r[1]}\n" for r in rows))
+    _same_streams(template, trial)
+
+
+def test_duplicated_column_is_still_refused(tmp_path: Path) -> None:
+    from vtbench.errors import VtbenchError
+
+    p = tmp_path / "e.csv"
+    p.write_text("t_ns,t_ns\n1,2\n")
+    with pytest.raises(VtbenchError, match="missing"):
+        read_csv_table(p, ("t_ns", "event"))
+
+
+def test_tag_layout_and_wrist_track_with_a_byte_order_mark(tmp_path: Path) -> None:
+    from vtbench.groundtruth.wrist import load_wrist
+    from vtbench.record.inputs import load_tag_layout
+
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples"
+    for name in ("tags.toml", "wrist_poses.csv"):
+        (tmp_path / name).write_bytes(b"\xef\xbb\xbf" + (example / name).read_bytes())
+    plain = load_tag_layout(example / "tags.toml")
+    assert [t.to_json() for t in load_tag_layout(tmp_path / "tags.toml")] == [t.to_json() for t in plain]
+    w0, w1 = load_wrist(example / "wrist_poses.csv"), load_wrist(tmp_path / "wrist_poses.csv")
+    assert np.array_equal(w0.t_ns, w1.t_ns) and np.array_equal(w0.T_cam_wrist, w1.T_cam_wrist)
+
+
+def test_wrist_track_in_integer_nanoseconds_matches_seconds(tmp_path: Path) -> None:
+    from vtbench.groundtruth.wrist import load_wrist
+
+    example = Path(__file__).resolve().parents[1] / "docs" / "examples" / "wrist_poses.csv"
+    lines = example.read_text().splitlines()
+    rows = [ln.split(",") for ln in lines[1:]]
+    ns = tmp_path / "wrist_ns.csv"
+    ns.write_text("t_ns" + lines[0][3:] + "\n" + "".join(
+        ",".join([str(round(float(r[0]) * 1e9))] + r[1:]) + "\n" for r in rows))
+    a, b = load_wrist(example), load_wrist(ns)
+    assert np.array_equal(a.t_ns, b.t_ns) and np.allclose(a.T_cam_wrist, b.T_cam_wrist)
