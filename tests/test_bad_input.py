@@ -908,6 +908,78 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "line 9 has", "cut short"]
 
 
+@case("info: meta.json object.name a number")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(name=5))
+    return ["info", str(t)], ["meta.json", "object.name", "5"]
+
+
+@case("info: meta.json object.model_dir a number")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(model_dir=7))
+    return ["info", str(t)], ["meta.json", "object.model_dir", "7"]
+
+
+@case("info: meta.json trial_id null")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(trial_id=None))
+    return ["info", str(t)], ["meta.json", "trial_id", "None"]
+
+
+@case("info: meta.json status unknown")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(status="done"))
+    return ["info", str(t)], ["meta.json", "status", "'done'", "'complete'"]
+
+
+@case("report: meta.json extra a list")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(extra=[1, 2]))
+    return ["report", str(t), "--out", str(tmp / "rep")], ["meta.json", "extra", "[1, 2]"]
+
+
+@case("info: meta.json schema_version true")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(schema_version=True))
+    return ["info", str(t)], ["meta.json", "schema_version True"]
+
+
+@case("info: meta.json hand.model unknown")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(model="barrett"))
+    return ["info", str(t)], ["meta.json", "hand.model 'barrett'", "reflex_takktile"]
+
+
+@case("info: meta.json contact_threshold negative names the file")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(contact_threshold=-1))
+    return ["info", str(t)], ["meta.json", "hand.contact_threshold", "-1"]
+
+
+@case("info: meta.json rate_hz 0")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(rate_hz=0))
+    return ["info", str(t)], ["meta.json", "hand.rate_hz", "0"]
+
+
+@case("info: meta.json K last row not 0 0 1")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"].__setitem__(2, [0, 0, 0]))
+    return ["info", str(t)], ["meta.json", "camera.K", "[0.0, 0.0, 0.0]"]
+
+
+@case("info: meta.json principal point outside the image")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][0].__setitem__(2, 319.5))
+    return ["info", str(t)], ["meta.json", "(319.5, 24)", "64x48", "another resolution"]
+
+
+@case("info: meta.json dist with 3 values")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(dist=[0.1, 0, 0]))
+    return ["info", str(t)], ["meta.json", "camera.dist", "got 3", "4, 5, 8, 12 or 14"]
+
+
 @case("info: meta.json nested too deeply")
 def _(tmp, t):
     (t / "meta.json").write_text("[" * 100_000 + "]" * 100_000)
@@ -935,6 +1007,12 @@ def _(tmp, t):
     tags = tmp / "tags.toml"
     tags.write_bytes(b"# \xe9tiquettes\n[[tags]]\nid = 0\n")
     return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), ["tags.toml", "not UTF-8"]
+
+
+@case("sim --set camera.width without camera.cx")
+def _(tmp, t):
+    return ["sim", "--set", "camera.width=160", "--set", "camera.height=120", "--out", str(tmp / "s")], [
+        "camera.cx", "160x120"]
 
 
 # --------------------------------------------------------------------------------------------

@@ -84,6 +84,30 @@ def test_duplicated_column_is_still_refused(tmp_path: Path) -> None:
         read_csv_table(p, ("t_ns", "event"))
 
 
+@pytest.mark.parametrize("n", [4, 8, 12, 14])
+def test_every_opencv_distortion_model_is_accepted(template: Path, trial: Path, n: int) -> None:
+    """[k1, k2, p1, p2, k3] padded with zeros to 8, 12 or 14 (or without k3 = 0) is the same
+    camera: it loads, and OpenCV projects exactly as with the 5 coefficients."""
+    d5 = [0.1, -0.05, 0.001, 0.002, 0.0]
+    dn = (d5 + [0.0] * 9)[:n]
+    p = trial / "meta.json"
+    meta = json.loads(p.read_text())
+    meta["camera"]["dist"] = dn
+    p.write_text(json.dumps(meta))
+    cam = load_trial(trial).meta.camera
+    assert cam.dist.tolist() == dn
+    pts = np.array([[0.05, -0.02, 0.5], [-0.1, 0.04, 0.7]])
+    ref, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), cam.K, np.array(d5))
+    got, _ = cv2.projectPoints(pts, np.zeros(3), np.zeros(3), cam.K, cam.dist)
+    assert np.allclose(got, ref, atol=1e-9)
+
+
+def test_distortion_as_a_nested_row_is_flattened() -> None:
+    K = [[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]
+    cam = CameraInfo.from_json({"width": 64, "height": 48, "K": K, "dist": [[0.1, 0, 0, 0, 0]]})
+    assert cam.dist.tolist() == [0.1, 0, 0, 0, 0]
+
+
 def test_tag_layout_and_wrist_track_with_a_byte_order_mark(tmp_path: Path) -> None:
     from vtbench.groundtruth.wrist import load_wrist
     from vtbench.record.inputs import load_tag_layout

@@ -57,6 +57,8 @@ EVENT_COLUMNS: tuple[str, ...] = ("t_ns", "event")
 KNOWN_EVENTS = ("close_command", "first_contact", "open_command", "start", "stop")
 VALID_SOURCES = ("sim", "record", "import")
 VALID_MOUNTS = ("hand", "object")
+VALID_STATUSES = ("complete", "recording")
+HAND_MODELS = ("reflex_takktile",)
 POSE_SUFFIXES = ("qx", "qy", "qz", "qw", "tx", "ty", "tz")
 
 
@@ -97,13 +99,21 @@ class CameraInfo:
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise VtbenchError(f"camera.K must be a 3x3 matrix with fx, fy > 0, got {K.tolist()}", where)
-        if dist.shape not in ((4,), (5,), (8,)):
-            raise VtbenchError(f"camera.dist must have 4, 5 or 8 finite values, got {dist.tolist()}", where)
+        if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+            raise VtbenchError(f"camera.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (OpenCV), got {K.tolist()}",
+                               where)
+        if dist.shape not in ((4,), (5,), (8,), (12,), (14,)):
+            raise VtbenchError(f"camera.dist must have 4, 5, 8, 12 or 14 finite values (OpenCV's models),"
+                               f" got {len(dist)}: {dist.tolist()}", where)
         w = _number(_req(d, "width", where), "camera.width", where, integer=True)
         h = _number(_req(d, "height", where), "camera.height", where, integer=True)
         fps = _number(d.get("fps", 30.0), "camera.fps", where)
         if w <= 0 or h <= 0 or not fps > 0:
             raise VtbenchError(f"camera width/height/fps must be positive, got {w}x{h} at {fps}", where)
+        cx, cy = float(K[0, 2]), float(K[1, 2])
+        if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+            raise VtbenchError(f"camera.K's principal point (cx, cy) = ({cx:g}, {cy:g}) lies outside the {int(w)}x{int(h)}"
+                               " image: K is for another resolution (recalibrate, or scale K with the image)", where)
         return CameraInfo(width=int(w), height=int(h), K=K, dist=dist, fps=float(fps))
 
 
@@ -209,7 +219,7 @@ class TrialMeta:
         if not isinstance(d, dict):
             raise VtbenchError("metadata must be a JSON object", where)
         version = d.get("schema_version")
-        if version != SCHEMA_VERSION:
+        if version != SCHEMA_VERSION or isinstance(version, bool):
             raise VtbenchError(
                 f"schema_version {version!r} is not supported (this vtbench reads {SCHEMA_VERSION})", where
             )
@@ -219,14 +229,36 @@ class TrialMeta:
         o = _req(d, "object", where)
         if not isinstance(o, dict) or not o.get("name"):
             raise VtbenchError("object.name is missing", where)
+        for key in ("name", "model_dir", "model_sha256"):
+            if not isinstance(o.get(key), str) and (key == "name" or o.get(key) is not None):
+                raise VtbenchError(f"object.{key} must be a string{'' if key == 'name' else ' or null'},"
+                                   f" got {o.get(key)!r}", where)
+        trial_id = _req(d, "trial_id", where)
+        if not isinstance(trial_id, str) or not trial_id.strip():
+            raise VtbenchError(f"trial_id must be a non-empty string, got {trial_id!r}", where)
+        status = d.get("status", "complete")
+        if status not in VALID_STATUSES:
+            raise VtbenchError(f"status must be one of {VALID_STATUSES}, got {status!r}", where)
+        extra = d.get("extra", {})
+        if extra is not None and not isinstance(extra, dict):
+            raise VtbenchError(f"extra must be an object (or null), got {extra!r}"[:300], where)
         h = d.get("hand", {})
         if not isinstance(h, dict):
             raise VtbenchError(f"hand must be an object (model, contact_threshold, rate_hz), got {h!r}", where)
+        model = h.get("model", "reflex_takktile")
+        if model not in HAND_MODELS:
+            raise VtbenchError(f"hand.model {model!r} is not supported; vtbench models {', '.join(HAND_MODELS)}",
+                               where)
         hand = HandInfo(
-            model=str(h.get("model", "reflex_takktile")),
+            model=model,
             contact_threshold=_number(h.get("contact_threshold", 20.0), "hand.contact_threshold", where),
             rate_hz=_number(h.get("rate_hz", 40.0), "hand.rate_hz", where),
         )
+        if hand.contact_threshold < 0:
+            raise VtbenchError(f"hand.contact_threshold must be >= 0 (pressure units), got {hand.contact_threshold:g}",
+                               where)
+        if not hand.rate_hz > 0:
+            raise VtbenchError(f"hand.rate_hz must be > 0, got {hand.rate_hz:g}", where)
         raw_tags = d.get("tags", [])
         if not isinstance(raw_tags, list):
             raise VtbenchError(f"tags must be a list of tags, got {raw_tags!r}", where)
@@ -235,16 +267,16 @@ class TrialMeta:
         if len(set(ids)) != len(ids):
             raise VtbenchError(f"tag ids in the layout must be unique, got {ids}", where)
         return TrialMeta(
-            trial_id=str(_req(d, "trial_id", where)),
+            trial_id=trial_id,
             source=source,
             object=ObjectRef(name=o["name"], model_dir=o.get("model_dir"), model_sha256=o.get("model_sha256")),
             camera=CameraInfo.from_json(_req(d, "camera", where), where),
             hand=hand,
             tags=tags,
             created_utc=d.get("created_utc", ""),
-            status=d.get("status", "complete"),
+            status=status,
             schema_version=version,
-            extra=d.get("extra", {}) or {},
+            extra=extra or {},
         )
 
 

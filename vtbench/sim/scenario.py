@@ -258,6 +258,9 @@ class Scenario:
         c = self.camera
         if c.width <= 0 or c.height <= 0 or c.fps <= 0 or c.fx <= 0 or c.fy <= 0:
             raise VtbenchError("camera width, height, fps, fx, fy must be > 0", where)
+        if not (0 <= c.cx <= c.width - 1 and 0 <= c.cy <= c.height - 1):
+            raise VtbenchError(f"camera.cx, camera.cy = ({c.cx:g}, {c.cy:g}) lie outside the {c.width}x{c.height} image;"
+                               " set them with the size (e.g. camera.cx = (width - 1) / 2)", where)
         if c.motion_blur_samples < 1 or c.ssaa < 1:
             raise VtbenchError("camera.motion_blur_samples and camera.ssaa must be >= 1", where)
         if self.sensors.rate_hz <= 0 or self.grasp.close_velocity <= 0:
