@@ -901,11 +901,87 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "t_ns", "looks like seconds", "1e9"]
 
 
+@case("info: hand stream outside the camera's time range")
+def _(tmp, t):
+    _shift_hand(t, lambda v: str(v + 100_000_000_000))
+    return ["info", str(t)], ["hand.csv", "do not overlap", "hand t_ns 100000000000..", "camera t_ns 0..133333333"]
+
+
+@case("info: hand t_ns in milliseconds")
+def _(tmp, t):
+    _shift_hand(t, lambda v: str(v // 1_000_000))
+    return ["info", str(t)], ["hand.csv", "hand t_ns 0..175 ", "camera t_ns 0..133333333", "not in nanoseconds"]
+
+
 @case("info: complete trial, hand.csv last line cut short")
 def _(tmp, t):
     p = t / "hand" / "hand.csv"
     p.write_bytes(p.read_bytes()[:-30])
     return ["info", str(t)], ["hand.csv", "line 9 has", "cut short"]
+
+
+@case("info: timestamps.csv lists one file twice")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    p.write_text(p.read_text().replace("000002.png", "000001.png"))
+    return ["info", str(t)], ["timestamps.csv", "'000001.png' is listed twice", "frames 1 and 2"]
+
+
+@case("info: a frame on disk not listed in timestamps.csv")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    p.write_text("".join(ln + "\n" for ln in p.read_text().splitlines()[:-1]))
+    return ["info", str(t)], ["camera/frames", "4 frames listed", "000004.png"]
+
+
+@case("info: a folder named like a frame")
+def _(tmp, t):
+    f = t / "camera" / "frames" / "000002.png"
+    f.unlink()
+    f.mkdir()
+    return ["info", str(t)], ["000002.png", "frame 2 is unreadable", "directory"]
+
+
+@case("annotate: a dangling link named like a frame")
+def _(tmp, t):
+    f = t / "camera" / "frames" / "000002.png"
+    f.unlink()
+    f.symlink_to(tmp / "gone.png")
+    return ["annotate", str(t)], ["000002.png", "frame 2 is unreadable", "no such file"]
+
+
+@case("info: events.csv opens before it closes")
+def _(tmp, t):
+    (t / "events.csv").write_text("t_ns,event\n50000000,open_command\n100000000,close_command\n")
+    return ["info", str(t)], ["events.csv", "open_command at t_ns=50000000", "close_command at t_ns=100000000"]
+
+
+@case("import frames --events opens before it closes")
+def _(tmp, t):
+    ev = _file(tmp / "ev.csv", "t_ns,event\n50000000,open_command\n100000000,close_command\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--events", str(ev)]), ["ev.csv", "open_command"]
+
+
+def _hand_csv(path: Path, t_ns: list[int]) -> Path:
+    from vtbench.io.trial import JOINT_COLUMNS, PRESSURE_COLUMNS
+
+    cols = ["t_ns", *JOINT_COLUMNS, *PRESSURE_COLUMNS]
+    path.write_text(",".join(cols) + "\n" + "".join(",".join([str(t)] + ["0"] * (len(cols) - 1)) + "\n" for t in t_ns))
+    return path
+
+
+@case("import frames --hand on another clock: nothing imported")
+def _(tmp, t):
+    hand = _hand_csv(tmp / "hand.csv", [10**12 + k * 25_000_000 for k in range(6)])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand.csv", "do not overlap", "hand t_ns 1000000000000..", "camera t_ns 0..100000000"]
+
+
+@case("import frames --hand in microseconds: nothing imported")
+def _(tmp, t):
+    hand = _hand_csv(tmp / "hand.csv", [k * 25_000 for k in range(6)])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand.csv", "1e+03 times", "not in nanoseconds"]
 
 
 @case("info: meta.json object.name a number")

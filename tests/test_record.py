@@ -324,7 +324,7 @@ def test_repair_lists_every_complete_frame_and_drops_half_written(tmp_path: Path
     w.add_event(1000, "start")
     for k in range(4):
         w.add_frame(10_000 + k, frame_image(k))
-        w.add_hand(20_000 + k, 0.0, [0.0] * 3, [0.0] * 3, [float(k)] * 38, [False] * 38)
+        w.add_hand(10_003 + 2 * k, 0.0, [0.0] * 3, [0.0] * 3, [float(k)] * 38, [False] * 38)  # same clock
     fdir = root / FRAMES_DIR
     assert png_frame_time((fdir / "000002.png").read_bytes()) == 10_002
     (fdir / "000003.png").write_bytes((fdir / "000003.png").read_bytes()[:5000])  # power loss: listed, torn
@@ -338,7 +338,7 @@ def test_repair_lists_every_complete_frame_and_drops_half_written(tmp_path: Path
     p8.write_bytes(p8.read_bytes()[:-100])  # killed mid-write
     spool.put(10_002, frame_image(2))  # written as PNG, its spool copy not yet removed
     with open(root / HAND_FILE, "a") as fh:
-        fh.write("30000,0.0,0.1")  # torn line
+        fh.write("10011,0.0,0.1")  # torn line
     with open(root / FRAME_TIMES_FILE, "a") as fh:
         fh.write("4,10004,0000")  # torn line
     # not closed: the "killed" writer leaves status recording
@@ -351,7 +351,7 @@ def test_repair_lists_every_complete_frame_and_drops_half_written(tmp_path: Path
     assert (rep.frames_listed, rep.frames_unlisted_added, rep.frames_tmp_added, rep.frames_from_spool) == (3, 1, 1, 1)
     assert rep.frames_dropped == 3 and rep.torn_lines == 2  # torn PNG, torn tmp, torn spool file
     assert len(t.hand) == 4 and [e.name for e in t.events] == ["start", "stop"]
-    assert t.events[-1].t_ns == 20_003  # the last data time
+    assert t.events[-1].t_ns == 10_009  # the last data time (a hand sample)
     on_disk = sorted(n for n in os.listdir(fdir))
     assert on_disk == sorted(t.frame_files) and all(png_is_complete((fdir / n).read_bytes()) for n in on_disk)
     assert not spool.folder.exists()

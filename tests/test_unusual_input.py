@@ -108,6 +108,24 @@ def test_distortion_as_a_nested_row_is_flattened() -> None:
     assert cam.dist.tolist() == [0.1, 0, 0, 0, 0]
 
 
+@pytest.mark.parametrize("kind", ["gray", "rgba", "16bit"])
+def test_frames_in_other_png_formats_read_as_8bit_bgr(trial: Path, kind: str) -> None:
+    t = load_trial(trial)
+    bgr = t.frame(2)
+    gray = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    if kind == "gray":
+        image, want = gray, cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR)
+    elif kind == "rgba":
+        image, want = np.dstack([bgr, np.full(gray.shape, 255, np.uint8)]), bgr
+    else:
+        image, want = bgr.astype(np.uint16) * 257, bgr  # v * 257 >> 8 == v
+    assert cv2.imwrite(str(t.frame_path(2)), image)
+    t = load_trial(trial)
+    got = t.frame(2)
+    assert got.dtype == np.uint8 and got.shape == bgr.shape
+    assert np.array_equal(got, want)
+
+
 def test_tag_layout_and_wrist_track_with_a_byte_order_mark(tmp_path: Path) -> None:
     from vtbench.groundtruth.wrist import load_wrist
     from vtbench.record.inputs import load_tag_layout
@@ -132,3 +150,9 @@ def test_wrist_track_in_integer_nanoseconds_matches_seconds(tmp_path: Path) -> N
         ",".join([str(round(float(r[0]) * 1e9))] + r[1:]) + "\n" for r in rows))
     a, b = load_wrist(example), load_wrist(ns)
     assert np.array_equal(a.t_ns, b.t_ns) and np.allclose(a.T_cam_wrist, b.T_cam_wrist)
+
+
+def test_a_trial_without_hand_samples_loads(trial: Path) -> None:
+    p = trial / HAND_FILE
+    p.write_text(p.read_text().splitlines()[0] + "\n")
+    assert len(load_trial(trial).hand) == 0

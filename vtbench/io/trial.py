@@ -611,7 +611,10 @@ def png_problem(data: bytes | Path, width: int | None, height: int | None, *, cr
     """Why the PNG ``data`` (bytes or a file) is not a readable ``width x height`` image, or
     None (:func:`png_chunks`; a None size is not checked)."""
     if isinstance(data, Path):
-        data = data.read_bytes()
+        try:
+            data = data.read_bytes()
+        except OSError as e:  # a folder or a dangling link named like a frame
+            return f"cannot read it: {e.strerror.lower() if e.strerror else type(e).__name__}"
     chunks, why = png_chunks(data, crc=crc)
     if why is None and width is not None:
         a = chunks[0][1]
@@ -690,7 +693,12 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
     for name in tab["event"]:
         if name not in KNOWN_EVENTS:
             raise VtbenchError(f"unknown event {name!r}; known events: {', '.join(KNOWN_EVENTS)}", path)
-    return [Event(int(a), b) for a, b in zip(t, tab["event"])]
+    events = [Event(int(a), b) for a, b in zip(t, tab["event"])]
+    first = {e.name: e.t_ns for e in reversed(events)}
+    if "open_command" in first and "close_command" in first and first["open_command"] < first["close_command"]:
+        raise VtbenchError(f"open_command at t_ns={first['open_command']} comes before close_command at"
+                           f" t_ns={first['close_command']}: the hand must close before it opens", path)
+    return events
 
 
 def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
@@ -716,6 +724,12 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
         i = int(np.flatnonzero(frames != np.arange(len(frames)))[0])
         raise VtbenchError(f"frame numbers must run 0, 1, 2, ...; data row {i + 1} has {frames[i]}", ft_path)
     _check_increasing(t_frames, ft_path)
+    seen: dict[str, int] = {}
+    for i, f in enumerate(files):
+        if f in seen:
+            raise VtbenchError(f"file {f!r} is listed twice (frames {seen[f]} and {i}); every frame has its own file",
+                               ft_path)
+        seen[f] = i
     if check_frames:
         fdir = root / FRAMES_DIR
         present = set(os.listdir(fdir)) if fdir.is_dir() else set()
@@ -732,16 +746,46 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
                 f" (first: {missing[0]})",
                 fdir,
             )
+        unlisted = sorted(f for f in present - seen.keys() if f.lower().endswith(".png") and not f.startswith("."))
+        if unlisted and not partial:
+            raise VtbenchError(
+                f"frame count mismatch: {len(files)} frames listed in {FRAME_TIMES_FILE}, {len(unlisted)} more PNG"
+                f" file(s) on disk (first: {unlisted[0]}); restore the missing rows of {FRAME_TIMES_FILE}"
+                " or remove the files", fdir)
     if len(files) == 0:
         raise VtbenchError("the camera stream has no frames", ft_path)
 
     hand = load_hand(root / HAND_FILE, allow_partial_tail=partial)
+    check_same_clock(hand.t_ns, t_frames, root / HAND_FILE)
     ev_path = root / EVENTS_FILE
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
     trial = Trial(root, meta, t_frames, files, hand, events)
     if check_frames:
         check_frames_readable(trial)
     return trial
+
+
+def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], where: str | Path,
+                     camera: str = FRAME_TIMES_FILE) -> None:
+    """The hand and the camera share one nanosecond clock: a hand stream wholly outside the
+    camera's time range, or spanning a time a thousand (or million, billion) times longer or
+    shorter, is a clock or unit mistake; VtbenchError naming ``where`` with both ranges
+    (``camera`` says where the frame times come from)."""
+    if len(hand_t) == 0 or len(frame_t) == 0:
+        return
+    h0, h1, c0, c1 = int(hand_t[0]), int(hand_t[-1]), int(frame_t[0]), int(frame_t[-1])
+    ranges = (f"hand t_ns {h0}..{h1} ({(h1 - h0) / 1e9:.3g} s), camera t_ns {c0}..{c1} ({(c1 - c0) / 1e9:.3g} s,"
+              f" {camera})")
+    fix = "both must be integer nanoseconds on the trial's one clock"
+    if h1 < c0 or h0 > c1:
+        raise VtbenchError(f"the hand samples do not overlap the camera frames in time: {ranges}; {fix}", where)
+    if len(hand_t) >= 3 and len(frame_t) >= 3 and h1 > h0 and c1 > c0:
+        ratio = (c1 - c0) / (h1 - h0)
+        for factor in (1e3, 1e6, 1e9):
+            for r, longer in ((ratio, "camera"), (1 / ratio, "hand")):
+                if factor / 3 <= r <= factor * 3:
+                    raise VtbenchError(f"the {longer} stream spans ~{factor:.0e} times as long as the other: {ranges};"
+                                       f" one of them is not in nanoseconds; {fix}", where)
 
 
 def is_trial_dir(path: str | Path) -> bool:

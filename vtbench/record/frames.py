@@ -32,7 +32,7 @@ from vtbench.io.trial import (
     Trial,
     TrialMeta,
     TrialWriter,
-    load_trial,
+    check_same_clock,
 )
 from vtbench.record.camera import camera_kind, open_camera
 from vtbench.record.inputs import (
@@ -40,6 +40,7 @@ from vtbench.record.inputs import (
     check_object,
     load_calibration,
     load_events_file,
+    load_imported,
     load_tag_layout,
     write_events,
 )
@@ -170,6 +171,7 @@ def import_frames(
         try:
             i = 0
             t = 0
+            frame_ts: list[int] = []
             while True:
                 got = source.read()
                 if got is None:
@@ -181,6 +183,7 @@ def import_frames(
                 else:
                     t = int(t0_ns) + int(round(i * 1e9 / rate))
                 writer.add_frame(t, got[1])
+                frame_ts.append(t)
                 i += 1
                 if progress is not None and i % 25 == 0:
                     progress(i, n_known)
@@ -191,7 +194,9 @@ def import_frames(
                                    " (truncated or corrupt file); nothing imported", src)
             if times is not None and i != len(times):
                 raise VtbenchError(f"{len(times)} timestamps for {i} frames", timestamps)
-            if hand is not None:
+            if hand is not None:  # one clock: refused before anything of it is written
+                check_same_clock(hand["t_ns"], np.asarray(frame_ts, np.int64), hand_csv or "--hand",
+                                 camera=f"{timestamps}" if timestamps is not None else f"frames of {src} at {rate:g} fps")
                 j = hand["joints"]
                 for k in range(len(hand["t_ns"])):
                     writer.add_hand(int(hand["t_ns"][k]), j[k, 0], j[k, 1::2], j[k, 2::2], hand["pressure"][k], hand["contact"][k])
@@ -208,4 +213,4 @@ def import_frames(
             raise
     finally:
         source.close()
-    return load_trial(out)
+    return load_imported(out, src)

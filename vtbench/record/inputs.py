@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +14,10 @@ from vtbench.io.trial import (
     Event,
     ObjectRef,
     TagSpec,
+    Trial,
     TrialWriter,
     load_events,
+    load_trial,
     read_json,
 )
 from vtbench.objects import get_object
@@ -84,6 +87,16 @@ def load_events_file(path: str | Path | None) -> list[Event]:
     if not events:
         raise VtbenchError(f"no grasp event ({', '.join(GRASP_EVENTS)}) in the events file", path)
     return events
+
+
+def load_imported(out: Path, src: str | Path) -> Trial:
+    """The trial an importer just wrote to ``out`` from ``src``, validated; if it is not a valid
+    trial (e.g. its streams on two clocks) it is removed and the error names ``src``."""
+    try:
+        return load_trial(out)
+    except VtbenchError as e:
+        shutil.rmtree(out, ignore_errors=True)
+        raise VtbenchError(f"nothing imported, the result is not a valid trial: {e}", src) from None
 
 
 def write_events(writer: TrialWriter, user: list[Event], t_start_ns: int, t_end_ns: int, where: str | Path | None) -> None:

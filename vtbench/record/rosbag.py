@@ -41,13 +41,13 @@ from vtbench.io.trial import (
     TrialMeta,
     TrialWriter,
     decode_image,
-    load_trial,
 )
 from vtbench.record.inputs import (
     check_calibration_matches,
     check_object,
     load_calibration,
     load_events_file,
+    load_imported,
     load_tag_layout,
     write_events,
 )
@@ -370,4 +370,4 @@ def import_rosbag(
             raise
     finally:
         reader.close()
-    return load_trial(out)
+    return load_imported(out, bag)
