@@ -152,6 +152,16 @@ def test_wrist_track_in_integer_nanoseconds_matches_seconds(tmp_path: Path) -> N
     assert np.array_equal(a.t_ns, b.t_ns) and np.allclose(a.T_cam_wrist, b.T_cam_wrist)
 
 
+def test_an_estimator_without_any_sample_has_no_error_rows_and_no_crash() -> None:
+    """The tactile estimator on a trial whose hand stream has no samples (or none in contact)
+    gives an empty track: every frame is counted without an estimate."""
+    t = np.arange(4, dtype=np.int64) * 33_000_000
+    ref = np.repeat(np.eye(4)[None], 4, axis=0)
+    df = frame_errors(EstimateTrack.empty("tactile"), t, ref, np.ones(4, bool), max_age_ns=10**8,
+                      phases=np.array(["grasp"] * 4))
+    assert len(df) == 4 and not df["has_est"].any() and df["pos_err_m"].isna().all()
+
+
 def test_a_trial_without_hand_samples_loads(trial: Path) -> None:
     p = trial / HAND_FILE
     p.write_text(p.read_text().splitlines()[0] + "\n")

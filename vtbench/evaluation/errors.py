@@ -42,8 +42,10 @@ def frame_errors(
     valid one not older than ``max_age_ns``), its error and NEES (NaN without a covariance).
     Shapes: ``ref_T`` (F, 4, 4)."""
     idx, has_est = track.index_at(ref_t_ns, max_age_ns=max_age_ns)
-    T_est = track.T_wrist_object[idx]
     n = len(ref_t_ns)
+    # a track without rows (e.g. the tactile estimator on a trial without hand samples) has no
+    # estimate anywhere: has_est is all False and the poses are never read
+    T_est = track.T_wrist_object[idx] if len(track.t_ns) else np.full((n, 4, 4), np.nan)
     both = has_est & ref_ok
     e6 = np.full((n, 6), np.nan)
     pos = np.full(n, np.nan)
