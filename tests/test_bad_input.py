@@ -876,6 +876,12 @@ def _shift_hand(trial: Path, fn: Callable[[int], str]) -> None:
     _hand_rows(trial, edit)
 
 
+def _evaluated(tmp: Path) -> Path:
+    from evalfactory import make_evaluated_trial
+
+    return make_evaluated_trial(tmp / "evaluated", "ev", n_frames=10, runs=1)
+
+
 @case("info: hand.csv not UTF-8")
 def _(tmp, t):
     p = t / "hand" / "hand.csv"
@@ -1089,6 +1095,38 @@ def _(tmp, t):
 def _(tmp, t):
     return ["sim", "--set", "camera.width=160", "--set", "camera.height=120", "--out", str(tmp / "s")], [
         "camera.cx", "160x120"]
+
+
+@case("report: a damaged estimate track writes no report")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "estimates" / "fusion" / "run_0.csv"
+    p.write_bytes(p.read_bytes()[:-20])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["fusion/run_0.csv", "cut short", "eval --force"]
+
+
+@case("report: a damaged errors.csv")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "errors.csv"
+    p.write_bytes(p.read_bytes()[:-20])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "cut short", "delete it"]
+
+
+@case("report: a damaged metrics.json")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "metrics.json"
+    p.write_bytes(p.read_bytes()[:-20])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["metrics.json", "damaged", "eval --force"]
+
+
+@case("report: a damaged ground-truth summary.json")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "groundtruth" / "summary.json"
+    p.write_bytes(p.read_bytes()[:-2])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["summary.json", "damaged", "annotate --force"]
 
 
 # --------------------------------------------------------------------------------------------

@@ -166,3 +166,17 @@ def test_a_trial_without_hand_samples_loads(trial: Path) -> None:
     p = trial / HAND_FILE
     p.write_text(p.read_text().splitlines()[0] + "\n")
     assert len(load_trial(trial).hand) == 0
+
+
+def test_damaged_metrics_are_recomputed_not_fatal(tmp_path: Path) -> None:
+    """eval's up-to-date check treats a truncated metrics.json (derived data) as stale."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.config import EvalConfig
+    from vtbench.evaluation.pipeline import up_to_date
+    from vtbench.io.derived import DerivedStore
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    store = DerivedStore(ev)
+    store.metrics_path.write_bytes(store.metrics_path.read_bytes()[:-20])
+    assert up_to_date(store, EvalConfig(), ["vision"], 1, 0) is None

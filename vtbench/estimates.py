@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from vtbench import pose
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
-from vtbench.io.trial import pose_columns
+from vtbench.io.trial import ends_with_newline, pose_columns
 
 POSE_COLS = pose_columns("T_wrist_object")
 COV_COLS = [f"cov_{i}{j}" for i in range(6) for j in range(6)]
@@ -102,13 +102,23 @@ class EstimateTrack:
         path = Path(path)
         if not path.is_file():
             raise VtbenchError("estimate file is missing", path)
+        fix = "; the file is damaged (an interrupted copy?): re-run `vtbench eval --force`"
+        if not ends_with_newline(path):
+            raise VtbenchError("the last line is cut short (no newline at the end)" + fix, path)
         try:
             df = pd.read_csv(path, keep_default_na=True)
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
-            raise VtbenchError(f"cannot parse estimate CSV: {e}", path) from None
+            raise VtbenchError(f"cannot parse estimate CSV: {e}{fix}", path) from None
         missing = [c for c in BASE_COLS if c not in df.columns]
         if missing:
             raise VtbenchError(f"wrong columns: missing {missing}", path)
+        try:
+            return EstimateTrack._from_frame(df, path, estimator)
+        except (ValueError, TypeError) as e:  # a word or an empty field where a number belongs
+            raise VtbenchError(f"cannot parse estimate CSV: {e}"[:200] + fix, path) from None
+
+    @staticmethod
+    def _from_frame(df: pd.DataFrame, path: Path, estimator: str | None) -> EstimateTrack:
         n = len(df)
         valid = df["valid"].to_numpy().astype(bool)
         T = np.full((n, 4, 4), np.nan)

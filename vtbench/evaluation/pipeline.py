@@ -94,7 +94,10 @@ def up_to_date(store: DerivedStore, cfg: EvalConfig, estimators: list[str], runs
     """The stored metrics if they were computed with exactly this configuration, else None."""
     if not store.has_metrics():
         return None
-    old = store.read_metrics()
+    try:
+        old = store.read_metrics()
+    except VtbenchError:  # damaged (a truncated copy): derived data, so it is computed again
+        return None
     return old if old.get("stamp") == _stamp(cfg, needed_estimators(estimators), runs, seed) else None
 
 

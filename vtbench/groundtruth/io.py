@@ -156,7 +156,11 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
     sp = d / SUMMARY_FILE
     if not p.is_file() or not sp.is_file():
         raise VtbenchError(f"no ground truth: run `vtbench annotate {trial.path}` first", d)
-    summary = read_json(sp)
+    try:
+        summary = read_json(sp)
+    except VtbenchError as e:
+        why = str(e).removeprefix(f"{sp}: ")
+        raise VtbenchError(f"{why}: the file is damaged; re-run `vtbench annotate --force`", sp) from None
     try:
         df = pd.read_csv(p, keep_default_na=False, na_values=["nan", "NaN", ""])
     except (pd.errors.ParserError, UnicodeDecodeError) as e:

@@ -23,12 +23,16 @@ from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
 from vtbench.groundtruth import io as gt_io
 from vtbench.io import atomic
-from vtbench.io.trial import DERIVED_DIR, Trial, read_json
+from vtbench.io.trial import DERIVED_DIR, Trial, ends_with_newline, read_json
 
 METRICS_FILE = "metrics.json"
 ERRORS_FILE = "errors.csv"
 ESTIMATES_DIR = "estimates"
 _RUN_RE = re.compile(r"run_(\d+)\.csv")
+# how to get past a damaged errors.csv: `eval --force` rewrites only its own estimators' rows
+# and keeps the others' (imported BOP results), so it has to read the file too
+DAMAGED_ERRORS = ("; the file is damaged: delete it and re-run `vtbench eval --force` (and `vtbench import bop`"
+                  " for imported results)")
 
 
 class DerivedStore:
@@ -78,12 +82,14 @@ class DerivedStore:
         path = self.errors_path
         if not path.is_file():
             raise VtbenchError("trial has not been evaluated: run `vtbench eval` on it first", self.trial_dir)
+        if not ends_with_newline(path):
+            raise VtbenchError(f"the last line is cut short (no newline at the end){DAMAGED_ERRORS}", path)
         try:
             df = pd.read_csv(path)
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
-            raise VtbenchError(f"cannot parse per-frame errors ({e}); re-run `vtbench eval --force`", path) from None
+            raise VtbenchError(f"cannot parse per-frame errors ({e}){DAMAGED_ERRORS}", path) from None
         if "estimator" not in df.columns:
-            raise VtbenchError("per-frame errors have no 'estimator' column; re-run `vtbench eval --force`", path)
+            raise VtbenchError(f"per-frame errors have no 'estimator' column{DAMAGED_ERRORS}", path)
         return df
 
     def replace_errors(self, frames: pd.DataFrame, estimators: list[str]) -> pd.DataFrame:
@@ -107,7 +113,13 @@ class DerivedStore:
         return self.metrics_path.is_file()
 
     def read_metrics(self) -> dict[str, Any]:
-        m = read_json(self.metrics_path)
+        try:
+            m = read_json(self.metrics_path)
+        except VtbenchError as e:
+            if not self.metrics_path.is_file():
+                raise
+            why = str(e).removeprefix(f"{self.metrics_path}: ")
+            raise VtbenchError(f"{why}: the file is damaged; re-run `vtbench eval --force`", self.metrics_path) from None
         if not isinstance(m, dict):
             raise VtbenchError("metrics file is not a JSON object; re-run `vtbench eval --force`", self.metrics_path)
         return m

@@ -59,7 +59,10 @@ def load_evaluated(trial_dirs: list[Path]) -> list[EvaluatedTrial]:
         stamp = metrics.get("stamp", {})
         if "contact" in stamp and "events" in stamp:  # the rules the metrics were computed with
             ctx = ctx.with_rules(*grasp_rules(stamp["contact"], stamp["events"], trial.meta.hand.contact_threshold))
-        out.append(EvaluatedTrial(ctx, metrics, ctx.store.read_errors()))
+        errors = ctx.store.read_errors()
+        for est in errors["estimator"].unique():  # every stored track reads (a damaged one fails here,
+            ctx.store.load_tracks(str(est))      # before the report writes anything)
+        out.append(EvaluatedTrial(ctx, metrics, errors))
     if not out:
         raise VtbenchError("no evaluated trials to report on")
     return out
