@@ -857,6 +857,279 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# inputs broken in ways not listed before (sixth session)
+# --------------------------------------------------------------------------------------------
+
+
+def _hand_rows(trial: Path, edit: Callable[[list[list[str]]], None]) -> None:
+    """Edit hand.csv as rows of fields (header first)."""
+    p = trial / "hand" / "hand.csv"
+    rows = [ln.split(",") for ln in p.read_text().splitlines()]
+    edit(rows)
+    p.write_text("".join(",".join(r) + "\n" for r in rows))
+
+
+def _shift_hand(trial: Path, fn: Callable[[int], str]) -> None:
+    def edit(rows: list[list[str]]) -> None:
+        for r in rows[1:]:
+            r[0] = fn(int(r[0]))
+    _hand_rows(trial, edit)
+
+
+def _evaluated(tmp: Path) -> Path:
+    from evalfactory import make_evaluated_trial
+
+    return make_evaluated_trial(tmp / "evaluated", "ev", n_frames=10, runs=1)
+
+
+@case("info: hand.csv not UTF-8")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    p.write_bytes(p.read_bytes() + b"\xff\n")
+    return ["info", str(t)], ["hand.csv", "not UTF-8", "0xff"]
+
+
+@case("info: hand.csv t_ns beyond 64 bits")
+def _(tmp, t):
+    _hand_rows(t, lambda rows: rows[3].__setitem__(0, "9" * 30))
+    return ["info", str(t)], ["hand.csv", "t_ns", "'" + "9" * 30 + "'", "64-bit"]
+
+
+@case("info: hand.csv t_ns a non-ASCII digit")
+def _(tmp, t):
+    _hand_rows(t, lambda rows: rows[3].__setitem__(0, "\u00b2"))
+    return ["info", str(t)], ["hand.csv", "t_ns", "'\u00b2'", "integers"]
+
+
+@case("info: hand.csv t_ns in seconds")
+def _(tmp, t):
+    _shift_hand(t, lambda v: repr(v / 1e9))
+    return ["info", str(t)], ["hand.csv", "t_ns", "looks like seconds", "1e9"]
+
+
+@case("info: hand stream outside the camera's time range")
+def _(tmp, t):
+    _shift_hand(t, lambda v: str(v + 100_000_000_000))
+    return ["info", str(t)], ["hand.csv", "do not overlap", "hand t_ns 100000000000..", "camera t_ns 0..133333333"]
+
+
+@case("info: hand t_ns in milliseconds")
+def _(tmp, t):
+    _shift_hand(t, lambda v: str(v // 1_000_000))
+    return ["info", str(t)], ["hand.csv", "hand t_ns 0..175 ", "camera t_ns 0..133333333", "not in nanoseconds"]
+
+
+@case("info: complete trial, hand.csv last line cut short")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    p.write_bytes(p.read_bytes()[:-30])
+    return ["info", str(t)], ["hand.csv", "line 9 has", "cut short"]
+
+
+@case("info: timestamps.csv lists one file twice")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    p.write_text(p.read_text().replace("000002.png", "000001.png"))
+    return ["info", str(t)], ["timestamps.csv", "'000001.png' is listed twice", "frames 1 and 2"]
+
+
+@case("info: a frame on disk not listed in timestamps.csv")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    p.write_text("".join(ln + "\n" for ln in p.read_text().splitlines()[:-1]))
+    return ["info", str(t)], ["camera/frames", "4 frames listed", "000004.png"]
+
+
+@case("info: a folder named like a frame")
+def _(tmp, t):
+    f = t / "camera" / "frames" / "000002.png"
+    f.unlink()
+    f.mkdir()
+    return ["info", str(t)], ["000002.png", "frame 2 is unreadable", "directory"]
+
+
+@case("annotate: a dangling link named like a frame")
+def _(tmp, t):
+    f = t / "camera" / "frames" / "000002.png"
+    f.unlink()
+    f.symlink_to(tmp / "gone.png")
+    return ["annotate", str(t)], ["000002.png", "frame 2 is unreadable", "no such file"]
+
+
+@case("info: events.csv opens before it closes")
+def _(tmp, t):
+    (t / "events.csv").write_text("t_ns,event\n50000000,open_command\n100000000,close_command\n")
+    return ["info", str(t)], ["events.csv", "open_command at t_ns=50000000", "close_command at t_ns=100000000"]
+
+
+@case("import frames --events opens before it closes")
+def _(tmp, t):
+    ev = _file(tmp / "ev.csv", "t_ns,event\n50000000,open_command\n100000000,close_command\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--events", str(ev)]), ["ev.csv", "open_command"]
+
+
+def _hand_csv(path: Path, t_ns: list[int]) -> Path:
+    from vtbench.io.trial import JOINT_COLUMNS, PRESSURE_COLUMNS
+
+    cols = ["t_ns", *JOINT_COLUMNS, *PRESSURE_COLUMNS]
+    path.write_text(",".join(cols) + "\n" + "".join(",".join([str(t)] + ["0"] * (len(cols) - 1)) + "\n" for t in t_ns))
+    return path
+
+
+@case("import frames --hand on another clock: nothing imported")
+def _(tmp, t):
+    hand = _hand_csv(tmp / "hand.csv", [10**12 + k * 25_000_000 for k in range(6)])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand.csv", "do not overlap", "hand t_ns 1000000000000..", "camera t_ns 0..100000000"]
+
+
+@case("import frames --hand in microseconds: nothing imported")
+def _(tmp, t):
+    hand = _hand_csv(tmp / "hand.csv", [k * 25_000 for k in range(6)])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand.csv", "1e+03 times", "not in nanoseconds"]
+
+
+@case("info: meta.json object.name a number")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(name=5))
+    return ["info", str(t)], ["meta.json", "object.name", "5"]
+
+
+@case("info: meta.json object.model_dir a number")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(model_dir=7))
+    return ["info", str(t)], ["meta.json", "object.model_dir", "7"]
+
+
+@case("info: meta.json trial_id null")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(trial_id=None))
+    return ["info", str(t)], ["meta.json", "trial_id", "None"]
+
+
+@case("info: meta.json status unknown")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(status="done"))
+    return ["info", str(t)], ["meta.json", "status", "'done'", "'complete'"]
+
+
+@case("report: meta.json extra a list")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(extra=[1, 2]))
+    return ["report", str(t), "--out", str(tmp / "rep")], ["meta.json", "extra", "[1, 2]"]
+
+
+@case("info: meta.json schema_version true")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(schema_version=True))
+    return ["info", str(t)], ["meta.json", "schema_version True"]
+
+
+@case("info: meta.json hand.model unknown")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(model="barrett"))
+    return ["info", str(t)], ["meta.json", "hand.model 'barrett'", "reflex_takktile"]
+
+
+@case("info: meta.json contact_threshold negative names the file")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(contact_threshold=-1))
+    return ["info", str(t)], ["meta.json", "hand.contact_threshold", "-1"]
+
+
+@case("info: meta.json rate_hz 0")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(rate_hz=0))
+    return ["info", str(t)], ["meta.json", "hand.rate_hz", "0"]
+
+
+@case("info: meta.json K last row not 0 0 1")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"].__setitem__(2, [0, 0, 0]))
+    return ["info", str(t)], ["meta.json", "camera.K", "[0.0, 0.0, 0.0]"]
+
+
+@case("info: meta.json principal point outside the image")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][0].__setitem__(2, 319.5))
+    return ["info", str(t)], ["meta.json", "(319.5, 24)", "64x48", "another resolution"]
+
+
+@case("info: meta.json dist with 3 values")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(dist=[0.1, 0, 0]))
+    return ["info", str(t)], ["meta.json", "camera.dist", "got 3", "4, 5, 8, 12 or 14"]
+
+
+@case("info: meta.json nested too deeply")
+def _(tmp, t):
+    (t / "meta.json").write_text("[" * 100_000 + "]" * 100_000)
+    return ["info", str(t)], ["meta.json", "nested too deeply"]
+
+
+@case("annotate --wrist: t_ns not integers")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags=d["tags"][1:]))
+    cols = ",".join(f"T_cam_wrist_{c}" for c in ("qx", "qy", "qz", "qw", "tx", "ty", "tz"))
+    w = _file(tmp / "wrist.csv", f"t_ns,{cols}\n0.5,0,0,0,1,0,0,0.5\n1e30,0,0,0,1,0,0,0.5\n")
+    return ["annotate", str(t), "--wrist", str(w)], ["wrist.csv", "t_ns", "'0.5'"]
+
+
+@case("annotate --wrist: file not UTF-8")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(tags=d["tags"][1:]))
+    w = tmp / "wrist.csv"
+    w.write_bytes(b"t_ns,x\n\xff\n")
+    return ["annotate", str(t), "--wrist", str(w)], ["wrist.csv", "not UTF-8"]
+
+
+@case("import frames --tags TOML not UTF-8")
+def _(tmp, t):
+    tags = tmp / "tags.toml"
+    tags.write_bytes(b"# \xe9tiquettes\n[[tags]]\nid = 0\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), ["tags.toml", "not UTF-8"]
+
+
+@case("sim --set camera.width without camera.cx")
+def _(tmp, t):
+    return ["sim", "--set", "camera.width=160", "--set", "camera.height=120", "--out", str(tmp / "s")], [
+        "camera.cx", "160x120"]
+
+
+@case("report: a damaged estimate track writes no report")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "estimates" / "fusion" / "run_0.csv"
+    p.write_bytes(p.read_bytes()[:-20])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["fusion/run_0.csv", "cut short", "eval --force"]
+
+
+@case("report: a damaged errors.csv")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "errors.csv"
+    p.write_bytes(p.read_bytes()[:-20])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "cut short", "delete it"]
+
+
+@case("report: a damaged metrics.json")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "metrics.json"
+    p.write_bytes(p.read_bytes()[:-20])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["metrics.json", "damaged", "eval --force"]
+
+
+@case("report: a damaged ground-truth summary.json")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "groundtruth" / "summary.json"
+    p.write_bytes(p.read_bytes()[:-2])
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["summary.json", "damaged", "annotate --force"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 

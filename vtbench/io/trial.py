@@ -13,6 +13,7 @@ import csv
 import json
 import math
 import os
+import re
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -56,6 +57,8 @@ EVENT_COLUMNS: tuple[str, ...] = ("t_ns", "event")
 KNOWN_EVENTS = ("close_command", "first_contact", "open_command", "start", "stop")
 VALID_SOURCES = ("sim", "record", "import")
 VALID_MOUNTS = ("hand", "object")
+VALID_STATUSES = ("complete", "recording")
+HAND_MODELS = ("reflex_takktile",)
 POSE_SUFFIXES = ("qx", "qy", "qz", "qw", "tx", "ty", "tz")
 
 
@@ -96,13 +99,21 @@ class CameraInfo:
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise VtbenchError(f"camera.K must be a 3x3 matrix with fx, fy > 0, got {K.tolist()}", where)
-        if dist.shape not in ((4,), (5,), (8,)):
-            raise VtbenchError(f"camera.dist must have 4, 5 or 8 finite values, got {dist.tolist()}", where)
+        if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
+            raise VtbenchError(f"camera.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (OpenCV), got {K.tolist()}",
+                               where)
+        if dist.shape not in ((4,), (5,), (8,), (12,), (14,)):
+            raise VtbenchError(f"camera.dist must have 4, 5, 8, 12 or 14 finite values (OpenCV's models),"
+                               f" got {len(dist)}: {dist.tolist()}", where)
         w = _number(_req(d, "width", where), "camera.width", where, integer=True)
         h = _number(_req(d, "height", where), "camera.height", where, integer=True)
         fps = _number(d.get("fps", 30.0), "camera.fps", where)
         if w <= 0 or h <= 0 or not fps > 0:
             raise VtbenchError(f"camera width/height/fps must be positive, got {w}x{h} at {fps}", where)
+        cx, cy = float(K[0, 2]), float(K[1, 2])
+        if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
+            raise VtbenchError(f"camera.K's principal point (cx, cy) = ({cx:g}, {cy:g}) lies outside the {int(w)}x{int(h)}"
+                               " image: K is for another resolution (recalibrate, or scale K with the image)", where)
         return CameraInfo(width=int(w), height=int(h), K=K, dist=dist, fps=float(fps))
 
 
@@ -208,7 +219,7 @@ class TrialMeta:
         if not isinstance(d, dict):
             raise VtbenchError("metadata must be a JSON object", where)
         version = d.get("schema_version")
-        if version != SCHEMA_VERSION:
+        if version != SCHEMA_VERSION or isinstance(version, bool):
             raise VtbenchError(
                 f"schema_version {version!r} is not supported (this vtbench reads {SCHEMA_VERSION})", where
             )
@@ -218,14 +229,36 @@ class TrialMeta:
         o = _req(d, "object", where)
         if not isinstance(o, dict) or not o.get("name"):
             raise VtbenchError("object.name is missing", where)
+        for key in ("name", "model_dir", "model_sha256"):
+            if not isinstance(o.get(key), str) and (key == "name" or o.get(key) is not None):
+                raise VtbenchError(f"object.{key} must be a string{'' if key == 'name' else ' or null'},"
+                                   f" got {o.get(key)!r}", where)
+        trial_id = _req(d, "trial_id", where)
+        if not isinstance(trial_id, str) or not trial_id.strip():
+            raise VtbenchError(f"trial_id must be a non-empty string, got {trial_id!r}", where)
+        status = d.get("status", "complete")
+        if status not in VALID_STATUSES:
+            raise VtbenchError(f"status must be one of {VALID_STATUSES}, got {status!r}", where)
+        extra = d.get("extra", {})
+        if extra is not None and not isinstance(extra, dict):
+            raise VtbenchError(f"extra must be an object (or null), got {extra!r}"[:300], where)
         h = d.get("hand", {})
         if not isinstance(h, dict):
             raise VtbenchError(f"hand must be an object (model, contact_threshold, rate_hz), got {h!r}", where)
+        model = h.get("model", "reflex_takktile")
+        if model not in HAND_MODELS:
+            raise VtbenchError(f"hand.model {model!r} is not supported; vtbench models {', '.join(HAND_MODELS)}",
+                               where)
         hand = HandInfo(
-            model=str(h.get("model", "reflex_takktile")),
+            model=model,
             contact_threshold=_number(h.get("contact_threshold", 20.0), "hand.contact_threshold", where),
             rate_hz=_number(h.get("rate_hz", 40.0), "hand.rate_hz", where),
         )
+        if hand.contact_threshold < 0:
+            raise VtbenchError(f"hand.contact_threshold must be >= 0 (pressure units), got {hand.contact_threshold:g}",
+                               where)
+        if not hand.rate_hz > 0:
+            raise VtbenchError(f"hand.rate_hz must be > 0, got {hand.rate_hz:g}", where)
         raw_tags = d.get("tags", [])
         if not isinstance(raw_tags, list):
             raise VtbenchError(f"tags must be a list of tags, got {raw_tags!r}", where)
@@ -234,16 +267,16 @@ class TrialMeta:
         if len(set(ids)) != len(ids):
             raise VtbenchError(f"tag ids in the layout must be unique, got {ids}", where)
         return TrialMeta(
-            trial_id=str(_req(d, "trial_id", where)),
+            trial_id=trial_id,
             source=source,
             object=ObjectRef(name=o["name"], model_dir=o.get("model_dir"), model_sha256=o.get("model_sha256")),
             camera=CameraInfo.from_json(_req(d, "camera", where), where),
             hand=hand,
             tags=tags,
             created_utc=d.get("created_utc", ""),
-            status=d.get("status", "complete"),
+            status=status,
             schema_version=version,
-            extra=d.get("extra", {}) or {},
+            extra=extra or {},
         )
 
 
@@ -381,28 +414,42 @@ def read_json(path: Path) -> Any:
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is allowed
     except json.JSONDecodeError as e:
         raise VtbenchError(f"bad JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
-    except UnicodeDecodeError:
-        raise VtbenchError("not UTF-8 text", path) from None
+    except UnicodeDecodeError as e:
+        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    except RecursionError:
+        raise VtbenchError("bad JSON: nested too deeply", path) from None
 
 
 def read_csv_table(
     path: Path, columns: Sequence[str], *, allow_partial_tail: bool = False, numeric: Iterable[str] = ()
 ) -> dict[str, list[str]]:
-    """Read a CSV whose header is exactly ``columns`` (order checked), as column -> list of
-    strings. With ``allow_partial_tail`` a last line cut short (a crash mid-write) is dropped."""
+    """Read a CSV whose header has exactly ``columns`` (in any order; vtbench writes them in
+    this order), as column -> list of strings. A UTF-8 byte-order mark, CRLF line ends and
+    empty lines at the end are accepted. With ``allow_partial_tail`` a last line cut short (a
+    crash mid-write) is dropped."""
     if not path.is_file():
         raise VtbenchError("file is missing", path)
-    with open(path, newline="", encoding="utf-8") as fh:
-        text = fh.read()
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            text = fh.read()
+    except UnicodeDecodeError as e:
+        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    except OSError as e:
+        raise VtbenchError(f"cannot read the file ({e.strerror})", path) from None
     partial = bool(text) and not text.endswith("\n")
-    rows = list(csv.reader(text.splitlines()))
+    try:
+        rows = list(csv.reader(text.splitlines()))
+    except csv.Error as e:
+        raise VtbenchError(f"not a CSV file ({e})", path) from None
+    while rows and not rows[-1]:
+        rows.pop()  # empty lines at the end
     if not rows:
         raise VtbenchError(f"file is empty; expected header {','.join(columns)}", path)
     header = rows[0]
-    if header != list(columns):
+    if sorted(header) != sorted(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]
         detail = []
@@ -411,19 +458,37 @@ def read_csv_table(
         if extra:
             detail.append(f"unexpected {extra[:5]}{'...' if len(extra) > 5 else ''}")
         if not detail:
-            detail.append("columns out of order")
+            dup = sorted({c for c in header if header.count(c) > 1})
+            detail.append(f"duplicated {dup[:5]}")
         raise VtbenchError(f"wrong columns: {'; '.join(detail)}", path)
     body = rows[1:]
     if partial and allow_partial_tail and body:
         # a line without its newline was cut mid-write (even if its field count looks right)
         body = body[:-1]
+    cols = [(header.index(c), c) for c in columns]
     out: dict[str, list[str]] = {c: [] for c in columns}
     for lineno, row in enumerate(body, start=2):
         if len(row) != len(columns):
-            raise VtbenchError(f"line {lineno} has {len(row)} fields, expected {len(columns)}", path)
-        for c, v in zip(columns, row):
-            out[c].append(v)
+            torn = partial and lineno == len(body) + 1
+            raise VtbenchError(f"line {lineno} has {len(row)} fields, expected {len(columns)}"
+                               + (" (the last line is cut short, no newline at its end: an interrupted write?)"
+                                  if torn else ""), path)
+        for j, c in cols:
+            out[c].append(row[j])
     return out
+
+
+def ends_with_newline(path: Path) -> bool:
+    """Whether the file ``path`` is empty or ends with a newline, as every CSV vtbench writes
+    does: one that does not was cut short (a truncated copy, a full disk)."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.seek(0, os.SEEK_END) == 0:
+                return True
+            fh.seek(-1, os.SEEK_END)
+            return fh.read(1) == b"\n"
+    except OSError:
+        return True  # not readable: the reader that follows says so
 
 
 def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
@@ -438,14 +503,23 @@ def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
     return a
 
 
+_INT_RE = re.compile(r"[+-]?[0-9]+")
+
+
 def _ints(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
-    try:
-        return np.array([int(v) for v in values], dtype=np.int64)
-    except ValueError:
-        bad = next(v for v in values if not v.lstrip("-").isdigit())
-        raise VtbenchError(
-            f"column {col!r} must hold integers (nanoseconds for t_ns), got {bad!r}", path
-        ) from None
+    """``values`` as int64: plain decimal integers (optional sign, ASCII digits) in range; else a
+    VtbenchError quoting the first bad one (with a hint when it looks like seconds)."""
+    unit = " (nanoseconds)" if col == "t_ns" else ""
+    for i, v in enumerate(values):
+        if not _INT_RE.fullmatch(v.strip()):
+            hint = ""
+            if col.startswith("t_") and _is_float(v) and any(ch in v for ch in ".eE") and abs(float(v)) < 1e7:
+                hint = f"; {v.strip()!r} looks like seconds: write integer nanoseconds (seconds x 1e9)"
+            raise VtbenchError(f"column {col!r} must hold integers{unit}, got {v!r} at data row {i + 1}{hint}", path)
+        if not -(2**63) <= int(v) < 2**63:
+            raise VtbenchError(f"column {col!r} has {v!r} at data row {i + 1}, out of the 64-bit integer range{unit}",
+                               path)
+    return np.array([int(v) for v in values], dtype=np.int64)
 
 
 def _is_float(v: str) -> bool:
@@ -537,7 +611,10 @@ def png_problem(data: bytes | Path, width: int | None, height: int | None, *, cr
     """Why the PNG ``data`` (bytes or a file) is not a readable ``width x height`` image, or
     None (:func:`png_chunks`; a None size is not checked)."""
     if isinstance(data, Path):
-        data = data.read_bytes()
+        try:
+            data = data.read_bytes()
+        except OSError as e:  # a folder or a dangling link named like a frame
+            return f"cannot read it: {e.strerror.lower() if e.strerror else type(e).__name__}"
     chunks, why = png_chunks(data, crc=crc)
     if why is None and width is not None:
         a = chunks[0][1]
@@ -616,7 +693,12 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
     for name in tab["event"]:
         if name not in KNOWN_EVENTS:
             raise VtbenchError(f"unknown event {name!r}; known events: {', '.join(KNOWN_EVENTS)}", path)
-    return [Event(int(a), b) for a, b in zip(t, tab["event"])]
+    events = [Event(int(a), b) for a, b in zip(t, tab["event"])]
+    first = {e.name: e.t_ns for e in reversed(events)}
+    if "open_command" in first and "close_command" in first and first["open_command"] < first["close_command"]:
+        raise VtbenchError(f"open_command at t_ns={first['open_command']} comes before close_command at"
+                           f" t_ns={first['close_command']}: the hand must close before it opens", path)
+    return events
 
 
 def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
@@ -642,6 +724,12 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
         i = int(np.flatnonzero(frames != np.arange(len(frames)))[0])
         raise VtbenchError(f"frame numbers must run 0, 1, 2, ...; data row {i + 1} has {frames[i]}", ft_path)
     _check_increasing(t_frames, ft_path)
+    seen: dict[str, int] = {}
+    for i, f in enumerate(files):
+        if f in seen:
+            raise VtbenchError(f"file {f!r} is listed twice (frames {seen[f]} and {i}); every frame has its own file",
+                               ft_path)
+        seen[f] = i
     if check_frames:
         fdir = root / FRAMES_DIR
         present = set(os.listdir(fdir)) if fdir.is_dir() else set()
@@ -658,16 +746,46 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
                 f" (first: {missing[0]})",
                 fdir,
             )
+        unlisted = sorted(f for f in present - seen.keys() if f.lower().endswith(".png") and not f.startswith("."))
+        if unlisted and not partial:
+            raise VtbenchError(
+                f"frame count mismatch: {len(files)} frames listed in {FRAME_TIMES_FILE}, {len(unlisted)} more PNG"
+                f" file(s) on disk (first: {unlisted[0]}); restore the missing rows of {FRAME_TIMES_FILE}"
+                " or remove the files", fdir)
     if len(files) == 0:
         raise VtbenchError("the camera stream has no frames", ft_path)
 
     hand = load_hand(root / HAND_FILE, allow_partial_tail=partial)
+    check_same_clock(hand.t_ns, t_frames, root / HAND_FILE)
     ev_path = root / EVENTS_FILE
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
     trial = Trial(root, meta, t_frames, files, hand, events)
     if check_frames:
         check_frames_readable(trial)
     return trial
+
+
+def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], where: str | Path,
+                     camera: str = FRAME_TIMES_FILE) -> None:
+    """The hand and the camera share one nanosecond clock: a hand stream wholly outside the
+    camera's time range, or spanning a time a thousand (or million, billion) times longer or
+    shorter, is a clock or unit mistake; VtbenchError naming ``where`` with both ranges
+    (``camera`` says where the frame times come from)."""
+    if len(hand_t) == 0 or len(frame_t) == 0:
+        return
+    h0, h1, c0, c1 = int(hand_t[0]), int(hand_t[-1]), int(frame_t[0]), int(frame_t[-1])
+    ranges = (f"hand t_ns {h0}..{h1} ({(h1 - h0) / 1e9:.3g} s), camera t_ns {c0}..{c1} ({(c1 - c0) / 1e9:.3g} s,"
+              f" {camera})")
+    fix = "both must be integer nanoseconds on the trial's one clock"
+    if h1 < c0 or h0 > c1:
+        raise VtbenchError(f"the hand samples do not overlap the camera frames in time: {ranges}; {fix}", where)
+    if len(hand_t) >= 3 and len(frame_t) >= 3 and h1 > h0 and c1 > c0:
+        ratio = (c1 - c0) / (h1 - h0)
+        for factor in (1e3, 1e6, 1e9):
+            for r, longer in ((ratio, "camera"), (1 / ratio, "hand")):
+                if factor / 3 <= r <= factor * 3:
+                    raise VtbenchError(f"the {longer} stream spans ~{factor:.0e} times as long as the other: {ranges};"
+                                       f" one of them is not in nanoseconds; {fix}", where)
 
 
 def is_trial_dir(path: str | Path) -> bool:
