@@ -197,3 +197,19 @@ def test_cli_help_is_fast_and_lists_subcommands():
          "print(sorted(m for m in ('open3d', 'cv2', 'fcl', 'matplotlib') if m in sys.modules))"],
         capture_output=True, text=True)
     assert probe.stdout.strip() == "[]"
+
+
+def test_frames_encode_losslessly_at_every_level() -> None:
+    """encode_png is lossless at every level on a noisy frame (what a camera gives); level 0 is
+    stored (the largest), level 1 the fast run-length coding in a few IDAT chunks."""
+    rng = np.random.default_rng(3)
+    yy, xx = np.mgrid[0:120, 0:160]
+    img = np.clip(np.stack([xx, yy, xx + yy], axis=2) + rng.normal(0, 4, (120, 160, 3)), 0, 255).astype(np.uint8)
+    sizes = {}
+    for level in (0, 1, 6):
+        data = tf.encode_png(img, level)
+        np.testing.assert_array_equal(tf.decode_image(data), img)
+        chunks, why = tf.png_chunks(data)
+        assert why is None and sum(c == b"IDAT" for c, _, _ in chunks) == 1  # 57 kB: one 1 MiB chunk
+        sizes[level] = len(data)
+    assert sizes[0] > 1.2 * max(sizes[1], sizes[6]) and sizes[0] >= img.size
