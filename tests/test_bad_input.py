@@ -1097,36 +1097,25 @@ def _(tmp, t):
         "camera.cx", "160x120"]
 
 
-@case("report: a damaged estimate track writes no report")
-def _(tmp, t):
-    ev = _evaluated(tmp)
-    p = ev / "derived" / "estimates" / "fusion" / "run_0.csv"
-    p.write_bytes(p.read_bytes()[:-20])
-    return ["report", str(ev), "--out", str(tmp / "rep")], ["fusion/run_0.csv", "cut short", "eval --force"]
+def _damaged_report_case(rel: str, cut: int, needles: list[str]) -> Callable[[Path, Path], tuple[list[str], list[str]]]:
+    """`report` on an evaluated trial whose ``derived/<rel>`` lost its last ``cut`` bytes."""
+    def make(tmp: Path, t: Path) -> tuple[list[str], list[str]]:
+        ev = _evaluated(tmp)
+        p = ev / "derived" / rel
+        p.write_bytes(p.read_bytes()[:-cut])
+        return ["report", str(ev), "--out", str(tmp / "rep")], needles
+    return make
 
 
-@case("report: a damaged errors.csv")
-def _(tmp, t):
-    ev = _evaluated(tmp)
-    p = ev / "derived" / "errors.csv"
-    p.write_bytes(p.read_bytes()[:-20])
-    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "cut short", "delete it"]
-
-
-@case("report: a damaged metrics.json")
-def _(tmp, t):
-    ev = _evaluated(tmp)
-    p = ev / "derived" / "metrics.json"
-    p.write_bytes(p.read_bytes()[:-20])
-    return ["report", str(ev), "--out", str(tmp / "rep")], ["metrics.json", "damaged", "eval --force"]
-
-
-@case("report: a damaged ground-truth summary.json")
-def _(tmp, t):
-    ev = _evaluated(tmp)
-    p = ev / "derived" / "groundtruth" / "summary.json"
-    p.write_bytes(p.read_bytes()[:-2])
-    return ["report", str(ev), "--out", str(tmp / "rep")], ["summary.json", "damaged", "annotate --force"]
+for _name, _rel, _cut, _needles in (
+    ("a damaged estimate track writes no report", "estimates/fusion/run_0.csv", 20,
+     ["fusion/run_0.csv", "cut short", "eval --force"]),
+    ("a damaged errors.csv", "errors.csv", 20, ["errors.csv", "cut short", "delete it"]),
+    ("a damaged metrics.json", "metrics.json", 20, ["metrics.json", "damaged", "eval --force"]),
+    ("a damaged ground-truth summary.json", "groundtruth/summary.json", 2,
+     ["summary.json", "damaged", "annotate --force"]),
+):
+    case(f"report: {_name}")(_damaged_report_case(_rel, _cut, _needles))
 
 
 # --------------------------------------------------------------------------------------------
