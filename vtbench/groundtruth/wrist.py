@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from vtbench import pose
 from vtbench.config import read_toml
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import _ints, pose_columns, read_csv_table, read_json
+from vtbench.io.trial import int_column, pose_columns, read_csv_table, read_json
 
 WRIST_COLUMNS = tuple(pose_columns("T_cam_wrist"))
 
@@ -89,7 +89,7 @@ def load_wrist(path: str | Path) -> ExternalWrist:
     if t is not None and np.any(np.abs(t) > 9.2e9):
         raise VtbenchError(f"t_s has {t[np.argmax(np.abs(t))]!r}, beyond the int64 nanosecond range", path)
     # t_ns: integer nanoseconds, as in the trial (a float or an out-of-range value is refused)
-    t_ns = np.round(t * 1e9).astype(np.int64) if t is not None else _ints(tab["t_ns"], "t_ns", path)
+    t_ns = np.round(t * 1e9).astype(np.int64) if t is not None else int_column(tab["t_ns"], "t_ns", path)
     if t is None:
         t = t_ns
     bad = np.flatnonzero(np.diff(t_ns) <= 0)

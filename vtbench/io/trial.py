@@ -506,7 +506,7 @@ def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
 _INT_RE = re.compile(r"[+-]?[0-9]+")
 
 
-def _ints(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
+def int_column(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
     """``values`` as int64: plain decimal integers (optional sign, ASCII digits) in range; else a
     VtbenchError quoting the first bad one (with a hint when it looks like seconds)."""
     unit = " (nanoseconds)" if col == "t_ns" else ""
@@ -664,7 +664,7 @@ def load_meta(trial_dir: str | Path) -> TrialMeta:
 
 def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
     tab = read_csv_table(path, HAND_COLUMNS, allow_partial_tail=allow_partial_tail)
-    t = _ints(tab["t_ns"], "t_ns", path)
+    t = int_column(tab["t_ns"], "t_ns", path)
     _check_increasing(t, path)
     n = len(t)
 
@@ -687,7 +687,7 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
 
 def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
     tab = read_csv_table(path, EVENT_COLUMNS, allow_partial_tail=allow_partial_tail)
-    t = _ints(tab["t_ns"], "t_ns", path)
+    t = int_column(tab["t_ns"], "t_ns", path)
     if len(t) > 1 and np.any(np.diff(t) < 0):
         raise VtbenchError("events are not in time order", path)
     for name in tab["event"]:
@@ -717,8 +717,8 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
 
     ft_path = root / FRAME_TIMES_FILE
     tab = read_csv_table(ft_path, FRAME_TIME_COLUMNS, allow_partial_tail=partial)
-    frames = _ints(tab["frame"], "frame", ft_path)
-    t_frames = _ints(tab["t_ns"], "t_ns", ft_path)
+    frames = int_column(tab["frame"], "frame", ft_path)
+    t_frames = int_column(tab["t_ns"], "t_ns", ft_path)
     files = list(tab["file"])
     if len(frames) and not np.array_equal(frames, np.arange(len(frames))):
         i = int(np.flatnonzero(frames != np.arange(len(frames)))[0])
@@ -1049,7 +1049,7 @@ def load_truth(trial: Trial) -> Truth | None:
     root = trial.path
     fpath = root / TRUTH_FRAMES_FILE
     tab = read_csv_table(fpath, TRUTH_FRAME_COLUMNS)
-    ft = _ints(tab["t_ns"], "t_ns", fpath)
+    ft = int_column(tab["t_ns"], "t_ns", fpath)
     if not np.array_equal(ft, trial.frame_t_ns[: len(ft)]) or len(ft) != trial.n_frames:
         raise VtbenchError("truth frame times do not match camera/timestamps.csv", fpath)
 
@@ -1059,7 +1059,7 @@ def load_truth(trial: Trial) -> Truth | None:
 
     hpath = root / TRUTH_HAND_FILE
     htab = read_csv_table(hpath, TRUTH_HAND_COLUMNS)
-    ht = _ints(htab["t_ns"], "t_ns", hpath)
+    ht = int_column(htab["t_ns"], "t_ns", hpath)
     contact = np.stack([_floats(htab[f"tc_{s}"], f"tc_{s}", hpath) for s in SENSOR_NAMES], axis=1) > 0.5
     cam_path = root / TRUTH_CAMERA_FILE
     return Truth(
