@@ -52,3 +52,20 @@ def test_info_flags_unclosed_recordings(tmp_path, capsys):
     assert any(str(killed) in x and "record --repair" in x for x in lines)
     assert not any("sim1" in x and "unclosed" in x for x in lines)
     assert lines[-1] == "all trials valid; 2 unclosed recording(s)"
+
+
+def test_info_checks_every_trial_of_a_dataset(tmp_path, capsys):
+    """One broken trial does not hide the others: each invalid trial is named with its problem,
+    the valid ones are listed, and the exit status is 2 (as annotate and eval do)."""
+    make_trial(tmp_path / "ds" / "good", trial_id="good")
+    bad_meta = make_trial(tmp_path / "ds" / "bad_meta", trial_id="bad_meta")
+    (bad_meta / "meta.json").write_text("{oops")
+    bad_hand = make_trial(tmp_path / "ds" / "bad_hand", trial_id="bad_hand")
+    hand = bad_hand / "hand" / "hand.csv"
+    hand.write_text(hand.read_text().replace("\n", "\nnot,a,row\n", 1))
+    assert main(["info", str(tmp_path / "ds")]) == 2
+    cap = capsys.readouterr()
+    assert "good" in cap.out and "all trials valid" not in cap.out
+    assert re.search(r"invalid .*bad_meta.meta\.json: bad JSON", cap.err.replace("\n", " "))
+    assert re.search(r"invalid .*bad_hand.hand.hand\.csv", cap.err.replace("\n", " "))
+    assert "2 of 3 trials invalid" in cap.err

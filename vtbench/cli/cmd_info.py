@@ -83,6 +83,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
     from rich.console import Console
     from rich.table import Table
 
+    from vtbench.errors import VtbenchError
     from vtbench.hand.events import grasp_events
     from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
 
@@ -90,11 +91,19 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
     for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "grasp events",
                 "truth", "derived", "closed"):
         table.add_column(col)
-    unclosed = []
-    for p in find_trials(path):
-        t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
-        check_trial_object(t)
-        check_frames_readable(t, crc=True)  # every frame's every chunk: the validator reads it all
+    unclosed: list[str] = []
+    invalid: list[str] = []
+    trials = find_trials(path)
+    for p in trials:
+        try:
+            t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
+            check_trial_object(t)
+            check_frames_readable(t, crc=True)  # every frame's every chunk: the validator reads it all
+        except VtbenchError as e:
+            if len(trials) == 1:
+                raise
+            invalid.append(str(e))  # every trial of a dataset is checked, as annotate and eval do
+            continue
         why = unclosed_reason(t)
         if why:
             unclosed.append(f"{t.path}: {why}")
@@ -109,9 +118,15 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
             ", ".join(sorted(d.name for d in t.derived_dir.iterdir())) if t.derived_dir.is_dir() else "",
             "NO" if why else "yes",
         )
-    Console().print(table)
+    if table.rows:
+        Console().print(table)
     for u in unclosed:
         typer.echo(u)
+    if invalid:
+        err = Console(stderr=True)
+        for line in invalid:
+            err.print(f"[red]invalid[/red] {line}", highlight=False, soft_wrap=True)
+        raise VtbenchError(f"{len(invalid)} of {len(trials)} trials invalid; first: {invalid[0]}")
     typer.echo("all trials valid" + (f"; {len(unclosed)} unclosed recording(s)" if unclosed else ""))
 
 
