@@ -32,16 +32,29 @@ def cache_dir(kind: str) -> Path:
     return p
 
 
-def read_toml(path: str | Path) -> dict[str, Any]:
+def read_text(path: str | Path, *, newline: str | None = None) -> str:
+    """The text of the UTF-8 file ``path`` (a byte-order mark is dropped; ``newline`` as for
+    :func:`open`): the one reader of vtbench's text inputs, so a missing, unreadable or
+    non-UTF-8 file is a VtbenchError naming it."""
     path = Path(path)
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is allowed
-    except tomllib.TOMLDecodeError as e:
-        raise VtbenchError(f"bad TOML: {e}", path) from None
+        with open(path, encoding="utf-8-sig", newline=newline) as fh:
+            return fh.read()
     except UnicodeDecodeError as e:
         raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+    except OSError as e:
+        raise VtbenchError(f"cannot read the file ({e.strerror})", path) from None
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    text = read_text(path)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise VtbenchError(f"bad TOML: {e}", path) from None
     except RecursionError:
         raise VtbenchError("bad TOML: nested too deeply", path) from None
 

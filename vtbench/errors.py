@@ -14,5 +14,6 @@ class VtbenchError(Exception):
     """A user-facing error: bad input file, bad option, missing data, unknown object."""
 
     def __init__(self, message: str, path: str | Path | None = None) -> None:
+        self.message = message  # without the path
         self.path = Path(path) if path is not None else None
         super().__init__(f"{path}: {message}" if path is not None else message)

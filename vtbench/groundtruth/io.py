@@ -156,11 +156,7 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
     sp = d / SUMMARY_FILE
     if not p.is_file() or not sp.is_file():
         raise VtbenchError(f"no ground truth: run `vtbench annotate {trial.path}` first", d)
-    try:
-        summary = read_json(sp)
-    except VtbenchError as e:
-        why = str(e).removeprefix(f"{sp}: ")
-        raise VtbenchError(f"{why}: the file is damaged; re-run `vtbench annotate --force`", sp) from None
+    summary = read_json(sp, damaged="re-run `vtbench annotate --force`")
     try:
         df = pd.read_csv(p, keep_default_na=False, na_values=["nan", "NaN", ""])
     except (pd.errors.ParserError, UnicodeDecodeError) as e:

@@ -113,13 +113,7 @@ class DerivedStore:
         return self.metrics_path.is_file()
 
     def read_metrics(self) -> dict[str, Any]:
-        try:
-            m = read_json(self.metrics_path)
-        except VtbenchError as e:
-            if not self.metrics_path.is_file():
-                raise
-            why = str(e).removeprefix(f"{self.metrics_path}: ")
-            raise VtbenchError(f"{why}: the file is damaged; re-run `vtbench eval --force`", self.metrics_path) from None
+        m = read_json(self.metrics_path, damaged="re-run `vtbench eval --force`")
         if not isinstance(m, dict):
             raise VtbenchError("metrics file is not a JSON object; re-run `vtbench eval --force`", self.metrics_path)
         return m

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench import pose
+from vtbench.config import read_text
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
 from vtbench.objects.registry import is_known_name, list_objects
@@ -410,17 +411,20 @@ def _check_rigid(T: NDArray[np.float64], what: str, where: str | Path) -> None:
         raise VtbenchError(f"{what} last row must be [0, 0, 0, 1], got {T[3].tolist()}", where)
 
 
-def read_json(path: Path) -> Any:
+def read_json(path: Path, *, damaged: str = "") -> Any:
+    """The JSON value in ``path``. ``damaged``: for a derived file, the command that writes it
+    again, named when the file is there but cannot be read ("...: the file is damaged; <it>")."""
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return json.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is allowed
+        return json.loads(read_text(path))
+    except VtbenchError as e:
+        why = e.message
     except json.JSONDecodeError as e:
-        raise VtbenchError(f"bad JSON at line {e.lineno} column {e.colno}: {e.msg}", path) from None
-    except UnicodeDecodeError as e:
-        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
+        why = f"bad JSON at line {e.lineno} column {e.colno}: {e.msg}"
     except RecursionError:
-        raise VtbenchError("bad JSON: nested too deeply", path) from None
+        why = "bad JSON: nested too deeply"
+    raise VtbenchError(f"{why}: the file is damaged; {damaged}" if damaged else why, path)
 
 
 def read_csv_table(
@@ -430,15 +434,7 @@ def read_csv_table(
     this order), as column -> list of strings. A UTF-8 byte-order mark, CRLF line ends and
     empty lines at the end are accepted. With ``allow_partial_tail`` a last line cut short (a
     crash mid-write) is dropped."""
-    if not path.is_file():
-        raise VtbenchError("file is missing", path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            text = fh.read()
-    except UnicodeDecodeError as e:
-        raise VtbenchError(f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset {e.start})", path) from None
-    except OSError as e:
-        raise VtbenchError(f"cannot read the file ({e.strerror})", path) from None
+    text = read_text(path, newline="")
     partial = bool(text) and not text.endswith("\n")
     try:
         rows = list(csv.reader(text.splitlines()))
