@@ -506,16 +506,19 @@ def int_column(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
     """``values`` as int64: plain decimal integers (optional sign, ASCII digits) in range; else a
     VtbenchError quoting the first bad one (with a hint when it looks like seconds)."""
     unit = " (nanoseconds)" if col == "t_ns" else ""
+    out = np.empty(len(values), dtype=np.int64)
     for i, v in enumerate(values):
         if not _INT_RE.fullmatch(v.strip()):
             hint = ""
             if col.startswith("t_") and _is_float(v) and any(ch in v for ch in ".eE") and abs(float(v)) < 1e7:
                 hint = f"; {v.strip()!r} looks like seconds: write integer nanoseconds (seconds x 1e9)"
             raise VtbenchError(f"column {col!r} must hold integers{unit}, got {v!r} at data row {i + 1}{hint}", path)
-        if not -(2**63) <= int(v) < 2**63:
+        x = int(v)
+        if not -(2**63) <= x < 2**63:
             raise VtbenchError(f"column {col!r} has {v!r} at data row {i + 1}, out of the 64-bit integer range{unit}",
                                path)
-    return np.array([int(v) for v in values], dtype=np.int64)
+        out[i] = x
+    return out
 
 
 def _is_float(v: str) -> bool:
