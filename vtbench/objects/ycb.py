@@ -70,8 +70,9 @@ def find_mesh_file(path: str | Path) -> tuple[Path, str]:
             return f, lay
     if (p / "textured.obj").is_file():
         return p / "textured.obj", (p.name if p.name in YCB_LAYOUTS else "obj")
+    files = sorted(f for f in p.iterdir() if f.is_file())
     for suffix in MESH_SUFFIXES:
-        found = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() == suffix)
+        found = [f for f in files if f.suffix.lower() == suffix]
         if len(found) == 1:
             return found[0], (p.name if p.name in YCB_LAYOUTS else "obj")
         if len(found) > 1:
