@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
         fps: float = typer.Option(30.0, "--fps", help="Requested camera rate (and the rate image folders play at)."),
         contact_threshold: float = typer.Option(20.0, "--contact-threshold", help="Palm contact = pressure > this (if the bridge sends no palm_contact)."),
         stall_abort: float = typer.Option(5.0, "--stall-abort", help="Stop if the camera delivers nothing for S seconds."),
-        png_level: int = typer.Option(1, "--png-level", help="PNG compression 0-9 of the frames (0: stored, fastest, 1.7x larger; 1: fast run-length coding; 2-9: zlib's full search, slower)."),
+        png_level: int = typer.Option(1, "--png-level", help="PNG compression 0-9 of the frames (0: stored, fastest, 1.8x larger; 1: fast run-length coding; 2-9: zlib's full search, slower)."),
         encoders: int = typer.Option(2, "--encoders", help="PNG encoder threads (a noisy 640x480 frame costs ~45 ms CPU at level 1)."),
         no_realtime: bool = typer.Option(False, "--no-realtime", help="Play file sources as fast as possible instead of at their frame rate."),
         repair: Path | None = typer.Option(None, "--repair", help="Close a trial left by a killed recorder and exit."),

@@ -824,7 +824,7 @@ def encode_png(image_bgr: NDArray[np.uint8], level: int = 1) -> bytes:
     frames carry sensor noise that LZ77 matching and libpng's adaptive filter choice spend time
     on for nothing: against level 1 with zlib's and libpng's defaults, 6 % smaller, encoded in
     half the time and decoded in 0.73 of it (docs/performance.md, sixth session). ``level`` 0:
-    stored, unfiltered (1.7x larger, the fastest to write and read); 2-9: zlib's full search at
+    stored, unfiltered (1.8x larger, the fastest to write and read); 2-9: zlib's full search at
     that level with libpng's adaptive filters (slower, smaller on smooth images). The image data
     goes in IDAT chunks of up to 1 MiB (3 for a 640 x 480 frame instead of 66)."""
     import cv2
