@@ -24,7 +24,7 @@ from vtbench.groundtruth.annotate import (
 )
 from vtbench.groundtruth.io import DETECTION_COLUMNS, load_detections, load_groundtruth
 from vtbench.groundtruth.synth import make_tag_trial
-from vtbench.io.trial import CameraInfo, load_meta, load_trial
+from vtbench.io.trial import CameraInfo, TagSpec, load_meta, load_trial
 from vtbench.render.tags import tag_corners
 
 K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
@@ -467,6 +467,11 @@ def test_examples_load(tmp_path) -> None:
 
     tags = load_tag_layout(EXAMPLES / "tags.toml")
     assert [(t.id, t.mount) for t in tags] == [(0, "hand"), (1, "object")]
+    assert (tags[0].mount_sigma_m, tags[0].mount_sigma_deg) == (0.001, 1.0)
+    assert (tags[1].mount_sigma_m, tags[1].mount_sigma_deg) == (0.0, 0.0)  # absent: an exact mount
+    assert TagSpec.from_json(tags[0].to_json()).to_json() == tags[0].to_json()  # written as read
+    with pytest.raises(VtbenchError, match="mount_sigma_deg must be in"):
+        TagSpec.from_json({**tags[0].to_json(), "mount_sigma_deg": -1.0})
     assert load_wrist(EXAMPLES / "wrist_poses.csv").T_cam_wrist.shape == (3, 4, 4)
     fixed = load_wrist(EXAMPLES / "hand_eye.toml")
     assert fixed.t_ns is None and fixed.at(np.arange(4)).shape == (4, 4, 4)

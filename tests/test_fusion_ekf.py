@@ -162,3 +162,42 @@ def test_tactile_gate_rejects_touch_that_contradicts_vision_beyond_both_covarian
     open_ = fuse(vis, tac, None, first_contact_ns=int(1e9), open_command_ns=int(2.5e9),
                  params=FusionParams(variant="adaptive", tactile_gate_prob=0.0), tactile_cov=tac.cov)
     assert metrics.translation_error(open_.T_wrist_object[late(open_)], T_true).mean() > 0.01
+
+
+def test_hand_tag_mount_error_is_one_offset_that_touch_reveals_and_vision_keeps_after_the_release():
+    """Every vision pose is off by the same rigid motion (the hand tag glued 1 mm / 1 deg off its
+    declared mount, applied as the hand pose would carry it); touch is right in the grasp.
+    Carried as a state, the offset is learnt in the grasp and kept after the release (vision
+    only), and the fused covariance holds the error before the grasp (NEES as chi-square(6));
+    added to each frame's R instead, nothing carries it over: the release error stays vision's."""
+    from vtbench.fusion.inputs import hand_tag_mount_jacobian
+
+    rng = np.random.default_rng(5)
+    T_true = pose.make(Rotation.from_euler("xyz", [5, 10, 15], degrees=True), [0.0, 0.02, 0.12])
+    T_wt = pose.make(Rotation.from_euler("x", 90, degrees=True), [0.01, -0.045, 0.03])
+    sig = np.array([[0.001, np.radians(1.0)]])
+    J, var = hand_tag_mount_jacobian(T_wt[None], sig)
+    m = np.array([0.0012, -0.0008, np.radians(1.3)])  # this trial's glue error, about 1 sigma
+    offset = pose.frame_motion_jacobian(T_true[:3, 3])[0] @ J @ m
+    tv = np.arange(0, 6e9, 1e9 / 30).astype(np.int64)
+    tt = np.arange(2e9, 4e9, 1e9 / 40).astype(np.int64)
+    cv = np.diag([0.0005**2] * 3 + [0.002**2] * 3)
+    vis = _track("vision", tv, T_true, rng, offset, np.sqrt(np.diag(cv)), cov=cv)
+    ct = np.diag([0.0003**2] * 3 + [0.001**2] * 3)
+    tac = _track("tactile", tt, T_true, rng, 0, np.sqrt(np.diag(ct)) * 0.3, cov=ct)
+    kw = dict(first_contact_ns=int(2e9), open_command_ns=int(4e9), tactile_cov=tac.cov)
+    p = FusionParams(variant="adaptive", model_scale_sigma=0.0)
+    state = fuse(vis, tac, None, params=p, hand_mount=(J, var), **kw)
+    per_frame = fuse(vis, tac, None, params=p, vision_cov=vis.cov + (pose.frame_motion_jacobian(
+        vis.T_wrist_object[:, :3, 3]) @ J * var) @ np.swapaxes(pose.frame_motion_jacobian(
+            vis.T_wrist_object[:, :3, 3]) @ J, 1, 2), **kw)
+    after = lambda f: f.valid & (f.t_ns > 4.5e9)  # noqa: E731
+    before = lambda f: f.valid & (f.t_ns < 1.9e9) & (f.t_ns > 0.5e9)  # noqa: E731
+    def bias(f: EstimateTrack) -> float:  # the release's mean position offset (noise averaged out)
+        return float(np.linalg.norm(pose.boxminus(f.T_wrist_object[after(f)], T_true)[:, :3].mean(axis=0)))
+
+    assert bias(vis) > 0.001 and bias(state) < 0.2 * bias(vis) and bias(per_frame) > 0.8 * bias(vis)
+    # before the grasp the state's covariance contains the offset: NEES near its 6 dof
+    e = pose.boxminus(state.T_wrist_object[before(state)], T_true)
+    nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(state.cov[before(state)]), e)
+    assert 3.5 < np.median(nees) < 7.5  # chi-square(6) median 5.35

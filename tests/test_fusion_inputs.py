@@ -141,7 +141,7 @@ def test_hand_tag_mount_covariance_matches_sampled_glue_errors():
     T_wo = pose.make(Rotation.from_euler("xyz", [5, 10, 15], degrees=True).as_matrix(), [0.05, 0.08, 0.12])
     vis = EstimateTrack("vision", np.array([0]), T_wo[None], np.array([True]))
     s, a = 0.001, np.radians(1.0)
-    C = hand_tag_mount_covariance(vis, T_wt[None], s, a)[0]
+    C = hand_tag_mount_covariance(vis, T_wt[None], np.array([[s, a]]))[0]
     rng = np.random.default_rng(0)
     d = []
     for _ in range(4000):
@@ -154,6 +154,44 @@ def test_hand_tag_mount_covariance_matches_sampled_glue_errors():
     # hand-computed: tag at the origin, normal z, object 10 cm along x: var(ty) = 0.01 a^2,
     # var(rz) = a^2, cov(ty, rz) = 0.1 a^2, var(tx) = var(ty from the shift) = s^2
     vis0 = EstimateTrack("vision", np.array([0]), pose.make(np.eye(3), [0.1, 0, 0])[None], np.array([True]))
-    C0 = hand_tag_mount_covariance(vis0, np.eye(4)[None], s, a)[0]
+    C0 = hand_tag_mount_covariance(vis0, np.eye(4)[None], np.array([[s, a]]))[0]
     assert np.isclose(C0[0, 0], s**2) and np.isclose(C0[1, 1], s**2 + 0.01 * a**2)
     assert np.isclose(C0[5, 5], a**2) and np.isclose(C0[1, 5], 0.1 * a**2) and np.isclose(C0[2, 2], 0.0)
+
+
+def test_model_scale_jacobians_predict_the_pnp_pose_of_a_model_off_in_scale():
+    """The real box is 4 % / 1 % / -2 % off its model along x, y, z: cv2.solvePnP of the model
+    on the exact image points of the real box moves the pose as S s predicts (first order), the
+    anisotropy turning it, and an isotropic error moves it along the camera ray by -s t."""
+    import cv2
+
+    from vtbench.fusion.inputs import model_scale_jacobians
+    from vtbench.vision.estimator import CAM_COLS
+
+    rng = np.random.default_rng(3)
+    ext = np.array([0.16, 0.06, 0.21])
+    n = rng.integers(0, 3, 600)
+    X = rng.uniform(-0.5, 0.5, (600, 3)) * ext
+    sign = rng.choice([-1.0, 1.0], 600)
+    X[np.arange(600), n] = sign * ext[n] / 2  # points on the box's faces
+    nrm = np.zeros((600, 3))
+    nrm[np.arange(600), n] = sign
+    K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
+    T_co = pose.make(Rotation.from_euler("xyz", [160, 25, -30], degrees=True).as_matrix(), [0.02, -0.03, 0.55])
+    T_wc = pose.make(Rotation.from_euler("xyz", [10, -70, 5], degrees=True).as_matrix(), [0.1, 0.0, 0.3])
+    T_wo = T_wc @ T_co
+    vec = pose.to_vec7(T_co)
+    vis = EstimateTrack("vision", np.array([0]), T_wo[None], np.array([True]),
+                        extra={**{c: np.array([vec[j]]) for j, c in enumerate(CAM_COLS)}, "cam_valid": np.ones(1)})
+    S = model_scale_jacobians(vis, X, nrm, K)[0]
+    facing = np.einsum("mj,mj->m", nrm @ T_co[:3, :3].T, -(X @ T_co[:3, :3].T + T_co[:3, 3])) > 0
+    for s in (np.array([0.04, 0.01, -0.02]), np.array([0.03, 0.03, 0.03])):
+        img = pose.apply(T_co, X[facing] * (1 + s)) @ K.T
+        img = img[:, :2] / img[:, 2:]
+        rv, tv = cv2.Rodrigues(T_co[:3, :3])[0], T_co[:3, 3].copy()
+        _, rv, tv = cv2.solvePnP(X[facing], img, K, None, rv, tv, useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+        T_fit = T_wc @ pose.make(cv2.Rodrigues(rv)[0], tv.ravel())
+        d = pose.boxminus(T_fit, T_wo)
+        assert np.allclose(d, S @ s, atol=0.06 * np.abs(d).max()), (d, S @ s)
+    ray = T_wc[:3, :3] @ T_co[:3, 3]
+    assert np.allclose(S @ np.full(3, 0.03), np.r_[-0.03 * ray, 0, 0, 0], atol=2e-4)

@@ -117,6 +117,21 @@ def boxplus(T: ArrayLike, delta: ArrayLike) -> Array:
     return out
 
 
+def frame_motion_jacobian(t: ArrayLike) -> Array:
+    """``H`` (N, 6, 6): how a small rigid motion ``beta = [v, w]`` of the parent frame (``x -> x
+    + w x x + v``) moves poses at positions ``t`` (N, 3) in the tangent of :func:`boxplus`:
+    ``delta = H beta = [v - [t]x w; w]``."""
+    t = np.asarray(t, float).reshape(-1, 3)
+    H = np.zeros((len(t), 6, 6))
+    H[:, :3, :3] = np.eye(3)
+    H[:, 3:, 3:] = np.eye(3)
+    tx = np.zeros((len(t), 3, 3))
+    tx[:, 0, 1], tx[:, 0, 2], tx[:, 1, 2] = -t[:, 2], t[:, 1], -t[:, 0]
+    tx[:, 1, 0], tx[:, 2, 0], tx[:, 2, 1] = t[:, 2], -t[:, 1], t[:, 0]
+    H[:, :3, 3:] = -tx
+    return H
+
+
 def interpolate(times: ArrayLike, Ts: ArrayLike, query: ArrayLike) -> Array:
     """Interpolate poses (N, 4, 4) known at increasing ``times`` (N,) at ``query`` (M,):
     slerp for rotation, linear for translation. Queries outside the range are clamped."""

@@ -114,8 +114,9 @@ class Fusion(Estimator):
     def run(self, ctx: TrialContext, upstream: Mapping[str, EstimateTrack], params: Any, seed: int) -> EstimateTrack:
         fp, tp = params
         tactile = upstream["tactile"]
-        hand_tags = np.array([t.T_mount_tag for t in ctx.trial.meta.tags if t.mount == "hand"]).reshape(-1, 4, 4)
-        kw = adaptive_inputs(upstream["vision"], tactile, fp, tp, hand_tags) if fp.variant == "adaptive" else {}
+        hand_tags = [t for t in ctx.trial.meta.tags if t.mount == "hand"]
+        kw = (adaptive_inputs(upstream["vision"], tactile, fp, tp, hand_tags, ctx.obj, ctx.trial.meta.camera.K)
+              if fp.variant == "adaptive" else {})
         return fuse(upstream["vision"], tactile, ctx.finger_motion, first_contact_ns=ctx.first_contact_ns,
                     open_command_ns=ctx.open_command_ns, params=fp, estimator_name=self.name, smooth=self.smooth,
                     **kw)

@@ -86,12 +86,19 @@ class FusionParams:
     # added to each vision R along the ray
     model_scale_sigma: float = 0.03
     depth_bias_state: bool = True
+    # ... per model axis (3 states: an anisotropic error also turns the pose; needs the object's
+    # model and the camera, inputs.model_scale_jacobians) or, False, one isotropic state along the ray
+    model_scale_per_axis: bool = True
     depth_bias_q_per_sqrt_s: float = 1e-4
-    # adaptive variant: how far a hand tag may sit off its declared mount (shift in its plane
-    # [m], turn about its normal [rad], 1 sigma); it moves every vision pose in the wrist frame
-    # (inputs.hand_tag_mount_covariance). 0 = the declared mount is exact (the clean rig); a rig
-    # with tags glued by eye: [0.001, 0.01745] (1 mm, 1 deg, docs/sim.md)
-    hand_tag_mount_sigma: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    # adaptive variant: how far the hand tags may sit off their declared mounts (shift in the
+    # tag plane [m], turn about its normal [rad], 1 sigma): the error moves every vision pose in
+    # the wrist frame by one rigid offset (inputs.hand_tag_mount_jacobian). None = each tag's
+    # declared `mount_sigma_m` / `mount_sigma_deg` (trial format; 0 = an exact mount); a value
+    # here overrides them for every hand tag
+    hand_tag_mount_sigma: list[float] | None = None
+    # ... carried as a state of the filter (the offset, observed through touch in the grasp and
+    # kept after it), or, False, added to each vision R as if it were independent per frame
+    hand_tag_bias_state: bool = True
     # adaptive variant: validation gate on touch (Bar-Shalom): a tactile reading whose normalised
     # innovation squared y^T (P- + P_k)^-1 y (P_k the particle filter's posterior) exceeds the
     # chi-square(6) quantile `tactile_gate_prob` is not fused; 1 - 1e-4: a false rejection
@@ -111,7 +118,8 @@ class FusionParams:
             raise ValueError(f"tactile_cov must be one of {TACTILE_COVS}, got {self.tactile_cov!r}")
         if self.model_scale_sigma < 0 or self.depth_bias_q_per_sqrt_s < 0:
             raise ValueError("model_scale_sigma and depth_bias_q_per_sqrt_s must be >= 0")
-        if len(self.hand_tag_mount_sigma) != 2 or min(self.hand_tag_mount_sigma) < 0:
+        if self.hand_tag_mount_sigma is not None and (len(self.hand_tag_mount_sigma) != 2
+                                                      or min(self.hand_tag_mount_sigma) < 0):
             raise ValueError(f"hand_tag_mount_sigma needs 2 values >= 0 (m, rad), got {self.hand_tag_mount_sigma}")
         if not 0 <= self.tactile_gate_prob < 1:
             raise ValueError(f"tactile_gate_prob must be in [0, 1), got {self.tactile_gate_prob}")
@@ -338,6 +346,8 @@ def fuse(
     estimator_name: str | None = None,
     vision_cov: NDArray[np.float64] | None = None,
     tactile_cov: NDArray[np.float64] | None = None,
+    hand_mount: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    scale_sens: NDArray[np.float64] | None = None,
     smooth: bool = False,
 ) -> EstimateTrack:
     """Run the fusion over a trial; returns the fused track at every input time.
@@ -348,7 +358,12 @@ def fuse(
     tracks' own covariances as the measurement noise (``vtbench.fusion.inputs``: the vision
     covariance through the hand-tag pose, the tactile measurement information); with
     ``model_scale_sigma > 0`` and ``depth_bias_state`` the state carries the depth-scale bias of vision (extra column
-    ``depth_bias`` of the result). ``smooth``: an offline estimate, the Rauch-Tung-Striebel
+    ``depth_bias`` of the result). ``hand_mount`` = ``(J (6, M), var (M,))`` of
+    :func:`vtbench.fusion.inputs.hand_tag_mount_jacobian`: the hand tags' mount errors, M more
+    states (prior variances ``var``, constant over the trial) through which every vision reading
+    moves by ``H_beta(t) J m``. ``scale_sens`` (Nv, 6, k): how each vision pose moves per
+    relative error of the model's scale (:func:`vtbench.fusion.inputs.model_scale_jacobians`,
+    k = 3 per model axis); default k = 1, isotropic, along the camera ray. ``smooth``: an offline estimate, the Rauch-Tung-Striebel
     smoother run back over the filter (:func:`_rts`): every pose uses every reading, so the
     depth bias that touch reveals in the grasp corrects the pre-grasp too.
     """
@@ -367,7 +382,12 @@ def fuse(
     in_grasp_hi = open_command_ns if open_command_ns is not None else np.iinfo(np.int64).max
     use_scale = adaptive and params.model_scale_sigma > 0
     use_bias = use_scale and params.depth_bias_state
-    rays = _camera_rays(vision) if use_scale else None
+    if use_scale and scale_sens is None:
+        scale_sens = np.zeros((len(vision), 6, 1))
+        scale_sens[:, :3, 0] = _camera_rays(vision)
+    J_mount, var_mount = hand_mount if adaptive and hand_mount is not None else (np.zeros((6, 0)), np.zeros(0))
+    n_depth = scale_sens.shape[2] if use_bias and scale_sens is not None else 0
+    n_mount = len(var_mount)
     v_cov = vision.cov if vision_cov is None else np.asarray(vision_cov, float)
     t_cov = tactile.cov if tactile_cov is None else np.asarray(tactile_cov, float)
 
@@ -384,9 +404,8 @@ def fuse(
             return Rv
         c = v_cov[i]
         if np.all(np.isfinite(c)):
-            if use_scale and not use_bias and rays is not None and np.all(np.isfinite(rays[i])):
-                c = c.copy()
-                c[:3, :3] += params.model_scale_sigma**2 * np.outer(rays[i], rays[i])
+            if use_scale and not use_bias and scale_sens is not None and np.all(np.isfinite(scale_sens[i])):
+                c = c + params.model_scale_sigma**2 * scale_sens[i] @ scale_sens[i].T
             return bound_cov(c, lo, hi)
         rel = float(vision.confidence[i]) if vision.confidence is not None else 1.0
         rel = max(rel, params.adaptive_min_reliability)
@@ -399,10 +418,15 @@ def fuse(
         return bound_cov(c, lo, hi) if np.all(np.isfinite(c)) else Rt
 
     def vision_sens(i: int) -> NDArray[np.float64] | None:
-        if not use_bias or rays is None or not np.all(np.isfinite(rays[i])):
+        """How vision reading i moves with the extra states (6, n_extra): along its camera ray
+        with the depth bias, rigidly with the hand tags' mount errors."""
+        if ekf.n_extra == 0:
             return None
-        h = np.zeros((6, 1))
-        h[:3, 0] = rays[i]
+        h = np.zeros((6, ekf.n_extra))
+        if n_depth and scale_sens is not None and np.all(np.isfinite(scale_sens[i])):
+            h[:, :n_depth] = scale_sens[i]
+        if n_mount:
+            h[:, n_depth:n_depth + n_mount] = pose.frame_motion_jacobian(vision.T_wrist_object[i][:3, 3])[0] @ J_mount
         return h
 
     gate = 0.0
@@ -415,9 +439,10 @@ def fuse(
         """The tactile validation gate: touch disagrees with the state beyond both covariances."""
         return gate > 0 and ekf.initialized and bool(np.all(np.isfinite(C))) and ekf.nis(T_meas, C) > gate
 
-    ekf = PoseEKF(1 if use_bias else 0)
-    if use_bias:
-        ekf.kf.P[6, 6] = params.model_scale_sigma**2
+    ekf = PoseEKF(n_depth + n_mount)
+    ekf.kf.P[6:6 + n_depth, 6:6 + n_depth] = np.eye(n_depth) * params.model_scale_sigma**2
+    ekf.kf.P[6 + n_depth:, 6 + n_depth:] = np.diag(var_mount)  # the glue's error: no process noise
+    q2_extra = np.r_[[params.depth_bias_q_per_sqrt_s**2] * n_depth, np.zeros(n_mount)]
     last_t: int | None = None
     last_meas_t: int | None = None
     last_vision: tuple[int, int] | None = None  # (t_ns, row)
@@ -429,7 +454,7 @@ def fuse(
     out_P = np.full((K, 6, 6), np.nan)
     out_valid = np.zeros(K, bool)
     out_mode: list[str] = []
-    out_bias = np.full(K, np.nan)
+    out_bias = np.full((K, n_depth), np.nan)
     if smooth:  # the backward pass needs each step's predicted and updated state and its F
         prior, post = StepStates.empty(K, ekf.n, ekf.extra.size), StepStates.empty(K, ekf.n, ekf.extra.size)
         F_hist = np.zeros((K, ekf.n, ekf.n))
@@ -445,7 +470,7 @@ def fuse(
             dT, dt = np.eye(4), np.zeros(3)
             if kind == 0 and motion is not None and held:
                 dT, dt = motion.dT[i], motion.dt[i]
-            Q = np.diag(np.r_[(q2_held if held else q2_free), [params.depth_bias_q_per_sqrt_s**2] * ekf.n_extra] * dt_s)
+            Q = np.diag(np.r_[(q2_held if held else q2_free), q2_extra] * dt_s)
             ekf.predict(dT, Q, rigid=adaptive, dt=dt)
             F_k = ekf.last_F
         else:
@@ -503,8 +528,7 @@ def fuse(
             out_T[k_out], out_P[k_out] = ekf.T, ekf.P[:6, :6]
         out_valid[k_out] = fresh
         out_mode.append(mode or ("predicted" if fresh else "lost"))
-        if use_bias:
-            out_bias[k_out] = float(ekf.extra[0])
+        out_bias[k_out] = ekf.extra[:n_depth]
         if smooth:
             post.set(k_out, ekf.T, ekf.extra, ekf.P)
             prior.set(k_out, *(before or (ekf.T, ekf.extra, ekf.P)))
@@ -518,13 +542,14 @@ def fuse(
                   StepStates(post.T[:k_out], post.extra[:k_out], post.P[:k_out]))
         ok = out_valid[:k_out]
         out_T[:k_out][ok], out_P[:k_out][ok] = sm.T[ok], sm.P[ok][:, :6, :6]
-        if use_bias:
-            out_bias[:k_out][ok] = sm.extra[ok][:, 0]
+        out_bias[:k_out][ok] = sm.extra[ok][:, :n_depth]
     # several events can share a timestamp: keep the last state at each time
     t_arr = out_t[:k_out]
     keep = np.r_[t_arr[1:] != t_arr[:-1], True]
     idx = np.flatnonzero(keep)
-    extra = {"depth_bias": out_bias[idx]} if use_bias else {}
+    # the model-scale states: along the ray ("depth_bias"), or per model axis (real / model - 1)
+    names = ["depth_bias"] if n_depth == 1 else [f"model_scale_{a}" for a in "xyz"][:n_depth]
+    extra = {nm: out_bias[idx, j] for j, nm in enumerate(names)}
     return EstimateTrack(
         estimator=name,
         t_ns=t_arr[idx],

@@ -18,6 +18,7 @@ touch: "the average movement of the fingers", not of the sensors). Between the t
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,7 +28,7 @@ from vtbench import pose
 from vtbench.fusion.ekf import FingerMotion
 from vtbench.groundtruth.io import load_detections
 from vtbench.hand.reflex import ReflexHand
-from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream
+from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream, TagSpec
 from vtbench.render.tags import tag_corners
 from vtbench.vision.detector import pnp_covariance
 from vtbench.vision.estimator import camera_poses
@@ -175,33 +176,50 @@ def vision_wrist_covariance(vision, T_cam_wrist: NDArray[np.float64], cov_cam_wr
     return out
 
 
-def hand_tag_mount_covariance(vision, T_wrist_tags: NDArray[np.float64], shift_sigma_m: float,
-                              rot_sigma_rad: float) -> NDArray[np.float64]:  # vision: EstimateTrack
-    """The covariance (N, 6, 6) a hand tag glued off its declared pose adds to each vision pose
-    in the wrist frame (zeros where a row has no pose). A tag sits off ``T_wrist_tag`` by a
-    shift ``s`` in its own plane (1 sigma ``shift_sigma_m`` per in-plane axis) and a turn ``a``
-    about its normal ``n`` (1 sigma ``rot_sigma_rad``): the hand pose from it is off by that
-    motion, and every vision pose reaches the wrist through it, so ``delta = [-s + [t - p]x n a;
-    -n a]`` (``t`` the object's position, ``p`` the tag's, wrist frame; tangent of
-    ``vtbench.pose``). ``T_wrist_tags`` (K, 4, 4): the hand tags; their independent errors are
-    averaged by the hand pose's PnP over all of them, approximated as the mean of their
-    covariances over K."""
-    n_rows = len(vision)
-    out = np.zeros((n_rows, 6, 6))
-    if len(T_wrist_tags) == 0 or (shift_sigma_m <= 0 and rot_sigma_rad <= 0):
-        return out
-    t = np.asarray(vision.T_wrist_object, float)[:, :3, 3]
-    for Tt in np.asarray(T_wrist_tags, float):
+def hand_tag_mount_jacobian(T_wrist_tags: NDArray[np.float64], sigmas: NDArray[np.float64]
+                            ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """How the hand tags' mount errors move the hand pose. Each tag ``k`` sits off its declared
+    ``T_wrist_tag`` by a shift ``s`` in its plane and a turn ``a`` about its normal ``n``
+    through its centre ``p``; the hand pose from the tags is off by the mean of their motions,
+    and every vision pose ``T_wrist_object`` by the inverse, ``beta = [-s + a n x p; -a n]`` (a
+    rigid motion about the wrist origin, tangent of ``vtbench.pose``: an object at ``t`` moves
+    by ``H_beta(t) beta``, :func:`vtbench.pose.frame_motion_jacobian`). ``T_wrist_tags`` (K, 4, 4), ``sigmas``
+    (K, 2): each tag's (shift m, turn rad) 1 sigma. Returns ``J`` (6, M), ``beta = J m``, and
+    the variances (M,) of the mount parameters ``m``, one per (tag, axis) with a sigma > 0
+    (shift along the tag's x, its y, turn)."""
+    cols: list[NDArray[np.float64]] = []
+    var: list[float] = []
+    K = len(T_wrist_tags)
+    for Tt, (s_sig, a_sig) in zip(np.asarray(T_wrist_tags, float), np.asarray(sigmas, float)):
         R, p = Tt[:3, :3], Tt[:3, 3]
         nrm = R[:, 2]
-        Cs = shift_sigma_m**2 * (R[:, :2] @ R[:, :2].T)  # in-plane shift
-        lever = np.cross(t - p, nrm)  # [t - p]x n, (N, 3)
-        J_a = np.concatenate([lever, np.repeat(-nrm[None], n_rows, 0)], axis=1)  # (N, 6)
-        C = rot_sigma_rad**2 * np.einsum("ni,nj->nij", J_a, J_a)
-        C[:, :3, :3] += Cs
-        out += C
-    out /= len(T_wrist_tags) ** 2  # mean of K independent errors: variance / K, summed K times
-    out[~np.all(np.isfinite(t), axis=1)] = 0.0
+        if s_sig > 0:
+            for ax in (0, 1):
+                cols.append(np.r_[-R[:, ax], 0.0, 0.0, 0.0] / K)
+                var.append(float(s_sig) ** 2)
+        if a_sig > 0:
+            cols.append(np.r_[np.cross(nrm, p), -nrm] / K)
+            var.append(float(a_sig) ** 2)
+    J = np.array(cols, float).T.reshape(6, len(cols))
+    return J, np.array(var, float)
+
+
+def hand_tag_mount_covariance(vision, T_wrist_tags: NDArray[np.float64], sigmas: NDArray[np.float64]
+                              ) -> NDArray[np.float64]:  # vision: EstimateTrack
+    """The covariance (N, 6, 6) the hand tags' mount errors add to each vision pose in the
+    wrist frame, ``H_beta(t) J diag(var) J^T H_beta(t)^T`` (:func:`hand_tag_mount_jacobian`;
+    ``t`` the object's position; zeros where a row has no pose). One offset shared by every
+    frame: the adaptive fusion carries it as a state instead (``hand_tag_bias_state``); this is
+    its per-frame form."""
+    n_rows = len(vision)
+    J, var = hand_tag_mount_jacobian(T_wrist_tags, sigmas)
+    out = np.zeros((n_rows, 6, 6))
+    if not var.size:
+        return out
+    t = np.asarray(vision.T_wrist_object, float)[:, :3, 3]
+    ok = np.all(np.isfinite(t), axis=1)
+    HJ = pose.frame_motion_jacobian(t[ok]) @ J  # (n, 6, M)
+    out[ok] = np.einsum("nim,m,njm->nij", HJ, var, HJ)
     return _sym(out)
 
 
@@ -271,19 +289,88 @@ def with_hand_pose_covariance(vision, gt, hand_cov: NDArray[np.float64]):  # Est
     return replace(vision, cov=cov, extra={**vision.extra, "cov_hand": np.ones(len(vision))})
 
 
-def adaptive_inputs(vision, tactile, fparams, tparams, T_wrist_tags: NDArray[np.float64] | None = None
-                    ) -> dict[str, NDArray[np.float64]]:  # EstimateTrack x2, FusionParams, TactileParams
-    """Keyword arguments of :func:`vtbench.fusion.ekf.fuse` for the adaptive variant: the vision
-    covariance plus the hand tags' mount uncertainty (:func:`hand_tag_mount_covariance`,
-    ``fparams.hand_tag_mount_sigma``; ``T_wrist_tags`` (K, 4, 4) the hand tags), and the tactile
+def hand_tag_mount_sigmas(hand_tags: list[TagSpec], override: list[float] | None) -> NDArray[np.float64]:
+    """Per hand tag (K, 2): its mount's 1 sigma (shift m, turn rad), the layout's declared
+    ``mount_sigma_m`` / ``mount_sigma_deg``, or ``override`` (the fusion's
+    ``hand_tag_mount_sigma``) for every tag."""
+    if override is not None:
+        return np.tile(np.asarray(override, float), (len(hand_tags), 1)).reshape(-1, 2)
+    return np.array([[t.mount_sigma_m, np.radians(t.mount_sigma_deg)] for t in hand_tags], float).reshape(-1, 2)
+
+
+def adaptive_inputs(vision, tactile, fparams, tparams, hand_tags: list[TagSpec] | None = None, obj=None,
+                    K: NDArray[np.float64] | None = None
+                    ) -> dict[str, Any]:  # EstimateTrack x2, FusionParams, TactileParams, ObjectModel
+    """Keyword arguments of :func:`vtbench.fusion.ekf.fuse` for the adaptive variant: the hand
+    tags' mount errors (``hand_tags`` the layout's hand tags, sigmas from
+    :func:`hand_tag_mount_sigmas`) as states (``hand_mount``) or, without
+    ``hand_tag_bias_state``, added to each vision covariance (:func:`hand_tag_mount_covariance`),
+    the model-scale sensitivities per model axis of ``obj`` seen through camera matrix ``K``
+    (:func:`model_scale_jacobians`, ``fparams.model_scale_per_axis``), and the tactile
     measurement covariance chosen by ``fparams.tactile_cov`` (see :func:`tactile_covariances`)."""
-    out: dict[str, NDArray[np.float64]] = {}
-    shift, rot = fparams.hand_tag_mount_sigma
-    if len(vision) and T_wrist_tags is not None and len(T_wrist_tags) and (shift > 0 or rot > 0):
-        out["vision_cov"] = np.asarray(vision.cov, float) + hand_tag_mount_covariance(vision, T_wrist_tags, shift, rot)
+    out: dict[str, Any] = {}
+    if fparams.model_scale_per_axis and fparams.model_scale_sigma > 0 and obj is not None and K is not None and len(vision):
+        pts, nrm = obj.sample_surface(MODEL_SCALE_POINTS, seed=0)
+        out["scale_sens"] = model_scale_jacobians(vision, pts, nrm, K)
+    tags = hand_tags or []
+    T_tags = np.array([t.T_mount_tag for t in tags], float).reshape(-1, 4, 4)
+    sigmas = hand_tag_mount_sigmas(tags, fparams.hand_tag_mount_sigma)
+    if len(vision) and np.any(sigmas > 0):
+        if fparams.hand_tag_bias_state:
+            out["hand_mount"] = hand_tag_mount_jacobian(T_tags, sigmas)
+        else:
+            out["vision_cov"] = np.asarray(vision.cov, float) + hand_tag_mount_covariance(vision, T_tags, sigmas)
     if fparams.tactile_update == "ci" or len(tactile) == 0:
         return out
     out["tactile_cov"] = tactile_covariances(
         tactile, fparams.tactile_cov, init_sigma=(tparams.init_sigma_t, tparams.init_sigma_r),
         process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation)
+    return out
+
+
+MODEL_SCALE_POINTS = 400  # surface samples for the scale sensitivity (a first-order quantity)
+
+
+def model_scale_jacobians(vision, points: NDArray[np.float64], normals: NDArray[np.float64],
+                          K: NDArray[np.float64]) -> NDArray[np.float64]:  # vision: EstimateTrack
+    """How a model that is off in scale along each of its axes moves each vision pose: ``S``
+    (N, 6, 3), wrist-frame tangent per relative scale error ``(s_x, s_y, s_z)`` of the real
+    object against its model (NaN where a row has no camera pose). A monocular pose fits the
+    model to the image of the real object: with the real points at ``R diag(1 + s) X + t``, the
+    least-squares pose of the model moves by ``xi = (A^T A)^-1 A^T B s`` (Gauss-Newton over the
+    model's surface ``points`` (M, 3) facing the camera, ``normals`` (M, 3); ``A`` the image
+    Jacobian of the pose, ``B`` that of the scales; camera matrix ``K`` (3, 3)), then rotated
+    into the wrist frame. An isotropic error moves the pose along the camera ray (``-s t``);
+    an anisotropic one also turns it, which the ray alone does not hold."""
+    out = np.full((len(vision), 6, 3), np.nan)
+    try:
+        T_co, ok = camera_poses(vision)
+    except (KeyError, ValueError):
+        return out
+    ok &= np.asarray(vision.valid, bool)
+    X, nrm = np.asarray(points, float), np.asarray(normals, float)
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    for i in np.flatnonzero(ok):
+        R, t = T_co[i, :3, :3], T_co[i, :3, 3]
+        P = X @ R.T + t  # (M, 3) camera frame
+        vis = (np.einsum("mj,mj->m", nrm @ R.T, -P) > 0) & (P[:, 2] > 1e-3)
+        if vis.sum() < 4:
+            continue
+        P, Xv = P[vis], X[vis]
+        z = P[:, 2]
+        du = np.zeros((len(P), 2, 3))  # d(u, v) / dP
+        du[:, 0, 0], du[:, 0, 2] = fx / z, -fx * P[:, 0] / z**2
+        du[:, 1, 1], du[:, 1, 2] = fy / z, -fy * P[:, 1] / z**2
+        dP = np.zeros((len(P), 3, 6))  # dP / d[dt, dw] (rotation on the left, about the camera origin)
+        dP[:, :, :3] = np.eye(3)
+        dP[:, 0, 4], dP[:, 0, 5], dP[:, 1, 5] = P[:, 2], -P[:, 1], P[:, 0]
+        dP[:, 1, 3], dP[:, 2, 3], dP[:, 2, 4] = -P[:, 2], P[:, 1], -P[:, 0]
+        A = (du @ dP).reshape(-1, 6)
+        B = (du @ (R[None] * Xv[:, None, :])).reshape(-1, 3)  # dP/ds_k = R[:, k] X_k
+        xi = np.linalg.lstsq(A, B, rcond=None)[0]  # (6, 3) camera frame
+        R_wc = vision.T_wrist_object[i, :3, :3] @ R.T
+        # the rotation is about the camera origin; vtbench's tangent turns about the object's
+        # position, so the translation picks up w x t (camera frame), then both into the wrist frame
+        xi_t = xi[:3] + np.cross(xi[3:].T, t).T
+        out[i, :3], out[i, 3:] = R_wc @ xi_t, R_wc @ xi[3:]
     return out

@@ -122,22 +122,32 @@ class CameraInfo:
 class TagSpec:
     """An AprilTag on the hand or the object. ``T_mount_tag`` maps tag-frame points to the
     mount frame (the wrist frame for ``mount == "hand"``, the object model frame for
-    ``"object"``). Tag frame: pupil-apriltags' (x right, y down, z into the tag)."""
+    ``"object"``). Tag frame: pupil-apriltags' (x right, y down, z into the tag).
+
+    ``mount_sigma_m`` / ``mount_sigma_deg``: how far the tag may sit off ``T_mount_tag`` (1
+    sigma of a shift along each in-plane axis, and of a turn about its normal), as the person
+    who mounted it states it; 0 = the declared pose is exact (a machined or measured mount).
+    The adaptive fusion carries the hand tags' mount error as a state (``docs/fusion.md``)."""
 
     id: int
     size_m: float
     mount: str
     T_mount_tag: NDArray[np.float64]  # (4, 4)
     family: str = "tag36h11"
+    mount_sigma_m: float = 0.0
+    mount_sigma_deg: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        d: dict[str, Any] = {
             "id": self.id,
             "family": self.family,
             "size_m": self.size_m,
             "mount": self.mount,
             "T_mount_tag": np.asarray(self.T_mount_tag).tolist(),
         }
+        if self.mount_sigma_m or self.mount_sigma_deg:  # optional: absent = an exact mount
+            d["mount_sigma_m"], d["mount_sigma_deg"] = self.mount_sigma_m, self.mount_sigma_deg
+        return d
 
     @staticmethod
     def from_json(d: dict[str, Any], where: str | Path = "tags") -> TagSpec:
@@ -162,7 +172,15 @@ class TagSpec:
             raise VtbenchError(f"tag {tag_id}: mount must be one of {VALID_MOUNTS}, got {mount!r}", where)
         T = _matrix(_req(d, "T_mount_tag", where), f"tag {tag_id}: T_mount_tag", (4, 4), where)
         _check_rigid(T, f"tag {tag_id}: T_mount_tag", where)
-        return TagSpec(id=tag_id, size_m=float(size), mount=mount, T_mount_tag=T, family=family)
+        sigmas = []
+        for key, limit in (("mount_sigma_m", 0.05), ("mount_sigma_deg", 45.0)):
+            v = _number(d.get(key, 0.0), f"tag {tag_id}: {key}", where)
+            if not 0 <= v <= limit:
+                raise VtbenchError(f"tag {tag_id}: {key} must be in [0, {limit:g}] (1 sigma of the mount error), got {v}",
+                                   where)
+            sigmas.append(float(v))
+        return TagSpec(id=tag_id, size_m=float(size), mount=mount, T_mount_tag=T, family=family,
+                       mount_sigma_m=sigmas[0], mount_sigma_deg=sigmas[1])
 
 
 @dataclass(frozen=True)

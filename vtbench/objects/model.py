@@ -140,11 +140,17 @@ class ObjectModel:
         """``n`` points uniformly distributed over the surface (area-weighted), (n, 3), metres.
 
         Deterministic for a given ``seed`` (used by ADD/ADD-S metrics)."""
+        return self.sample_surface(n, seed)[0]
+
+    def sample_surface(self, n: int, seed: int = 0) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`sample_surface_points` and the unit normal (by the face's winding) of the
+        triangle each point lies on: ``(points (n, 3), normals (n, 3))``."""
         if n <= 0:
-            return np.zeros((0, 3))
+            return np.zeros((0, 3)), np.zeros((0, 3))
         rng = np.random.default_rng(seed)
         tri = self.mesh.vertices[self.mesh.faces]  # (F, 3, 3)
-        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        area = 0.5 * np.linalg.norm(cross, axis=1)
         total = area.sum()
         if not total > 0:
             raise VtbenchError("mesh has zero surface area", self.model_dir or self.name)
@@ -152,7 +158,8 @@ class ObjectModel:
         r1 = np.sqrt(rng.random(n))
         r2 = rng.random(n)
         a, b, c = tri[idx, 0], tri[idx, 1], tri[idx, 2]
-        return (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
+        pts = (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
+        return pts, cross[idx] / (2 * area[idx, None])
 
     def info(self) -> dict[str, Any]:
         """JSON-ready summary (what ``vtbench objects show --json`` prints)."""

@@ -561,7 +561,9 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     T_object_tag = object_top_tag(tm, T_wo0, sc.tags.object_size_m, cam_world=T_world_cam[:3, 3])
     T_wrist_tag, surf = hand_top_tag(hand, T_grasp, sc.tags.hand_surface, sc.tags.hand_size_m)
     T_wrist_tag_true = T_wrist_tag @ mounting_error(realism, sc.tags.hand_mount_error_m, sc.tags.hand_mount_error_deg)
-    tags = [TagSpec(sc.tags.hand_id, sc.tags.hand_size_m, "hand", T_wrist_tag, sc.tags.family),
+    # the layout declares how the hand tag was glued (its mount's 1 sigma), as its builder would
+    tags = [TagSpec(sc.tags.hand_id, sc.tags.hand_size_m, "hand", T_wrist_tag, sc.tags.family,
+                    mount_sigma_m=sc.tags.hand_mount_error_m, mount_sigma_deg=sc.tags.hand_mount_error_deg),
             TagSpec(sc.tags.object_id, sc.tags.object_size_m, "object", T_object_tag, sc.tags.family)]
     if sc.tags.hand_id == sc.tags.object_id:
         raise VtbenchError(f"tags.hand_id and tags.object_id must differ, both are {sc.tags.hand_id}")
