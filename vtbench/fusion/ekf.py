@@ -21,7 +21,8 @@ Two variants (``FusionParams.variant``):
   the vision covariance, or the vision R scaled by the tracker's reliability), so the axes the
   contacts cannot observe are left to vision; each reading is fused once (no stale re-use); a
   tactile reading that contradicts the state beyond both covariances is not fused (a chi-square
-  validation gate, ``tactile_gate_prob``).
+  validation gate, ``tactile_gate_prob``); the offsets every vision reading shares are states
+  beside the pose (the model's scale error per axis, the hand tags' mount errors).
 
 Grasp phases drive what is fused (Table 1): tactile readings only between ``first_contact`` and
 ``open_command``; vision always.

@@ -347,30 +347,32 @@ def model_scale_jacobians(vision, points: NDArray[np.float64], normals: NDArray[
         T_co, ok = camera_poses(vision)
     except (KeyError, ValueError):
         return out
-    ok &= np.asarray(vision.valid, bool)
+    rows = np.flatnonzero(ok & np.asarray(vision.valid, bool))
     X, nrm = np.asarray(points, float), np.asarray(normals, float)
-    fx, fy = float(K[0, 0]), float(K[1, 1])
-    for i in np.flatnonzero(ok):
-        R, t = T_co[i, :3, :3], T_co[i, :3, 3]
-        P = X @ R.T + t  # (M, 3) camera frame
-        vis = (np.einsum("mj,mj->m", nrm @ R.T, -P) > 0) & (P[:, 2] > 1e-3)
-        if vis.sum() < 4:
+    f = np.array([K[0, 0], K[1, 1]], float)
+    for chunk in np.array_split(rows, max(1, -(-len(rows) // 256))):  # memory flat in trial length
+        if not len(chunk):
             continue
-        P, Xv = P[vis], X[vis]
-        z = P[:, 2]
-        du = np.zeros((len(P), 2, 3))  # d(u, v) / dP
-        du[:, 0, 0], du[:, 0, 2] = fx / z, -fx * P[:, 0] / z**2
-        du[:, 1, 1], du[:, 1, 2] = fy / z, -fy * P[:, 1] / z**2
-        dP = np.zeros((len(P), 3, 6))  # dP / d[dt, dw] (rotation on the left, about the camera origin)
-        dP[:, :, :3] = np.eye(3)
-        dP[:, 0, 4], dP[:, 0, 5], dP[:, 1, 5] = P[:, 2], -P[:, 1], P[:, 0]
-        dP[:, 1, 3], dP[:, 2, 3], dP[:, 2, 4] = -P[:, 2], P[:, 1], -P[:, 0]
-        A = (du @ dP).reshape(-1, 6)
-        B = (du @ (R[None] * Xv[:, None, :])).reshape(-1, 3)  # dP/ds_k = R[:, k] X_k
-        xi = np.linalg.lstsq(A, B, rcond=None)[0]  # (6, 3) camera frame
-        R_wc = vision.T_wrist_object[i, :3, :3] @ R.T
+        R, t = T_co[chunk, :3, :3], T_co[chunk, :3, 3]
+        P = np.einsum("nij,mj->nmi", R, X) + t[:, None]  # (n, M, 3) camera frame
+        w = ((np.einsum("nij,mj,nmi->nm", R, nrm, -P) > 0) & (P[..., 2] > 1e-3)).astype(float)
+        z = np.where(P[..., 2] > 1e-3, P[..., 2], 1.0)
+        du = np.zeros(P.shape[:2] + (2, 3))  # d(u, v) / dP
+        du[..., 0, 0], du[..., 1, 1] = f[0] / z, f[1] / z
+        du[..., :, 2] = -f * P[..., :2] / z[..., None] ** 2
+        dP = np.zeros(P.shape[:2] + (3, 6))  # dP / d[dt, dw] (rotation on the left, about the camera origin)
+        dP[..., :, :3] = np.eye(3)
+        dP[..., 0, 4], dP[..., 0, 5], dP[..., 1, 5] = P[..., 2], -P[..., 1], P[..., 0]
+        dP[..., 1, 3], dP[..., 2, 3], dP[..., 2, 4] = -P[..., 2], P[..., 1], -P[..., 0]
+        A = ((du @ dP) * w[..., None, None]).reshape(len(chunk), -1, 6)  # (n, 2M, 6), hidden points 0
+        B = (du @ (R[:, None] * X[None, :, None, :])).reshape(len(chunk), -1, 3)  # dP/ds_k = R[:, k] X_k
+        At = np.swapaxes(A, 1, 2)
+        AtA, AtB = At @ A, At @ B
+        good = (w.sum(axis=1) >= 4) & (np.linalg.cond(AtA) < 1e12)
+        xi = np.linalg.solve(AtA[good], AtB[good])  # (g, 6, 3) camera frame
+        R_wc = vision.T_wrist_object[chunk[good], :3, :3] @ np.swapaxes(R[good], 1, 2)
         # the rotation is about the camera origin; vtbench's tangent turns about the object's
-        # position, so the translation picks up w x t (camera frame), then both into the wrist frame
-        xi_t = xi[:3] + np.cross(xi[3:].T, t).T
-        out[i, :3], out[i, 3:] = R_wc @ xi_t, R_wc @ xi[3:]
+        # position, so the translation picks up w x t (camera frame); then both into the wrist frame
+        xi_t = xi[:, :3] + np.cross(np.swapaxes(xi[:, 3:], 1, 2), t[good][:, None]).swapaxes(1, 2)
+        out[chunk[good], :3], out[chunk[good], 3:] = R_wc @ xi_t, R_wc @ xi[:, 3:]
     return out
