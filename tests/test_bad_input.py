@@ -1118,6 +1118,15 @@ for _name, _rel, _cut, _needles in (
     case(f"report: {_name}")(_damaged_report_case(_rel, _cut, _needles))
 
 
+@case("report: errors.csv cut at a line end (it still parses)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = ev / "derived" / "errors.csv"
+    lines = p.read_bytes().splitlines(keepends=True)
+    p.write_bytes(b"".join(lines[: len(lines) // 2]))
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "was written with", "delete it"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

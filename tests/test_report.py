@@ -67,3 +67,29 @@ def test_report_on_unevaluated_trial_is_one_line(tmp_path, capsys):
     make_trial(tmp_path / "t")
     assert main(["report", str(tmp_path / "t"), "--out", str(tmp_path / "r")]) == 2
     assert "has not been evaluated" in capsys.readouterr().err
+
+
+def test_a_failure_late_in_the_report_leaves_the_folder_as_it_was(dataset, tmp_path, monkeypatch):
+    """The Fig. 5 writer fails after every table is written: the earlier report in the folder
+    (and a file of the user's there) stays byte for byte, and no staging folder is left."""
+    import vtbench.report.build as build
+
+    out = tmp_path / "rep"
+    build_report(_trials(dataset), out, figures=False)
+    (out / "notes.txt").write_text("mine")
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    def broken(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(build, "fig5", broken)
+    with pytest.raises(OSError, match="disk full"):
+        build_report(_trials(dataset), out, figures=True)
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert [p.name for p in tmp_path.iterdir()] == ["rep"]
+
+
+def _trials(dataset):
+    from vtbench.io.trial import find_trials
+
+    return find_trials(dataset)

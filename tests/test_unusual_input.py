@@ -60,6 +60,12 @@ def test_crlf_and_empty_last_lines_are_accepted(template: Path, trial: Path, rel
     _same_streams(template, trial)
 
 
+@pytest.mark.parametrize("rel", [HAND_FILE, FRAME_TIMES_FILE, "events.csv"])
+def test_spaces_after_the_commas_are_accepted(template: Path, trial: Path, rel: str) -> None:
+    _rewrite(trial / rel, lambda b: b.replace(b",", b", "))
+    _same_streams(template, trial)
+
+
 def test_hand_columns_in_another_order_are_read_by_name(template: Path, trial: Path) -> None:
     p = trial / HAND_FILE
     rows = [ln.split(",") for ln in p.read_text().splitlines()]

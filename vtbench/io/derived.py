@@ -27,6 +27,8 @@ from vtbench.io.trial import DERIVED_DIR, Trial, ends_with_newline, read_json
 
 METRICS_FILE = "metrics.json"
 ERRORS_FILE = "errors.csv"
+# how many rows errors.csv was written with: a file cut at a line boundary still parses
+ERRORS_ROWS_FILE = "errors.rows.json"
 ESTIMATES_DIR = "estimates"
 _RUN_RE = re.compile(r"run_(\d+)\.csv")
 # how to get past a damaged errors.csv: `eval --force` rewrites only its own estimators' rows
@@ -90,6 +92,13 @@ class DerivedStore:
             raise VtbenchError(f"cannot parse per-frame errors ({e}){DAMAGED_ERRORS}", path) from None
         if "estimator" not in df.columns:
             raise VtbenchError(f"per-frame errors have no 'estimator' column{DAMAGED_ERRORS}", path)
+        rows_path = self.root / ERRORS_ROWS_FILE
+        if rows_path.is_file():  # evaluations before this record have none
+            rec = read_json(rows_path, damaged="re-run `vtbench eval --force`")
+            n = rec.get("rows") if isinstance(rec, dict) else None
+            if n != len(df):
+                raise VtbenchError(f"has {len(df)} rows but was written with {n} (cut short at a line end, or"
+                                   f" edited){DAMAGED_ERRORS}", path)
         return df
 
     def replace_errors(self, frames: pd.DataFrame, estimators: list[str]) -> pd.DataFrame:
@@ -102,6 +111,7 @@ class DerivedStore:
             if len(keep):
                 merged = pd.concat([frames, keep], ignore_index=True) if len(frames) else keep
         atomic.write_with(self.errors_path, lambda p: merged.to_csv(p, index=False, float_format="%.9g"))
+        atomic.write_json(self.root / ERRORS_ROWS_FILE, {"rows": int(len(merged))})
         return merged
 
     # -- metrics -------------------------------------------------------------------------------

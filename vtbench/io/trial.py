@@ -449,20 +449,20 @@ def read_csv_table(
     path: Path, columns: Sequence[str], *, allow_partial_tail: bool = False, numeric: Iterable[str] = ()
 ) -> dict[str, list[str]]:
     """Read a CSV whose header has exactly ``columns`` (in any order; vtbench writes them in
-    this order), as column -> list of strings. A UTF-8 byte-order mark, CRLF line ends and
-    empty lines at the end are accepted. With ``allow_partial_tail`` a last line cut short (a
+    this order), as column -> list of strings. A UTF-8 byte-order mark, CRLF line ends, spaces
+    after the commas and empty lines at the end are accepted. With ``allow_partial_tail`` a last line cut short (a
     crash mid-write) is dropped."""
     text = read_text(path, newline="")
     partial = bool(text) and not text.endswith("\n")
     try:
-        rows = list(csv.reader(text.splitlines()))
+        rows = list(csv.reader(text.splitlines(), skipinitialspace=True))  # "a, b" as spreadsheets write it
     except csv.Error as e:
         raise VtbenchError(f"not a CSV file ({e})", path) from None
     while rows and not rows[-1]:
         rows.pop()  # empty lines at the end
     if not rows:
         raise VtbenchError(f"file is empty; expected header {','.join(columns)}", path)
-    header = rows[0]
+    header = [h.strip() for h in rows[0]]
     if sorted(header) != sorted(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]

@@ -37,8 +37,33 @@ def _csv(path: Path, df: pd.DataFrame) -> None:
 
 
 def build_report(trial_dirs: list[Path], out_dir: Path, *, figures: bool = True, title: str = "vtbench report") -> Report:
+    """Write the report into ``out_dir`` (other files there are left alone). Everything is
+    built in a staging folder beside it and moved in only once all of it is written, so a
+    failure on the way leaves ``out_dir`` as it was."""
+    import shutil
+    import tempfile
+
     trials = tb.load_evaluated(trial_dirs)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.partial-", dir=out_dir.parent))
+    try:
+        rep = _write_report(trials, stage, figures=figures, title=title)
+        out_dir.mkdir(exist_ok=True)
+        for src in sorted(stage.rglob("*")):
+            if src.is_file():
+                dst = out_dir / src.relative_to(stage)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                src.replace(dst)  # same filesystem: each file replaced atomically
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    moved = lambda q: out_dir / q.relative_to(stage)  # noqa: E731
+    rep.out_dir, rep.figures = out_dir, [moved(q) for q in rep.figures]
+    rep.summary_figure = moved(rep.summary_figure) if rep.summary_figure is not None else None
+    return rep
+
+
+def _write_report(trials: list, out_dir: Path, *, figures: bool, title: str) -> Report:
     t3 = tb.table3(trials)
     t2 = tb.table2(trials)
     ph = tb.phase_table(trials)
