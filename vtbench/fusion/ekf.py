@@ -357,16 +357,17 @@ def fuse(
     ``[first_contact_ns, open_command_ns)``. The filter starts at the first valid reading.
     Adaptive variant: ``vision_cov`` (Nv, 6, 6) and ``tactile_cov`` (Nt, 6, 6) replace the
     tracks' own covariances as the measurement noise (``vtbench.fusion.inputs``: the vision
-    covariance through the hand-tag pose, the tactile measurement information); with
-    ``model_scale_sigma > 0`` and ``depth_bias_state`` the state carries the depth-scale bias of vision (extra column
-    ``depth_bias`` of the result). ``hand_mount`` = ``(J (6, M), var (M,))`` of
+    covariance through the hand-tag pose, the tactile measurement information).
+    ``scale_sens`` (Nv, 6, k): how each vision pose moves per relative error of the model's
+    scale (:func:`vtbench.fusion.inputs.model_scale_jacobians`, k = 3 per model axis; default
+    k = 1, isotropic, along the camera ray); with ``model_scale_sigma > 0`` and
+    ``depth_bias_state`` those errors are k states (extra columns ``model_scale_x/y/z``, or
+    ``depth_bias`` for k = 1). ``hand_mount`` = ``(J (6, M), var (M,))`` of
     :func:`vtbench.fusion.inputs.hand_tag_mount_jacobian`: the hand tags' mount errors, M more
-    states (prior variances ``var``, constant over the trial) through which every vision reading
-    moves by ``H_beta(t) J m``. ``scale_sens`` (Nv, 6, k): how each vision pose moves per
-    relative error of the model's scale (:func:`vtbench.fusion.inputs.model_scale_jacobians`,
-    k = 3 per model axis); default k = 1, isotropic, along the camera ray. ``smooth``: an offline estimate, the Rauch-Tung-Striebel
-    smoother run back over the filter (:func:`_rts`): every pose uses every reading, so the
-    depth bias that touch reveals in the grasp corrects the pre-grasp too.
+    states (prior variances ``var``, constant over the trial) through which every vision
+    reading moves by ``H_beta(t) J m``. ``smooth``: an offline estimate, the
+    Rauch-Tung-Striebel smoother run back over the filter (:func:`_rts`): every pose uses every
+    reading, so what touch reveals of those states in the grasp corrects the pre-grasp too.
     """
     name = estimator_name or ("fusion" if params.variant == "paper" else "fusion-adaptive")
     adaptive = params.variant == "adaptive"
@@ -419,8 +420,8 @@ def fuse(
         return bound_cov(c, lo, hi) if np.all(np.isfinite(c)) else Rt
 
     def vision_sens(i: int) -> NDArray[np.float64] | None:
-        """How vision reading i moves with the extra states (6, n_extra): along its camera ray
-        with the depth bias, rigidly with the hand tags' mount errors."""
+        """How vision reading i moves with the extra states (6, n_extra): with the model's scale
+        errors (``scale_sens``), rigidly with the hand tags' mount errors."""
         if ekf.n_extra == 0:
             return None
         h = np.zeros((6, ekf.n_extra))
