@@ -201,3 +201,30 @@ def test_hand_tag_mount_error_is_one_offset_that_touch_reveals_and_vision_keeps_
     e = pose.boxminus(state.T_wrist_object[before(state)], T_true)
     nees = np.einsum("ni,nij,nj->n", e, np.linalg.inv(state.cov[before(state)]), e)
     assert 3.5 < np.median(nees) < 7.5  # chi-square(6) median 5.35
+
+
+def test_a_held_offset_is_not_learnt_but_still_counted():
+    """One extra state b (prior variance 1) that moves the reading along x: a normal update
+    splits the 2 cm innovation between pose and b by their variances; with hold_extra b and its
+    variance stay, the pose takes the share of a Kalman gain that knows b is uncertain
+    (P_xx / (P_xx + P_bb + R) of it), and the covariance is the Joseph form of that gain."""
+    def ekf() -> PoseEKF:
+        f = PoseEKF(1)
+        P = np.eye(7) * 1e-4
+        P[6, 6] = 1e-4
+        f.init(np.eye(4), P)
+        return f
+
+    z = pose.make(np.eye(3), [0.02, 0, 0])
+    h = np.zeros((6, 1))
+    h[0, 0] = 1.0
+    R = np.eye(6) * 1e-4
+    free, held = ekf(), ekf()
+    free.update([(z, R)], [h])
+    held.update([(z, R)], [h], hold_extra=True)
+    assert np.isclose(free.T[0, 3], 0.02 / 3) and np.isclose(free.extra[0], 0.02 / 3)
+    assert held.extra[0] == 0.0 and held.P[6, 6] == 1e-4
+    assert np.isclose(held.T[0, 3], 0.02 / 3)  # same gain on the pose, 1e-4 / 3e-4
+    k = 1 / 3  # Joseph form with K = [1/3, 0] on (x, b): P_xx = (1-k)^2 P + k^2 (P_bb + R)
+    assert np.isclose(held.P[0, 0], (1 - k) ** 2 * 1e-4 + k**2 * 2e-4)
+    assert np.isclose(held.P[0, 6], (1 - k) * 0 - k * 1e-4)

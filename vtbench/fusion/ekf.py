@@ -105,6 +105,11 @@ class FusionParams:
     # chi-square(6) quantile `tactile_gate_prob` is not fused; 1 - 1e-4: a false rejection
     # in about 5 % of trials of ~500 tactile readings; 0 = no gate
     tactile_gate_prob: float = 0.9999
+    # adaptive variant: a vision reading whose NIS against the state exceeds the chi-square(6)
+    # quantile `offset_hold_prob` updates the pose but not the states of vision's offsets (scale,
+    # mount): what the model cannot explain (a slip, vision wrong) must not be learnt as an
+    # offset; a false alarm only leaves one reading out of that learning; 0 = never
+    offset_hold_prob: float = 0.99
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -122,8 +127,9 @@ class FusionParams:
         if self.hand_tag_mount_sigma is not None and (len(self.hand_tag_mount_sigma) != 2
                                                       or min(self.hand_tag_mount_sigma) < 0):
             raise ValueError(f"hand_tag_mount_sigma needs 2 values >= 0 (m, rad), got {self.hand_tag_mount_sigma}")
-        if not 0 <= self.tactile_gate_prob < 1:
-            raise ValueError(f"tactile_gate_prob must be in [0, 1), got {self.tactile_gate_prob}")
+        for name in ("tactile_gate_prob", "offset_hold_prob"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
         if not 0 <= self.max_coast_free_s <= self.max_coast_s:
             raise ValueError(f"max_coast_free_s must be in [0, max_coast_s = {self.max_coast_s}] s, got {self.max_coast_free_s}")
 
@@ -207,10 +213,13 @@ class PoseEKF:
         return H, pose.boxminus(T_meas, pred)
 
     def update(self, measurements: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
-               sensitivities: list[NDArray[np.float64] | None] | None = None) -> None:
+               sensitivities: list[NDArray[np.float64] | None] | None = None, *, hold_extra: bool = False) -> None:
         """Eq. 8 with the stacked identity Jacobian: each measurement is ``(T_meas, R (6,6))``.
         ``sensitivities[i]`` (6, n_extra): how measurement i moves with the extra states
-        (its Jacobian block beside the identity; None = independent of them)."""
+        (its Jacobian block beside the identity; None = independent of them). ``hold_extra``:
+        the extra states are not updated (their gain rows zero, Schmidt's "consider" update,
+        Joseph form, valid for any gain): the reading moves the pose only, with the extra
+        states' uncertainty still counted."""
         if not measurements:
             return
         m = len(measurements)
@@ -222,7 +231,15 @@ class PoseEKF:
         for i, (_, Ri) in enumerate(measurements):
             R[6 * i : 6 * i + 6, 6 * i : 6 * i + 6] = Ri
         self.kf.x = np.zeros((self.n, 1))
-        self.kf.update(y, R=R, H=H)
+        if hold_extra and self.n > 6:
+            P = np.asarray(self.kf.P, float)
+            Kg = np.linalg.solve(H @ P @ H.T + R, H @ P).T
+            Kg[6:] = 0.0
+            IKH = np.eye(self.n) - Kg @ H
+            self.kf.P = IKH @ P @ IKH.T + Kg @ R @ Kg.T
+            self.kf.x = Kg @ y
+        else:
+            self.kf.update(y, R=R, H=H)
         delta = self.kf.x[:, 0].copy()
         self.T = pose.boxplus(self.T, delta[:6])
         self.extra = self.extra + delta[6:]
@@ -431,11 +448,10 @@ def fuse(
             h[:, n_depth:n_depth + n_mount] = pose.frame_motion_jacobian(vision.T_wrist_object[i][:3, 3])[0] @ J_mount
         return h
 
-    gate = 0.0
-    if adaptive and params.tactile_gate_prob > 0:
-        from scipy.stats import chi2
+    from scipy.stats import chi2
 
-        gate = float(chi2.ppf(params.tactile_gate_prob, 6))
+    gate = float(chi2.ppf(params.tactile_gate_prob, 6)) if adaptive and params.tactile_gate_prob > 0 else 0.0
+    hold_gate = float(chi2.ppf(params.offset_hold_prob, 6)) if adaptive and params.offset_hold_prob > 0 else 0.0
 
     def rejected(T_meas: NDArray[np.float64], C: NDArray[np.float64]) -> bool:
         """The tactile validation gate: touch disagrees with the state beyond both covariances."""
@@ -483,7 +499,7 @@ def fuse(
 
         meas: list[tuple[NDArray[np.float64], NDArray[np.float64]]] = []
         sens: list[NDArray[np.float64] | None] = []
-        ci = False
+        ci = hold = False
         mode = ""
         if kind == 2 and tactile.valid[i] and in_grasp and rejected(tactile.T_wrist_object[i], tactile.cov[i]):
             last_tactile = (t, i)
@@ -493,6 +509,12 @@ def fuse(
             sens.append(vision_sens(i))
             last_vision = (t, i)
             mode = "vision"
+            # a reading the model of vision's offsets cannot explain (touch and vision disagree
+            # beyond both covariances: the object slips, or vision is wrong) moves the pose but
+            # says nothing about those offsets, which would otherwise absorb the disagreement
+            if hold_gate > 0 and ekf.initialized and ekf.n_extra and ekf.nis(meas[0][0], meas[0][1], sens[0]) > hold_gate:
+                hold = True
+                mode = "vision-unexplained"
             if not adaptive and in_grasp and last_tactile is not None and t - last_tactile[0] <= stale_ns:
                 j = last_tactile[1]
                 meas.append((tactile.T_wrist_object[j], Rt))
@@ -520,7 +542,7 @@ def fuse(
             if ci and ekf.initialized:
                 ekf.update_ci(*meas[0])
                 meas, sens = [], []
-            ekf.update(meas, sens)
+            ekf.update(meas, sens, hold_extra=hold)
             last_meas_t = t
         if not ekf.initialized:
             continue

@@ -97,8 +97,8 @@ class DerivedStore:
             rec = read_json(rows_path, damaged="re-run `vtbench eval --force`")
             n = rec.get("rows") if isinstance(rec, dict) else None
             if n != len(df):
-                raise VtbenchError(f"has {len(df)} rows but was written with {n} (cut short at a line end, or"
-                                   f" edited){DAMAGED_ERRORS}", path)
+                raise VtbenchError(f"has {len(df)} rows but was written with {n} (cut short at a line end, edited,"
+                                   f" or rewritten by a vtbench older than {ERRORS_ROWS_FILE}){DAMAGED_ERRORS}", path)
         return df
 
     def replace_errors(self, frames: pd.DataFrame, estimators: list[str]) -> pd.DataFrame:
