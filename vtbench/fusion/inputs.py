@@ -34,6 +34,8 @@ from vtbench.vision.detector import pnp_covariance
 from vtbench.vision.estimator import camera_poses
 from vtbench.vision.params import VisionParams
 
+MODEL_SCALE_POINTS = 400  # surface samples for the scale sensitivity (a first-order quantity)
+
 
 def finger_points(positions: NDArray[np.float64], contact: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Per-finger contact centroids at consecutive samples, over the sensors of each finger in
@@ -326,9 +328,6 @@ def adaptive_inputs(vision, tactile, fparams, tparams, hand_tags: list[TagSpec] 
         tactile, fparams.tactile_cov, init_sigma=(tparams.init_sigma_t, tparams.init_sigma_r),
         process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation)
     return out
-
-
-MODEL_SCALE_POINTS = 400  # surface samples for the scale sensitivity (a first-order quantity)
 
 
 def model_scale_jacobians(vision, points: NDArray[np.float64], normals: NDArray[np.float64],

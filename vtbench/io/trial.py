@@ -450,8 +450,8 @@ def read_csv_table(
 ) -> dict[str, list[str]]:
     """Read a CSV whose header has exactly ``columns`` (in any order; vtbench writes them in
     this order), as column -> list of strings. A UTF-8 byte-order mark, CRLF line ends, spaces
-    after the commas and empty lines at the end are accepted. With ``allow_partial_tail`` a last line cut short (a
-    crash mid-write) is dropped."""
+    after the commas and empty lines at the end are accepted. With ``allow_partial_tail`` a
+    last line cut short (a crash mid-write) is dropped."""
     text = read_text(path, newline="")
     partial = bool(text) and not text.endswith("\n")
     try:
