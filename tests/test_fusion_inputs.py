@@ -195,3 +195,31 @@ def test_model_scale_jacobians_predict_the_pnp_pose_of_a_model_off_in_scale():
         assert np.allclose(d, S @ s, atol=0.06 * np.abs(d).max()), (d, S @ s)
     ray = T_wc[:3, :3] @ T_co[:3, 3]
     assert np.allclose(S @ np.full(3, 0.03), np.r_[-0.03 * ray, 0, 0, 0], atol=2e-4)
+
+
+def test_vision_offset_covariance_is_the_scale_and_mount_priors_per_row():
+    """What the report's vision NEES adds to vision's covariance: model_scale_sigma^2 S S^T plus
+    the declared mount covariance, zero without either, and zero on a row without a camera pose."""
+    from vtbench.fusion.ekf import FusionParams
+    from vtbench.fusion.inputs import model_scale_jacobians, vision_offset_covariance
+    from vtbench.io.trial import TagSpec
+    from vtbench.objects.registry import get_object
+    from vtbench.vision.estimator import CAM_COLS
+
+    obj = get_object("cracker_box")
+    K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
+    T_co = pose.make(Rotation.from_euler("xyz", [160, 25, -30], degrees=True).as_matrix(), [0.02, -0.03, 0.55])
+    T_wc = pose.make(Rotation.from_euler("xyz", [10, -70, 5], degrees=True).as_matrix(), [0.1, 0.0, 0.3])
+    vec = pose.to_vec7(T_co)
+    vis = EstimateTrack("vision", np.array([0, 1]), np.stack([T_wc @ T_co] * 2), np.array([True, True]),
+                        extra={**{c: np.array([vec[j]] * 2) for j, c in enumerate(CAM_COLS)},
+                               "cam_valid": np.array([1.0, 0.0])})
+    tag = TagSpec(0, 0.03, "hand", pose.make(np.eye(3), [0.0, 0.05, 0.0]), mount_sigma_m=0.001, mount_sigma_deg=1.0)
+    none = vision_offset_covariance(vis, FusionParams(variant="adaptive", model_scale_sigma=0.0), [], obj, K)
+    assert np.all(none == 0)
+    C = vision_offset_covariance(vis, FusionParams(variant="adaptive"), [tag], obj, K)
+    pts, nrm = obj.sample_surface(400, seed=0)
+    S = model_scale_jacobians(vis, pts, nrm, K)[0]
+    mount = hand_tag_mount_covariance(vis, tag.T_mount_tag[None], np.array([[0.001, np.radians(1.0)]]))
+    assert np.allclose(C[0], 0.03**2 * S @ S.T + mount[0])
+    assert np.allclose(C[1], mount[1])  # no camera pose: no scale term

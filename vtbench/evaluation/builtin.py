@@ -4,15 +4,20 @@ its two variants, as :class:`~vtbench.evaluation.estimator.Estimator` entries.""
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation.estimator import Estimator
 from vtbench.fusion.ekf import FusionParams, fuse
-from vtbench.fusion.inputs import adaptive_inputs, with_hand_pose_covariance
+from vtbench.fusion.inputs import (
+    adaptive_inputs,
+    vision_offset_covariance,
+    with_hand_pose_covariance,
+)
 from vtbench.tactile.estimator import run_tactile
 from vtbench.tactile.params import TactileParams
 from vtbench.vision.estimator import repeats_with_seed, run_vision
@@ -63,6 +68,15 @@ class Vision(Estimator):
     def complete(self, ctx: TrialContext, track: EstimateTrack) -> EstimateTrack:
         """The wrist-frame covariance plus the hand-tag pose's error (``cov_hand``)."""
         return with_hand_pose_covariance(track, ctx.groundtruth, ctx.hand_tag_covariance)
+
+    def nees_cov(self, ctx: TrialContext, cfg: EvalConfig) -> Callable[[EstimateTrack], NDArray[np.float64]] | None:
+        """Vision's NEES tests its covariance plus the offsets the adaptive fusion models for it
+        (the model's scale, the hand tags' mount: ``inputs.vision_offset_covariance``), i.e.
+        what the fusion assumes of a vision pose's error; none when the fusion models none."""
+        fp = cfg.fusion_adaptive
+        hand_tags = [t for t in ctx.trial.meta.tags if t.mount == "hand"]
+        K = ctx.trial.meta.camera.K
+        return lambda track: np.asarray(track.cov, float) + vision_offset_covariance(track, fp, hand_tags, ctx.obj, K)
 
 
 class Tactile(Estimator):

@@ -9,7 +9,7 @@ no error.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -37,10 +37,11 @@ def frame_errors(
     *,
     max_age_ns: int,
     phases: NDArray[np.str_],
+    nees_cov: NDArray[np.float64] | None = None,
 ) -> pd.DataFrame:
     """One row per reference frame (F rows): the estimate in force at the frame time (the last
-    valid one not older than ``max_age_ns``), its error and NEES (NaN without a covariance).
-    Shapes: ``ref_T`` (F, 4, 4)."""
+    valid one not older than ``max_age_ns``), its error and NEES (NaN without a covariance)
+    with ``nees_cov`` (N, 6, 6) per track row, default the track's own. Shapes: ``ref_T`` (F, 4, 4)."""
     idx, has_est = track.index_at(ref_t_ns, max_age_ns=max_age_ns)
     n = len(ref_t_ns)
     # a track without rows (e.g. the tactile estimator on a trial without hand samples) has no
@@ -55,7 +56,8 @@ def frame_errors(
         e6[both] = metrics.per_axis_errors(T_est[both], ref_T[both])
         pos[both] = metrics.translation_error(T_est[both], ref_T[both])
         rot[both] = metrics.rotation_error_deg(T_est[both], ref_T[both])
-        nees[both] = metrics.nees(T_est[both], track.cov[idx[both]], ref_T[both])
+        cov = track.cov if nees_cov is None else nees_cov
+        nees[both] = metrics.nees(T_est[both], cov[idx[both]], ref_T[both])
     return pd.DataFrame(
         {
             "frame": np.arange(n),
@@ -80,17 +82,21 @@ def error_frames(
     ctx: TrialContext,
     tracks: Mapping[str, Sequence[tuple[int, EstimateTrack]]],
     max_age_s: Mapping[str, float],
+    nees_cov: Mapping[str, Callable[[EstimateTrack], NDArray[np.float64]]] | None = None,
 ) -> pd.DataFrame:
     """The rows of ``derived/errors.csv`` for ``tracks[estimator] = [(run, track), ...]``: per
     estimator, run and reference (ground truth, then the synthetic truth when present), one row
-    per reference frame (:func:`frame_errors` with that estimator's ``max_age_s``)."""
+    per reference frame (:func:`frame_errors` with that estimator's ``max_age_s``; its NEES with
+    ``nees_cov[estimator](track)`` where given)."""
     parts = []
     for name, runs in tracks.items():
         age_ns = int(round(max_age_s[name] * 1e9))
+        cov_of = (nees_cov or {}).get(name)
         for k, tr in runs:
+            cov = cov_of(tr) if cov_of is not None and len(tr) else None
             for ref in ctx.references:
                 df = frame_errors(tr, ref.frame_t_ns, ref.T_wrist_object, ref.ok, max_age_ns=age_ns,
-                                  phases=ctx.phases)
+                                  phases=ctx.phases, nees_cov=cov)
                 df.insert(0, "reference", ref.name)
                 df.insert(0, "run", k)
                 df.insert(0, "estimator", name)

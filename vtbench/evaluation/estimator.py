@@ -12,10 +12,12 @@ order, in :mod:`vtbench.evaluation.registry`; adding one is a module with a subc
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
+import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
@@ -51,6 +53,10 @@ class Estimator(ABC):
     def max_age_s(self, cfg: EvalConfig) -> float:
         """An estimate older than this at a reference frame counts as "no pose"."""
         return float(getattr(cfg.eval, self.max_age_setting))
+
+    def nees_cov(self, ctx: TrialContext, cfg: EvalConfig) -> Callable[[EstimateTrack], NDArray[np.float64]] | None:
+        """The covariance the NEES column tests, per track (N, 6, 6); None: the track's own."""
+        return None
 
     def in_window(self, frames: pd.DataFrame) -> pd.DataFrame:
         """The paper's error window of this estimator over its per-frame error rows."""

@@ -198,7 +198,8 @@ def evaluation_from_tracks(
     wanted = list(tracks)
     ests = {n: registry.get(n) for n in wanted}
     frames = err.error_frames(ctx, {n: list(enumerate(v)) for n, v in tracks.items()},
-                              {n: e.max_age_s(cfg) for n, e in ests.items()})
+                              {n: e.max_age_s(cfg) for n, e in ests.items()},
+                              {n: c for n, e in ests.items() if (c := e.nees_cov(ctx, cfg)) is not None})
     duration_s = ctx.duration_s
     times = stage_seconds or {}
     metrics = {
@@ -253,7 +254,9 @@ def refresh_errors(ctx: TrialContext, est: Estimator, cfg: EvalConfig | None = N
     result) and replace its rows in ``derived/errors.csv``, keeping every other estimator's;
     returns the new rows."""
     runs = ctx.store.load_tracks(est.name)
-    new = err.error_frames(ctx, {est.name: runs}, {est.name: est.max_age_s(cfg or EvalConfig())})
+    cfg = cfg or EvalConfig()
+    cov = est.nees_cov(ctx, cfg)
+    new = err.error_frames(ctx, {est.name: runs}, {est.name: est.max_age_s(cfg)}, {est.name: cov} if cov else None)
     ctx.store.replace_errors(new, [est.name])
     return new
 

@@ -302,7 +302,7 @@ def bound_cov(P: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.fl
     return 0.5 * (P + P.T)
 
 
-def _camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
+def camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
     """Per vision row (N, 3): the vector from the camera to the object, in the wrist frame
     (``R_wrist_cam t_cam_object``; NaN where unknown): the direction and length along which a
     wrong model scale moves the vision pose."""
@@ -403,7 +403,7 @@ def fuse(
     use_bias = use_scale and params.depth_bias_state
     if use_scale and scale_sens is None:
         scale_sens = np.zeros((len(vision), 6, 1))
-        scale_sens[:, :3, 0] = _camera_rays(vision)
+        scale_sens[:, :3, 0] = camera_rays(vision)
     J_mount, var_mount = hand_mount if adaptive and hand_mount is not None else (np.zeros((6, 0)), np.zeros(0))
     n_depth = scale_sens.shape[2] if use_bias and scale_sens is not None else 0
     n_mount = len(var_mount)

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from vtbench import pose
-from vtbench.fusion.ekf import FingerMotion
+from vtbench.fusion.ekf import FingerMotion, camera_rays
 from vtbench.groundtruth.io import load_detections
 from vtbench.hand.reflex import ReflexHand
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream, TagSpec
@@ -375,3 +375,28 @@ def model_scale_jacobians(vision, points: NDArray[np.float64], normals: NDArray[
         xi_t = xi[:, :3] + np.cross(np.swapaxes(xi[:, 3:], 1, 2), t[good][:, None]).swapaxes(1, 2)
         out[chunk[good], :3], out[chunk[good], 3:] = R_wc @ xi_t, R_wc @ xi[:, 3:]
     return out
+
+
+def vision_offset_covariance(vision, fparams, hand_tags: list[TagSpec], obj, K: NDArray[np.float64]
+                             ) -> NDArray[np.float64]:  # EstimateTrack, FusionParams, ObjectModel
+    """The covariance (N, 6, 6) of the offsets the adaptive fusion carries as states for vision,
+    at their prior, per vision row: the model's scale error (``model_scale_sigma^2 S S^T``, per
+    axis or along the ray as ``fparams`` says) and the hand tags' mount errors
+    (:func:`hand_tag_mount_covariance`); zeros where a row has neither. Added to vision's own
+    covariance it is what the fusion assumes of a vision pose's error before touch."""
+    out = np.zeros((len(vision), 6, 6))
+    if not len(vision):
+        return out
+    sig = fparams.model_scale_sigma
+    if sig > 0:
+        if fparams.model_scale_per_axis and obj is not None:
+            pts, nrm = obj.sample_surface(MODEL_SCALE_POINTS, seed=0)
+            S = model_scale_jacobians(vision, pts, nrm, K)
+        else:
+            S = np.zeros((len(vision), 6, 1))
+            S[:, :3, 0] = camera_rays(vision)
+        ok = np.all(np.isfinite(S), axis=(1, 2))
+        out[ok] += sig**2 * S[ok] @ np.swapaxes(S[ok], 1, 2)
+    T_tags = np.array([t.T_mount_tag for t in hand_tags], float).reshape(-1, 4, 4)
+    out += hand_tag_mount_covariance(vision, T_tags, hand_tag_mount_sigmas(hand_tags, fparams.hand_tag_mount_sigma))
+    return _sym(out)
