@@ -72,7 +72,8 @@ class Vision(Estimator):
     def nees_cov(self, ctx: TrialContext, cfg: EvalConfig) -> Callable[[EstimateTrack], NDArray[np.float64]] | None:
         """Vision's NEES tests its covariance plus the offsets the adaptive fusion models for it
         (the model's scale, the hand tags' mount: ``inputs.vision_offset_covariance``), i.e.
-        what the fusion assumes of a vision pose's error; none when the fusion models none."""
+        what the fusion assumes of a vision pose's error (the offsets' part is zero where the
+        configuration declares none)."""
         fp = cfg.fusion_adaptive
         hand_tags = [t for t in ctx.trial.meta.tags if t.mount == "hand"]
         K = ctx.trial.meta.camera.K
