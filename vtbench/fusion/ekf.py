@@ -302,11 +302,11 @@ def bound_cov(P: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.fl
     return 0.5 * (P + P.T)
 
 
-def camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
-    """Per vision row (N, 3): the vector from the camera to the object, in the wrist frame
-    (``R_wrist_cam t_cam_object``; NaN where unknown): the direction and length along which a
-    wrong model scale moves the vision pose."""
-    out = np.full((len(vision), 3), np.nan)
+def ray_sensitivity(vision: EstimateTrack) -> NDArray[np.float64]:
+    """How each vision pose moves per isotropic relative error of the model's scale (N, 6, 1):
+    along the vector from the camera to the object, in the wrist frame (``R_wrist_cam
+    t_cam_object``; NaN where unknown; no rotation)."""
+    out = np.full((len(vision), 6, 1), np.nan)
     try:
         T_co, ok = camera_poses(vision)
     except (KeyError, ValueError):
@@ -315,7 +315,8 @@ def camera_rays(vision: EstimateTrack) -> NDArray[np.float64]:
     if ok.any():
         R_wo = vision.T_wrist_object[ok, :3, :3]
         R_co = T_co[ok, :3, :3]
-        out[ok] = np.einsum("nij,nkj,nk->ni", R_wo, R_co, T_co[ok, :3, 3])
+        out[ok, :3, 0] = np.einsum("nij,nkj,nk->ni", R_wo, R_co, T_co[ok, :3, 3])
+        out[ok, 3:, 0] = 0.0
     return out
 
 
@@ -402,8 +403,7 @@ def fuse(
     use_scale = adaptive and params.model_scale_sigma > 0
     use_bias = use_scale and params.depth_bias_state
     if use_scale and scale_sens is None:
-        scale_sens = np.zeros((len(vision), 6, 1))
-        scale_sens[:, :3, 0] = camera_rays(vision)
+        scale_sens = ray_sensitivity(vision)
     J_mount, var_mount = hand_mount if adaptive and hand_mount is not None else (np.zeros((6, 0)), np.zeros(0))
     n_depth = scale_sens.shape[2] if use_bias and scale_sens is not None else 0
     n_mount = len(var_mount)

@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from vtbench import pose
-from vtbench.fusion.ekf import FingerMotion, camera_rays
+from vtbench.fusion.ekf import FingerMotion, ray_sensitivity
 from vtbench.groundtruth.io import load_detections
 from vtbench.hand.reflex import ReflexHand
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream, TagSpec
@@ -300,6 +300,22 @@ def hand_tag_mount_sigmas(hand_tags: list[TagSpec], override: list[float] | None
     return np.array([[t.mount_sigma_m, np.radians(t.mount_sigma_deg)] for t in hand_tags], float).reshape(-1, 2)
 
 
+def scale_sensitivities(vision, fparams, obj, K: NDArray[np.float64] | None) -> NDArray[np.float64]:  # ObjectModel
+    """How each vision pose moves per relative error of the model's scale (N, 6, k): per model
+    axis (:func:`model_scale_jacobians`, k = 3) with ``fparams.model_scale_per_axis`` and a
+    model and camera matrix, else isotropic along the camera ray (k = 1)."""
+    if fparams.model_scale_per_axis and obj is not None and K is not None:
+        pts, nrm = obj.sample_surface(MODEL_SCALE_POINTS, seed=0)
+        return model_scale_jacobians(vision, pts, nrm, K)
+    return ray_sensitivity(vision)
+
+
+def _hand_mounts(hand_tags: list[TagSpec], fparams) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The hand tags' declared poses (K, 4, 4) and mount sigmas (K, 2, :func:`hand_tag_mount_sigmas`)."""
+    T_tags = np.array([t.T_mount_tag for t in hand_tags], float).reshape(-1, 4, 4)
+    return T_tags, hand_tag_mount_sigmas(hand_tags, fparams.hand_tag_mount_sigma)
+
+
 def adaptive_inputs(vision, tactile, fparams, tparams, hand_tags: list[TagSpec] | None = None, obj=None,
                     K: NDArray[np.float64] | None = None
                     ) -> dict[str, Any]:  # EstimateTrack x2, FusionParams, TactileParams, ObjectModel
@@ -307,16 +323,13 @@ def adaptive_inputs(vision, tactile, fparams, tparams, hand_tags: list[TagSpec] 
     tags' mount errors (``hand_tags`` the layout's hand tags, sigmas from
     :func:`hand_tag_mount_sigmas`) as states (``hand_mount``) or, without
     ``hand_tag_bias_state``, added to each vision covariance (:func:`hand_tag_mount_covariance`),
-    the model-scale sensitivities per model axis of ``obj`` seen through camera matrix ``K``
-    (:func:`model_scale_jacobians`, ``fparams.model_scale_per_axis``), and the tactile
+    the model-scale sensitivities of ``obj`` seen through camera matrix ``K``
+    (:func:`scale_sensitivities`), and the tactile
     measurement covariance chosen by ``fparams.tactile_cov`` (see :func:`tactile_covariances`)."""
     out: dict[str, Any] = {}
-    if fparams.model_scale_per_axis and fparams.model_scale_sigma > 0 and obj is not None and K is not None and len(vision):
-        pts, nrm = obj.sample_surface(MODEL_SCALE_POINTS, seed=0)
-        out["scale_sens"] = model_scale_jacobians(vision, pts, nrm, K)
-    tags = hand_tags or []
-    T_tags = np.array([t.T_mount_tag for t in tags], float).reshape(-1, 4, 4)
-    sigmas = hand_tag_mount_sigmas(tags, fparams.hand_tag_mount_sigma)
+    if fparams.model_scale_sigma > 0 and len(vision):
+        out["scale_sens"] = scale_sensitivities(vision, fparams, obj, K)
+    T_tags, sigmas = _hand_mounts(hand_tags or [], fparams)
     if len(vision) and np.any(sigmas > 0):
         if fparams.hand_tag_bias_state:
             out["hand_mount"] = hand_tag_mount_jacobian(T_tags, sigmas)
@@ -389,14 +402,8 @@ def vision_offset_covariance(vision, fparams, hand_tags: list[TagSpec], obj, K: 
         return out
     sig = fparams.model_scale_sigma
     if sig > 0:
-        if fparams.model_scale_per_axis and obj is not None:
-            pts, nrm = obj.sample_surface(MODEL_SCALE_POINTS, seed=0)
-            S = model_scale_jacobians(vision, pts, nrm, K)
-        else:
-            S = np.zeros((len(vision), 6, 1))
-            S[:, :3, 0] = camera_rays(vision)
+        S = scale_sensitivities(vision, fparams, obj, K)
         ok = np.all(np.isfinite(S), axis=(1, 2))
         out[ok] += sig**2 * S[ok] @ np.swapaxes(S[ok], 1, 2)
-    T_tags = np.array([t.T_mount_tag for t in hand_tags], float).reshape(-1, 4, 4)
-    out += hand_tag_mount_covariance(vision, T_tags, hand_tag_mount_sigmas(hand_tags, fparams.hand_tag_mount_sigma))
+    out += hand_tag_mount_covariance(vision, *_hand_mounts(hand_tags, fparams))
     return _sym(out)
