@@ -85,6 +85,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
 
     from vtbench.errors import VtbenchError
     from vtbench.hand.events import grasp_events
+    from vtbench.io.timing import timing_warnings
     from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
@@ -93,6 +94,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         table.add_column(col)
     unclosed: list[str] = []
     invalid: list[str] = []
+    timing: list[str] = []
     trials = find_trials(path)
     for p in trials:
         try:
@@ -104,6 +106,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
                 raise
             invalid.append(str(e))  # every trial of a dataset is checked, as annotate and eval do
             continue
+        timing += [f"{t.trial_id}: warning: {w}" for w in timing_warnings(t.frame_t_ns, t.hand.t_ns)]
         why = unclosed_reason(t)
         if why:
             unclosed.append(f"{t.path}: {why}")
@@ -122,6 +125,8 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         Console().print(table)
     for u in unclosed:
         typer.echo(u)
+    for w in timing:
+        typer.echo(w)
     if invalid:
         err = Console(stderr=True)
         for line in invalid:
