@@ -286,6 +286,30 @@ def test_registry_names_paths_and_cache(tmp_path, monkeypatch):
     assert get_object("my_thing", model_dir=p).name == "my_thing"
 
 
+def test_a_trials_model_dir_is_found_from_any_working_directory(tmp_path, monkeypatch):
+    """meta.json's relative object.model_dir is relative to the trial folder (a dataset moved
+    with its models); where nothing is there, relative to the working directory (older trials)."""
+    from trialfactory import make_trial
+
+    from vtbench.io.trial import check_trial_object, load_trial
+
+    of.write_cube_folder(tmp_path / "ds" / "models" / "cube")
+    trial = make_trial(tmp_path / "ds" / "t1")
+    meta = json.loads((trial / "meta.json").read_text())
+    meta["object"] = {"name": "my_cube", "model_dir": "../models/cube"}
+    (trial / "meta.json").write_text(json.dumps(meta))
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    t = load_trial(trial)
+    assert t.model_dir == trial / "../models/cube"
+    check_trial_object(t)
+    assert get_object(t.meta.object.name, model_dir=t.model_dir).name == "my_cube"  # as TrialContext.obj loads it
+    meta["object"]["model_dir"] = "models/cube"  # as an older `sim --object-dir models/cube` wrote it
+    (trial / "meta.json").write_text(json.dumps(meta))
+    monkeypatch.chdir(tmp_path / "ds")
+    assert load_trial(trial).model_dir.resolve() == (tmp_path / "ds" / "models" / "cube").resolve()
+
+
 # ------------------------------------------------------------------ views and CLI
 def test_view_pose_looks_at_the_object():
     from vtbench.objects.views import default_camera, view_pose

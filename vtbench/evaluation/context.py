@@ -62,7 +62,7 @@ class TrialContext:
     @cached_property
     def obj(self) -> ObjectModel:
         """The trial's object model (loaded on first use)."""
-        return get_object(self.trial.meta.object.name, model_dir=self.trial.meta.object.model_dir)
+        return get_object(self.trial.meta.object.name, model_dir=self.trial.model_dir)
 
     @cached_property
     def _grasp(self) -> tuple[GraspEvents, ContactDetection]:

@@ -285,13 +285,13 @@ def export_bop(
     models: dict[int, Any] = {}
     scene_obj: list[int] = []
     for t in trials:
-        m = get_object(t.meta.object.name, model_dir=t.meta.object.model_dir)
+        m = get_object(t.meta.object.name, model_dir=t.model_dir)
         if m.content_hash not in obj_by_hash:
             oid = len(obj_by_hash) + 1
             obj_by_hash[m.content_hash] = oid
             models[oid] = m
             objects[oid] = {"name": m.name, "trial_object": t.meta.object.name,
-                            "model_dir": t.meta.object.model_dir, "content_hash": m.content_hash,
+                            "model_dir": None if t.model_dir is None else str(t.model_dir), "content_hash": m.content_hash,
                             "symmetric": bool(m.symmetric), "credit": m.credit}
         scene_obj.append(obj_by_hash[m.content_hash])
 

@@ -365,6 +365,19 @@ class Trial:
     def has_truth(self) -> bool:
         return (self.path / TRUTH_DIR).is_dir()
 
+    @property
+    def model_dir(self) -> Path | None:
+        """The object's ``model_dir`` of the metadata as a path: a relative one is relative to
+        the trial folder (a dataset carried with its models); when nothing is there, relative
+        to the working directory, as trials written by older vtbench versions meant it."""
+        md = self.meta.object.model_dir
+        if md is None:
+            return None
+        p = Path(md).expanduser()
+        if p.is_absolute() or not (self.path / p).exists() and p.exists():
+            return p
+        return self.path / p
+
     def event_t_ns(self, name: str) -> int | None:
         """Time of the first event called ``name``, or None."""
         for e in self.events:
@@ -668,7 +681,7 @@ def check_trial_object(trial: Trial) -> None:
     """The object of ``trial``'s metadata must be one the registry knows (``vtbench objects
     list``) or have its ``model_dir``; a VtbenchError naming meta.json otherwise."""
     o = trial.meta.object
-    if not is_known_name(o.name, o.model_dir):
+    if not is_known_name(o.name, trial.model_dir):
         known = ", ".join(i.name for i in list_objects())
         raise VtbenchError(f"object.name {o.name!r} is not in the object registry (known: {known});"
                            " fix the name or add object.model_dir", trial.path / META_FILE)

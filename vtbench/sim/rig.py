@@ -903,7 +903,8 @@ def generate_trial(
     model_hash = obj.content_hash
     real = scaled_object(obj, scenario.scene.object_scale)
     plan = plan_trial(scenario, real, seed, object_name or obj.name)
-    meta = build_meta(plan, trial_id or out.name, str(model_dir) if model_dir else None, model_hash)
+    # absolute: the trial reads its model from wherever it is copied or evaluated from
+    meta = build_meta(plan, trial_id or out.name, str(Path(model_dir).resolve()) if model_dir else None, model_hash)
     assets = scene_assets(plan)
     n = len(plan.frame_t_ns)
     seeds = seed_stream(seed, "frame_render").generate_state(n)
