@@ -451,3 +451,21 @@ def test_motion_blur_samples_follow_the_image_motion() -> None:
     far = at.copy()
     far[0, 3] += 0.01  # 12 px
     assert blur_samples(plan, [{"object": at}, {"object": far}], 5) == 5
+
+
+def test_recorded_calibration_keeps_a_non_square_pixel_aspect() -> None:
+    """The recorded intrinsics' focal error scales fx and fy alike: fx = 600, fy = 630 stays
+    at fy / fx = 1.05 (it was recorded as fy ~ fx, a 5 % error on a real rig's camera)."""
+    from vtbench.sim.camera import recorded_camera, true_camera
+    from vtbench.sim.scenario import CameraCfg
+
+    cfg = CameraCfg(fx=600.0, fy=630.0, cx=345.0, cy=222.0)
+    for seed in range(5):
+        K = recorded_camera(true_camera(cfg), cfg, np.random.default_rng(seed)).K
+        assert abs(K[0, 0] / 600.0 - 1.0) < 5 * cfg.calib_focal_error
+        assert abs(K[1, 1] / K[0, 0] / 1.05 - 1.0) < 5 * 0.1 * cfg.calib_focal_error
+    square = CameraCfg()  # fx == fy: the numbers of the default rig are unchanged
+    K = recorded_camera(true_camera(square), square, np.random.default_rng(3)).K
+    rng = np.random.default_rng(3)
+    fx = 615.0 * (1.0 + rng.normal(0.0, square.calib_focal_error))
+    assert K[0, 0] == fx and K[1, 1] == fx * (1.0 + rng.normal(0.0, 0.1 * square.calib_focal_error))

@@ -100,10 +100,13 @@ def true_camera(cfg: CameraCfg) -> CameraInfo:
 
 def recorded_camera(cam: CameraInfo, cfg: CameraCfg, rng: np.random.Generator) -> CameraInfo:
     """The intrinsics the recording claims: the true ones with a calibration error
-    (relative focal error and principal-point offset drawn from ``rng``)."""
+    (relative focal error and principal-point offset drawn from ``rng``). The focal error
+    scales both focal lengths (plus a tenth of it on fy alone): a camera whose pixels are not
+    square (fx != fy) keeps its aspect ratio in the recorded calibration."""
     K = np.array(cam.K, dtype=float)
-    K[0, 0] *= 1.0 + rng.normal(0.0, cfg.calib_focal_error)
-    K[1, 1] = K[0, 0] * (1.0 + rng.normal(0.0, 0.1 * cfg.calib_focal_error))
+    scale = 1.0 + rng.normal(0.0, cfg.calib_focal_error)
+    K[0, 0] *= scale
+    K[1, 1] = K[1, 1] * scale * (1.0 + rng.normal(0.0, 0.1 * cfg.calib_focal_error))
     K[0, 2] += rng.normal(0.0, cfg.calib_center_error_px)
     K[1, 2] += rng.normal(0.0, cfg.calib_center_error_px)
     return CameraInfo(width=cam.width, height=cam.height, K=K, dist=np.array(cam.dist, float), fps=cam.fps)
