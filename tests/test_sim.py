@@ -469,3 +469,22 @@ def test_recorded_calibration_keeps_a_non_square_pixel_aspect() -> None:
     rng = np.random.default_rng(3)
     fx = 615.0 * (1.0 + rng.normal(0.0, square.calib_focal_error))
     assert K[0, 0] == fx and K[1, 1] == fx * (1.0 + rng.normal(0.0, 0.1 * square.calib_focal_error))
+
+
+def test_lens_distortion_knob_reaches_the_renderer_and_the_recording() -> None:
+    """``camera.dist`` is the true lens (the frames are rendered through it) and the recording
+    declares it; a non-finite coefficient is an error."""
+    from vtbench.render.camera import project
+    from vtbench.sim.camera import recorded_camera, true_camera
+    from vtbench.sim.scenario import load_scenario
+
+    sc = load_scenario("side-grasp", ["camera.dist=[-0.1, 0.0, 0.0, 0.0, 0.0]"])
+    cam = true_camera(sc.camera)
+    assert cam.dist.tolist() == [-0.1, 0.0, 0.0, 0.0, 0.0]
+    assert recorded_camera(cam, sc.camera, np.random.default_rng(0)).dist.tolist() == cam.dist.tolist()
+    corner = project(cam, np.eye(4), np.array([[0.25, 0.18, 1.0]]))[0]  # barrel: pulled towards the centre
+    pinhole = cam.K[:2, :2] @ np.array([0.25, 0.18]) + cam.K[:2, 2]
+    assert np.all(np.abs(corner - cam.K[:2, 2]) < np.abs(pinhole - cam.K[:2, 2]) - 1.0)
+    assert load_scenario("side-grasp").camera.dist == [0.0] * 5
+    with pytest.raises(VtbenchError, match="camera.dist"):
+        load_scenario("side-grasp", ["camera.dist=[nan, 0.0, 0.0, 0.0, 0.0]"])

@@ -95,7 +95,7 @@ def patterned(mesh: TexturedMesh, rng: np.random.Generator, px: int = 192) -> Te
 
 def true_camera(cfg: CameraCfg) -> CameraInfo:
     K = np.array([[cfg.fx, 0.0, cfg.cx], [0.0, cfg.fy, cfg.cy], [0.0, 0.0, 1.0]])
-    return CameraInfo(width=cfg.width, height=cfg.height, K=K, dist=np.zeros(5), fps=cfg.fps)
+    return CameraInfo(width=cfg.width, height=cfg.height, K=K, dist=np.array(cfg.dist, float), fps=cfg.fps)
 
 
 def recorded_camera(cam: CameraInfo, cfg: CameraCfg, rng: np.random.Generator) -> CameraInfo:

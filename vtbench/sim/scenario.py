@@ -13,6 +13,7 @@ World frame of a scenario: z up, the table top is the plane z = 0, the object re
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import asdict, dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -57,6 +58,8 @@ class CameraCfg:
 
     ``eye``/``target`` are world points (m); the recorded intrinsics differ from the true ones by
     ``calib_focal_error`` (relative, 1 sigma) and ``calib_center_error_px`` (1 sigma, pixels).
+    ``dist`` is the lens's OpenCV distortion ``[k1, k2, p1, p2, k3]`` (the frames are rendered
+    through it and the recording declares it; all zero: a pinhole camera).
     """
 
     width: int = 640
@@ -66,6 +69,7 @@ class CameraCfg:
     fy: float = 615.0
     cx: float = 319.5
     cy: float = 239.5
+    dist: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 0.0, 0.0])
     eye: list[float] = field(default_factory=lambda: [0.06, -0.55, 0.50])
     target: list[float] = field(default_factory=lambda: [0.03, 0.0, 0.12])
     calib_focal_error: float = 0.005
@@ -261,6 +265,8 @@ class Scenario:
         if not (0 <= c.cx <= c.width - 1 and 0 <= c.cy <= c.height - 1):
             raise VtbenchError(f"camera.cx, camera.cy = ({c.cx:g}, {c.cy:g}) lie outside the {c.width}x{c.height} image;"
                                " set them with the size (e.g. camera.cx = (width - 1) / 2)", where)
+        if not all(math.isfinite(v) for v in c.dist):
+            raise VtbenchError(f"camera.dist must be 5 finite numbers [k1, k2, p1, p2, k3], got {c.dist}", where)
         if c.motion_blur_samples < 1 or c.ssaa < 1:
             raise VtbenchError("camera.motion_blur_samples and camera.ssaa must be >= 1", where)
         if self.sensors.rate_hz <= 0 or self.grasp.close_velocity <= 0:
