@@ -23,6 +23,9 @@ from vtbench.io.trial import ends_with_newline, pose_columns
 POSE_COLS = pose_columns("T_wrist_object")
 COV_COLS = [f"cov_{i}{j}" for i in range(6) for j in range(6)]
 BASE_COLS = ["t_ns", "valid", *POSE_COLS, "confidence", "mode"]
+#: the newest sample of a track stays in force for this many of its sample intervals, however
+#: slow the stream (``EstimateTrack.index_at``); 1.5 tolerates the timing jitter of a sample
+HOLD_INTERVALS = 1.5
 
 
 @dataclass
@@ -144,10 +147,22 @@ class EstimateTrack:
             extra=extra,
         )
 
+    def sample_interval_ns(self) -> float:
+        """The track's own sampling interval: the median spacing of its rows (ns; 0 with fewer
+        than two distinct times). Vision's is the camera's frame interval, tactile's the hand's."""
+        d = np.diff(self.t_ns)
+        d = d[d > 0]
+        return float(np.median(d)) if len(d) else 0.0
+
     def index_at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         """Row (M,) of the latest valid estimate at or before each query time and a validity
         mask (M,) (rows where it is False are meaningless); with ``max_age_ns`` an estimate
-        older than that is not used."""
+        older than that is not used, except the stream's newest one: when the track's latest
+        row at or before the query time is valid, it is in force for up to ``HOLD_INTERVALS``
+        of the track's sample intervals (:meth:`sample_interval_ns`) even where that is longer
+        than ``max_age_ns``. So a stream slower than ``1 / max_age`` (a 10 Hz hand against the
+        0.05 s of ``vtbench eval``) has no pose missing between two of its samples, while a
+        missed or invalid sample still leaves a gap after ``max_age_ns``."""
         q = np.asarray(query_t_ns, dtype=np.int64)
         rows = np.flatnonzero(self.valid)
         if len(rows) == 0:
@@ -155,9 +170,13 @@ class EstimateTrack:
         vt = self.t_ns[rows]
         idx = np.searchsorted(vt, q, side="right") - 1
         ok = idx >= 0
+        found = rows[np.clip(idx, 0, None)]
         if max_age_ns is not None:
-            ok &= (q - vt[np.clip(idx, 0, None)]) <= max_age_ns
-        return rows[np.clip(idx, 0, None)], ok
+            age = q - vt[np.clip(idx, 0, None)]
+            newest = found == np.searchsorted(self.t_ns, q, side="right") - 1
+            hold = HOLD_INTERVALS * self.sample_interval_ns()
+            ok &= (age <= max_age_ns) | (newest & (age <= hold))
+        return found, ok
 
     def at(self, query_t_ns: NDArray[np.int64], max_age_ns: int | None = None) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Latest valid estimate at or before each query time (sample-and-hold, no

@@ -43,7 +43,9 @@ SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval", "contact",
 class EvalSettings:
     """How errors are computed."""
 
-    vision_max_age_s: float = 0.05  # an estimate older than this at a ground-truth frame is "no pose"
+    # an estimate older than this at a ground-truth frame is "no pose", except the estimator's
+    # newest sample, in force for 1.5 of its own sample intervals (EstimateTrack.index_at)
+    vision_max_age_s: float = 0.05
     tactile_max_age_s: float = 0.05
     fusion_max_age_s: float = 0.05
     gt_interpolate_gaps: int = 0  # passed to annotate when ground truth is missing
