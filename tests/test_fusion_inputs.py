@@ -130,6 +130,15 @@ def test_tactile_information_divides_the_prior_out():
     first = 1 / a - 1 / np.array([1e-4] * 3 + [2.5e-3] * 3)  # the initial spread around the vision prior
     seen = first > 0
     assert np.allclose(np.diag(R[0])[seen], 1 / first[seen], rtol=1e-6) and np.diag(R[0])[1] > 1e6
+    # with the filter's process_interval_s, Q is per that much hand time, as the filter adds it:
+    # rows 25 ms apart at 25 ms give the same, rows 100 ms apart (a 10 Hz hand) 4 Q
+    for dt_ns, f in ((25_000_000, 1.0), (100_000_000, 4.0)):
+        tr_t = EstimateTrack("tactile", np.array([0, dt_ns]), np.repeat(np.eye(4)[None], 2, 0), np.ones(2, bool), cov=cov)
+        Rt = tactile_covariances(tr_t, "divided", init_sigma=(0.01, 0.05), process_sigma=(1e-3, 2e-3),
+                                 process_interval_s=0.025)
+        info = 1 / b - 1 / (a + f * q)
+        obs = info > 0
+        assert np.allclose(np.diag(Rt[1])[obs], 1 / info[obs], rtol=1e-6), dt_ns
 
 
 def test_hand_tag_mount_covariance_matches_sampled_glue_errors():

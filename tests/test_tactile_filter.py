@@ -262,3 +262,34 @@ def test_seed_spread_on_a_planned_grasp() -> None:
     v = [x["pos_cm"] for x in r["runs"]]
     assert len(v) == 2 and all(0.0 < x < 0.71 for x in v), r
     assert r["mean_cm"] == pytest.approx(np.mean(v)) and r["sd_cm"] == pytest.approx(np.std(v, ddof=1))
+
+
+def test_process_noise_is_a_random_walk_in_time_not_in_samples(box_sdf) -> None:
+    """Over one second the particles spread along the axis the contacts do not see (y, the
+    faces' sliding direction) by the same amount at 20 and at 100 Hz: the process sigmas are
+    per ``process_interval_s`` of hand time (they were per sample: sqrt(5) = 2.2 times wider at
+    100 Hz than at 20 Hz). At the rig's 40 Hz one step is one ``process_interval_s``."""
+    from vtbench.tactile.estimator import process_noise_scale
+
+    pos, nrm, link, pr, fl = squeeze(T_TRUE)
+    R = T_TRUE[:3, :3]
+    p = TactileParams(n_particles=400, collision="off", init_sigma_t=1e-4, init_sigma_r=1e-3)
+    spread = {}
+    for rate in (20, 100):
+        n = rate  # one second
+        t = np.arange(n) * int(1e9 / rate)
+        sy = []
+        for seed in range(3):
+            tr = run_tactile_stream(t, np.repeat(pos[None], n, 0), np.repeat(nrm[None], n, 0), link,
+                                    np.repeat(pr[None], n, 0), np.repeat(fl[None], n, 0), box_sdf, T_TRUE,
+                                    params=p, seed=seed)
+            sy.append(np.sqrt((R.T @ tr.cov[-1][:3, :3] @ R)[1, 1]))
+        spread[rate] = float(np.mean(sy))
+    expected = p.process_sigma_t * np.sqrt(1.0 / p.process_interval_s)  # 3.2 mm after 1 s
+    for rate, s in spread.items():
+        assert 0.6 * expected < s < 1.5 * expected, (rate, spread, expected)
+    assert 0.7 < spread[100] / spread[20] < 1.4, spread
+    # the step factor: 1 at 40 Hz, sqrt(dt / 0.025 s) otherwise, the first sample the median's
+    np.testing.assert_allclose(process_noise_scale(np.arange(5) * 25_000_000, 0.025), 1.0)
+    np.testing.assert_allclose(process_noise_scale(np.array([0, 10_000_000, 20_000_000, 120_000_000]), 0.025),
+                               np.sqrt(np.array([10, 10, 10, 100]) / 25.0))

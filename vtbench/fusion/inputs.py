@@ -30,6 +30,7 @@ from vtbench.groundtruth.io import load_detections
 from vtbench.hand.reflex import ReflexHand
 from vtbench.io.trial import N_FINGER_SENSORS, N_FINGERS, HandStream, TagSpec
 from vtbench.render.tags import tag_corners
+from vtbench.tactile.estimator import process_noise_scale
 from vtbench.vision.detector import pnp_covariance
 from vtbench.vision.estimator import camera_poses
 from vtbench.vision.params import VisionParams
@@ -226,7 +227,8 @@ def hand_tag_mount_covariance(vision, T_wrist_tags: NDArray[np.float64], sigmas:
 
 
 def tactile_covariances(tactile, mode: str, *, init_sigma: tuple[float, float], process_sigma: tuple[float, float],
-                        inflation: float = 1.0) -> NDArray[np.float64]:  # tactile: EstimateTrack
+                        inflation: float = 1.0, process_interval_s: float | None = None
+                        ) -> NDArray[np.float64]:  # tactile: EstimateTrack
     """The tactile measurement covariance (N, 6, 6) for the adaptive fusion (NaN where none).
 
     - ``posterior``: the particle filter's posterior covariance ``P_k`` as it is;
@@ -238,7 +240,10 @@ def tactile_covariances(tactile, mode: str, *, init_sigma: tuple[float, float], 
     - ``inflated``: ``inflation * P_k`` (``inflation`` = the autocorrelation time of the
       tactile error in samples: successive posteriors share their error).
 
-    ``init_sigma``/``process_sigma`` = (metres, radians) of the particle filter."""
+    ``init_sigma``/``process_sigma`` = (metres, radians) of the particle filter; with
+    ``process_interval_s`` the process sigmas are per that much hand time and each step's ``Q``
+    is scaled by its own interval (as the filter does, ``TactileParams.process_interval_s``),
+    without it ``Q`` is per row."""
     P = np.asarray(tactile.cov, float)
     n = len(P)
     out = np.full((n, 6, 6), np.nan)
@@ -252,13 +257,17 @@ def tactile_covariances(tactile, mode: str, *, init_sigma: tuple[float, float], 
     if mode != "divided":
         raise ValueError(f"unknown tactile covariance mode {mode!r}")
     Q = np.diag([process_sigma[0] ** 2] * 3 + [process_sigma[1] ** 2] * 3)
+    if process_interval_s is None:
+        q_scale = np.ones(n)
+    else:
+        q_scale = process_noise_scale(np.asarray(tactile.t_ns, np.int64), process_interval_s) ** 2
     P0 = np.diag([init_sigma[0] ** 2] * 3 + [init_sigma[1] ** 2] * 3)
     prev = None
     for k in range(n):
         if not fin[k]:
             prev = None
             continue
-        prior = P0 if prev is None else prev + Q
+        prior = P0 if prev is None else prev + q_scale[k] * Q
         prev = P[k]
         d = np.sqrt(np.clip(np.diag(P[k]), 1e-30, None))
         Pk = P[k] / np.outer(d, d)
@@ -339,7 +348,8 @@ def adaptive_inputs(vision, tactile, fparams, tparams, hand_tags: list[TagSpec] 
         return out
     out["tactile_cov"] = tactile_covariances(
         tactile, fparams.tactile_cov, init_sigma=(tparams.init_sigma_t, tparams.init_sigma_r),
-        process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation)
+        process_sigma=(tparams.process_sigma_t, tparams.process_sigma_r), inflation=fparams.tactile_inflation,
+        process_interval_s=tparams.process_interval_s)
     return out
 
 

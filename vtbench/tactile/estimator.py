@@ -84,6 +84,19 @@ def measurement_power(t_ns: NDArray[np.int64], correlation_s: float) -> Array:
     return np.minimum(1.0, np.r_[first, dt] / correlation_s)
 
 
+def process_noise_scale(t_ns: NDArray[np.int64], interval_s: float) -> Array:
+    """(T,) factor on the process sigmas of each hand sample's prediction: ``sqrt(dt /
+    interval_s)`` with dt the time since the previous sample (the first sample: the median
+    interval). The process noise is a random walk in time (``TactileParams.process_interval_s``):
+    the same spread per second whatever the hand's rate, more across a gap in the stream."""
+    t = np.asarray(t_ns, dtype=np.int64)
+    if len(t) == 0:
+        return np.ones(0)
+    dt = np.diff(t).astype(float) / 1e9
+    first = float(np.median(dt)) if len(dt) else float(interval_s)
+    return np.sqrt(np.maximum(np.r_[first, dt], 0.0) / float(interval_s))
+
+
 def run_tactile_stream(
     t_ns: ArrayLike,
     positions: Array,
@@ -134,11 +147,12 @@ def run_tactile_stream(
     pf.initialise(T_prior)
     U = contact_displacements(positions, flags)  # U_t: mean motion of the sensors in contact at t-1 and t
     power = measurement_power(t, p.measurement_correlation_s)
+    noise = process_noise_scale(t, p.process_interval_s)
     for k in range(k0, stop):
         c = extract_contacts(positions[k], normals[k], link, pressure[k], flags[k], interpolate=p.interpolate_contacts)
         m = Measurement(positions[k][~flags[k]], c, boxes(k) if (boxes is not None and p.collision != "off") else None)
         u = U[k] if p.use_input and k > k0 else None
-        T_k, cov_k, ess_k = pf.step(m, u, float(power[k]))
+        T_k, cov_k, ess_k = pf.step(m, u, float(power[k]), float(noise[k]))
         T_out[k], cov[k], ess[k] = T_k, cov_k, ess_k
         valid[k] = len(c) > 0  # no contact: touch has no pose (the filter still runs)
         n_contacts[k] = len(c)

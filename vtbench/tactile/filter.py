@@ -4,8 +4,9 @@ Each particle is a pose x = [q, t] (eq. 1) of the object in the wrist frame: a u
 quaternion ``q`` (scalar last) and a translation ``t``. One step (a hand sample):
 
 3. system model: x_i(t) = U_t [+] x_i(t-1) [+] v_i, with U_t the mean displacement of the
-   fingers in contact and v_i ~ N(0, diag(process_sigma_t^2 I, process_sigma_r^2 I)) in the
-   tangent space of ``docs/conventions.md`` (rotation noise applied in the wrist frame);
+   fingers in contact and v_i ~ N(0, s^2 diag(process_sigma_t^2 I, process_sigma_r^2 I)) in the
+   tangent space of ``docs/conventions.md`` (rotation noise applied in the wrist frame;
+   s = sqrt(dt / process_interval_s), dt the time since the previous sample);
 5. weight update: log W_i += log measurement(y(t) | x_i(t)) (eqs. 2-5), applied in stages
    when it is so sharp that few particles would survive (progressive correction);
 6. normalisation (log-sum-exp);
@@ -147,14 +148,16 @@ class ParticleFilter:
         self.t = x[4:] + dt
         self.logw = np.full(n, -np.log(n))
 
-    def predict(self, u_t: ArrayLike | None = None) -> None:
-        """Line 3, the system model: translate by the input U_t (3,) [m], add process noise.
+    def predict(self, u_t: ArrayLike | None = None, noise_scale: float = 1.0) -> None:
+        """Line 3, the system model: translate by the input U_t (3,) [m], add process noise
+        (the sigmas times ``noise_scale``: ``sqrt(dt / process_interval_s)`` for a step of dt s,
+        :func:`vtbench.tactile.estimator.process_noise_scale`).
         The noise is the generator's standard normal draws scaled, translation first, and
         applied in one compiled pass (the same numbers as ``rng.normal(0, sigma, (N, 3))``)."""
         n, p = self.n, self.p
         if u_t is not None:
             self.t = self.t + np.asarray(u_t, dtype=float)
-        st, sr = p.process_sigma_t, p.process_sigma_r
+        st, sr = p.process_sigma_t * noise_scale, p.process_sigma_r * noise_scale
         if not (st > 0 or sr > 0):
             return
         if self._noise.shape[1] != n:
@@ -282,11 +285,12 @@ class ParticleFilter:
         T[:3, 3] = t_m
         return T, cov
 
-    def step(self, m: Measurement, u_t: ArrayLike | None = None, power: float = 1.0) -> tuple[Array, Array, float]:
-        """One hand sample: predict, update (likelihood to ``power``), estimate, resample.
-        Returns (T_mean, cov, ESS); the estimate and ESS are those of the weighted set before
-        resampling."""
-        self.predict(u_t)
+    def step(self, m: Measurement, u_t: ArrayLike | None = None, power: float = 1.0,
+             noise_scale: float = 1.0) -> tuple[Array, Array, float]:
+        """One hand sample: predict (process noise times ``noise_scale``), update (likelihood
+        to ``power``), estimate, resample. Returns (T_mean, cov, ESS); the estimate and ESS are
+        those of the weighted set before resampling."""
+        self.predict(u_t, noise_scale)
         self.update(m, power)
         T, cov = self.estimate()
         e = self.ess()

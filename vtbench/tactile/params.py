@@ -33,9 +33,14 @@ class TactileParams:
     init_sigma_r: float = 0.05
     """Std of the Gaussian rotation vector around the prior orientation [rad] (2.9 deg)."""
     process_sigma_t: float = 0.0005
-    """Process noise per hand sample on the translation [m] (system model)."""
+    """Process noise on the translation [m] per ``process_interval_s`` of hand time (system
+    model): a random walk, so a step of dt seconds gets ``sigma * sqrt(dt / process_interval_s)``
+    and the spread grows with time, not with the number of samples (the same per second at
+    20, 40 or 100 Hz, and a dropped sample's gap is covered)."""
     process_sigma_r: float = 0.003
-    """Process noise per hand sample on the rotation vector [rad]."""
+    """Process noise on the rotation vector [rad] per ``process_interval_s`` (as ``process_sigma_t``)."""
+    process_interval_s: float = 0.025
+    """The hand time the process sigmas are given for [s]: one sample of the rig's 40 Hz stream."""
     use_input: bool = True
     """Move particles by U_t, the mean displacement of the sensors in contact at t-1 and t."""
     measurement_correlation_s: float = 0.5
@@ -83,7 +88,8 @@ class TactileParams:
     def __post_init__(self) -> None:
         if self.n_particles < 1:
             raise VtbenchError(f"tactile.n_particles must be >= 1, got {self.n_particles}")
-        for name in ("sigma_nc", "sigma_c", "sigma_a", "sigma_collision", "grid_resolution", "collision_spacing"):
+        for name in ("sigma_nc", "sigma_c", "sigma_a", "sigma_collision", "grid_resolution", "collision_spacing",
+                     "process_interval_s"):
             if not getattr(self, name) > 0:
                 raise VtbenchError(f"tactile.{name} must be > 0, got {getattr(self, name)}")
         for name in ("init_sigma_t", "init_sigma_r", "process_sigma_t", "process_sigma_r", "grid_padding",
