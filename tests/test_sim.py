@@ -488,3 +488,15 @@ def test_lens_distortion_knob_reaches_the_renderer_and_the_recording() -> None:
     assert load_scenario("side-grasp").camera.dist == [0.0] * 5
     with pytest.raises(VtbenchError, match="camera.dist"):
         load_scenario("side-grasp", ["camera.dist=[nan, 0.0, 0.0, 0.0, 0.0]"])
+
+
+def test_motion_blur_exposure_cannot_outlast_the_frame() -> None:
+    """At 60 fps a frame lasts 16.7 ms: the default 20 ms exposure with motion blur on is an
+    error naming the limit; without blur (the exposure unused), or with a short one, it loads."""
+    from vtbench.sim.scenario import load_scenario
+
+    with pytest.raises(VtbenchError, match="exposure_ms"):
+        load_scenario("side-grasp", ["camera.fps=60", "camera.motion_blur_samples=5"])
+    assert load_scenario("side-grasp", ["camera.fps=60"]).camera.fps == 60.0
+    load_scenario("side-grasp", ["camera.fps=60", "camera.motion_blur_samples=5", "camera.exposure_ms=10"])
+    load_scenario("side-grasp", ["camera.motion_blur_samples=5"])  # 20 ms at 30 fps (paper-sim)

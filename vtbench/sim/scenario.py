@@ -78,7 +78,7 @@ class CameraCfg:
     noise_sigma: float = 2.0
     shot_noise: float = 0.02
     motion_blur_samples: int = 1
-    exposure_ms: float = 20.0  # the motion blur's exposure (docs/sim.md: <= 33 ms at 30 fps, anti-flicker 10 ms steps)
+    exposure_ms: float = 20.0  # the motion blur's exposure (docs/sim.md: at most the frame interval, 33 ms at 30 fps; anti-flicker 10 ms steps)
     ssaa: int = 1
     light_change: float = 0.0  # relative change of the light over the trial (0.15: +-15 %, slow); 0: steady
 
@@ -269,6 +269,9 @@ class Scenario:
             raise VtbenchError(f"camera.dist must be 5 finite numbers [k1, k2, p1, p2, k3], got {c.dist}", where)
         if c.motion_blur_samples < 1 or c.ssaa < 1:
             raise VtbenchError("camera.motion_blur_samples and camera.ssaa must be >= 1", where)
+        if c.motion_blur_samples > 1 and not 0 < c.exposure_ms <= 1000.0 / c.fps + 1e-9:
+            raise VtbenchError(f"camera.exposure_ms = {c.exposure_ms:g} must be in (0, {1000.0 / c.fps:.4g}] ms, the frame"
+                               f" interval at {c.fps:g} fps: a frame cannot be exposed longer than it lasts", where)
         if self.sensors.rate_hz <= 0 or self.grasp.close_velocity <= 0:
             raise VtbenchError("sensors.rate_hz and grasp.close_velocity must be > 0", where)
         if not 1 <= self.sensors.encoder_bits <= 32:
