@@ -451,3 +451,52 @@ def test_motion_blur_samples_follow_the_image_motion() -> None:
     far = at.copy()
     far[0, 3] += 0.01  # 12 px
     assert blur_samples(plan, [{"object": at}, {"object": far}], 5) == 5
+
+
+def test_recorded_calibration_keeps_a_non_square_pixel_aspect() -> None:
+    """The recorded intrinsics' focal error scales fx and fy alike: fx = 600, fy = 630 stays
+    at fy / fx = 1.05 (it was recorded as fy ~ fx, a 5 % error on a real rig's camera)."""
+    from vtbench.sim.camera import recorded_camera, true_camera
+    from vtbench.sim.scenario import CameraCfg
+
+    cfg = CameraCfg(fx=600.0, fy=630.0, cx=345.0, cy=222.0)
+    for seed in range(5):
+        K = recorded_camera(true_camera(cfg), cfg, np.random.default_rng(seed)).K
+        assert abs(K[0, 0] / 600.0 - 1.0) < 5 * cfg.calib_focal_error
+        assert abs(K[1, 1] / K[0, 0] / 1.05 - 1.0) < 5 * 0.1 * cfg.calib_focal_error
+    square = CameraCfg()  # fx == fy: the numbers of the default rig are unchanged
+    K = recorded_camera(true_camera(square), square, np.random.default_rng(3)).K
+    rng = np.random.default_rng(3)
+    fx = 615.0 * (1.0 + rng.normal(0.0, square.calib_focal_error))
+    assert K[0, 0] == fx and K[1, 1] == fx * (1.0 + rng.normal(0.0, 0.1 * square.calib_focal_error))
+
+
+def test_lens_distortion_knob_reaches_the_renderer_and_the_recording() -> None:
+    """``camera.dist`` is the true lens (the frames are rendered through it) and the recording
+    declares it; a non-finite coefficient is an error."""
+    from vtbench.render.camera import project
+    from vtbench.sim.camera import recorded_camera, true_camera
+    from vtbench.sim.scenario import load_scenario
+
+    sc = load_scenario("side-grasp", ["camera.dist=[-0.1, 0.0, 0.0, 0.0, 0.0]"])
+    cam = true_camera(sc.camera)
+    assert cam.dist.tolist() == [-0.1, 0.0, 0.0, 0.0, 0.0]
+    assert recorded_camera(cam, sc.camera, np.random.default_rng(0)).dist.tolist() == cam.dist.tolist()
+    corner = project(cam, np.eye(4), np.array([[0.25, 0.18, 1.0]]))[0]  # barrel: pulled towards the centre
+    pinhole = cam.K[:2, :2] @ np.array([0.25, 0.18]) + cam.K[:2, 2]
+    assert np.all(np.abs(corner - cam.K[:2, 2]) < np.abs(pinhole - cam.K[:2, 2]) - 1.0)
+    assert load_scenario("side-grasp").camera.dist == [0.0] * 5
+    with pytest.raises(VtbenchError, match="camera.dist"):
+        load_scenario("side-grasp", ["camera.dist=[nan, 0.0, 0.0, 0.0, 0.0]"])
+
+
+def test_motion_blur_exposure_cannot_outlast_the_frame() -> None:
+    """At 60 fps a frame lasts 16.7 ms: the default 20 ms exposure with motion blur on is an
+    error naming the limit; without blur (the exposure unused), or with a short one, it loads."""
+    from vtbench.sim.scenario import load_scenario
+
+    with pytest.raises(VtbenchError, match="exposure_ms"):
+        load_scenario("side-grasp", ["camera.fps=60", "camera.motion_blur_samples=5"])
+    assert load_scenario("side-grasp", ["camera.fps=60"]).camera.fps == 60.0
+    load_scenario("side-grasp", ["camera.fps=60", "camera.motion_blur_samples=5", "camera.exposure_ms=10"])
+    load_scenario("side-grasp", ["camera.motion_blur_samples=5"])  # 20 ms at 30 fps (paper-sim)
