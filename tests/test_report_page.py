@@ -168,3 +168,20 @@ def test_page_renders_in_headless_chromium(report, tmp_path):
     # the summary figure's bars in the paper's colours are on screen near the top
     vision_blue = np.array([0x8C, 0x3B, 0x1F])  # BGR of #1f3b8c
     assert (np.abs(top.astype(int) - vision_blue).sum(axis=2) < 40).sum() > 500
+
+
+def test_eval_warnings_are_listed_before_the_tables(tmp_path):
+    """What eval said of a trial (its inputs' gaps, an estimator without a pose) is on the page."""
+    import json
+
+    trial = make_evaluated_trial(tmp_path / "ds" / "t1", "t1", seed=2)
+    mfile = trial / "derived" / "metrics.json"
+    m = json.loads(mfile.read_text())
+    m["warnings"] = ["hand/hand.csv: 1 gap(s) longer than 5 x its 25 ms period <here>"]
+    mfile.write_text(json.dumps(m))
+    out = tmp_path / "rep"
+    build_report(find_trials(tmp_path / "ds"), out, figures=False)
+    text = (out / "index.html").read_text(encoding="utf-8")
+    assert "<h2 id='warnings'>Warnings</h2>" in text
+    assert "<li><b>t1</b>: hand/hand.csv: 1 gap(s) longer than 5 x its 25 ms period &lt;here&gt;</li>" in text
+    assert text.index("id='warnings'") < text.index("id='table3'")

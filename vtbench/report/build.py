@@ -30,6 +30,7 @@ class Report:
     figures: list[Path] = field(default_factory=list)
     annotate_truth: list[dict] = field(default_factory=list)
     summary_figure: Path | None = None  # figures/summary.png
+    warnings: list[tuple[str, str]] = field(default_factory=list)  # (trial id, line) from each metrics.json
 
 
 def _csv(path: Path, df: pd.DataFrame) -> None:
@@ -100,7 +101,8 @@ def _write_report(trials: list, out_dir: Path, *, figures: bool, title: str) -> 
             if te:
                 annot.append({"trial": et.trial.trial_id, **te})
 
-    rep = Report(out_dir, t3, t2, ph, ne, t3_truth, same, nees_ph, annotate_truth=annot)
+    warns = [(et.trial.trial_id, str(w)) for et in trials for w in et.metrics.get("warnings") or []]
+    rep = Report(out_dir, t3, t2, ph, ne, t3_truth, same, nees_ph, annotate_truth=annot, warnings=warns)
     if figures:
         rep.summary_figure = next(p for p in summary_figure(t3, out_dir / "figures") if p.suffix == ".png")
         for et in trials:

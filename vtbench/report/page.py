@@ -220,6 +220,10 @@ def render_page(rep: Any, title: str) -> str:  # rep: vtbench.report.build.Repor
         "<a href='#nees'>NEES</a>" + ("<a href='#truth'>vs truth</a>" if rep.truth_table3 is not None else "")
         + ("<a href='#figures'>Fig. 5</a>" if figs else "") + "</nav>",
     ]
+    warns = getattr(rep, "warnings", None)
+    if warns:  # what eval said of the inputs and of estimators without a pose, before any table
+        parts += ["<h2 id='warnings'>Warnings</h2><ul>"] + [
+            f"<li><b>{html.escape(t)}</b>: {html.escape(w)}</li>" for t, w in warns] + ["</ul>"]
     if rep.summary_figure is not None:
         parts += ["<h2 id='summary'>Error per estimator and trial</h2>",
                   f"<a href='{rel(rep.summary_figure.with_suffix('.pdf'))}'><img src='{rel(rep.summary_figure)}' "
