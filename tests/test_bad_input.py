@@ -1128,6 +1128,102 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# found by fuzzing a synthetic trial (seventh session): values of the right type but absurd,
+# names that are paths, numbers written as strings, another field separator
+# --------------------------------------------------------------------------------------------
+
+
+@case("eval: meta.json fx 1e300 (no file name too long)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][0].__setitem__(0, 1e300))
+    return ["eval", str(t), "--runs", "1", "-e", "vision"], ["meta.json", "fx = 1e+300", "field of view", "pixels"]
+
+
+@case("annotate: meta.json fy 1e-300 (no SVD failure)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][1].__setitem__(1, 1e-300))
+    return ["annotate", str(t)], ["meta.json", "fy = 1e-300", "field of view", "48 px high"]
+
+
+@case("import frames: intrinsics fx in metres")
+def _(tmp, t):
+    K = _intrinsics(tmp / "K.json", K=[[0.004, 0, 32], [0, 0.004, 24], [0, 0, 1]])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=K), ["K.json", "fx = 0.004", "pixels"]
+
+
+@case("info: meta.json K numbers as strings")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(K=[[str(x) for x in row] for row in d["camera"]["K"]]))
+    return ["info", str(t)], ["meta.json", "camera.K", "finite numbers", "'50.0'"]
+
+
+@case("info: meta.json K with a boolean")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][0].__setitem__(0, True))
+    return ["info", str(t)], ["meta.json", "camera.K", "True"]
+
+
+@case("info: meta.json dist a 2x2 matrix")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(dist=[[0.1, 0], [0, 0]]))
+    return ["info", str(t)], ["meta.json", "camera.dist", "list", "[[0.1, 0], [0, 0]]"]
+
+
+@case("export tum: meta.json trial_id an absolute path")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _meta(ev, lambda d: d.update(trial_id=str(tmp / "elsewhere")))
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], ["meta.json", "trial_id", "not a file name"]
+
+
+@case("report: meta.json trial_id climbs out with ../")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _meta(ev, lambda d: d.update(trial_id="../../../escape"))
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["meta.json", "'../../../escape'", "folder's name"]
+
+
+@case("info: meta.json trial_id with a newline")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(trial_id="t\n0"))
+    return ["info", str(t)], ["meta.json", "trial_id", "control characters"]
+
+
+@case("info: meta.json tag size_m in millimetres")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(size_m=30))
+    return ["info", str(t)], ["meta.json", "size_m = 30", "size_m = 0.03"]
+
+
+@case("annotate: meta.json tag size_m 1e308 (no SVD failure)")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(size_m=1e308))
+    return ["annotate", str(t)], ["meta.json", "size_m = 1e+308", "metres"]
+
+
+@case("annotate: meta.json T_mount_tag translation 1e300")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0]["T_mount_tag"][0].__setitem__(3, 1e300))
+    return ["annotate", str(t)], ["meta.json", "tag 0", "T_mount_tag", "1e+300 m", "metres"]
+
+
+@case("import frames --tags: T_mount_tag in millimetres")
+def _(tmp, t):
+    tags = tmp / "tags.json"
+    T = np.eye(4)
+    T[:3, 3] = [12.0, -45.0, 30.0]
+    tags.write_text(json.dumps({"tags": [{"id": 0, "size_m": 0.03, "mount": "hand", "T_mount_tag": T.tolist()}]}))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), [
+        "tags.json", "45 m", "divide by 1000"]
+
+
+@case("info: meta.json tag family a list")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(family=["tag36h11"]))
+    return ["info", str(t)], ["meta.json", "family ['tag36h11'] is not supported"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 

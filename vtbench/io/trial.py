@@ -115,6 +115,14 @@ class CameraInfo:
         if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
             raise VtbenchError(f"camera.K's principal point (cx, cy) = ({cx:g}, {cy:g}) lies outside the {int(w)}x{int(h)}"
                                " image: K is for another resolution (recalibrate, or scale K with the image)", where)
+        for f, size, name, side in ((float(K[0, 0]), w, "fx", "wide"), (float(K[1, 1]), h, "fy", "high")):
+            lo, hi = _focal_range(size)
+            if not lo <= f <= hi:
+                fov = math.degrees(2 * math.atan(size / (2 * f)))
+                raise VtbenchError(f"camera.K's {name} = {f:g} px gives a {fov:.3g} deg field of view across the {int(size)}"
+                                   f" px {side} image; a pinhole camera's lies within {FOV_RANGE_DEG[0]:g}..{FOV_RANGE_DEG[1]:g}"
+                                   f" deg ({name} {lo:.3g}..{hi:.3g} px): K must be in pixels for this resolution"
+                                   " (recalibrate)", where)
         return CameraInfo(width=int(w), height=int(h), K=K, dist=dist, fps=float(fps))
 
 
@@ -157,7 +165,7 @@ class TagSpec:
         if not isinstance(tag_id, int) or isinstance(tag_id, bool) or tag_id < 0:
             raise VtbenchError(f"tag id must be a non-negative integer, got {tag_id!r}", where)
         family = d.get("family", "tag36h11")
-        if family not in FAMILIES:
+        if not isinstance(family, str) or family not in FAMILIES:
             raise VtbenchError(f"tag {tag_id}: family {family!r} is not supported; use one of {', '.join(FAMILIES)}",
                                where)
         n_codes = FAMILIES[family][2]
@@ -167,11 +175,19 @@ class TagSpec:
         size = _number(_req(d, "size_m", where), f"tag {tag_id}: size_m", where)
         if not size > 0 or not math.isfinite(size):
             raise VtbenchError(f"tag {tag_id}: size_m must be > 0 (metres), got {size}", where)
+        if size > MAX_TAG_SIZE_M:
+            raise VtbenchError(f"tag {tag_id}: size_m = {size:g} is over {MAX_TAG_SIZE_M:g} m: the edge of the black"
+                               f" square must be in metres (a size in mm? {size:g} mm is size_m = {size / 1000:g})", where)
         mount = _req(d, "mount", where)
         if mount not in VALID_MOUNTS:
             raise VtbenchError(f"tag {tag_id}: mount must be one of {VALID_MOUNTS}, got {mount!r}", where)
         T = _matrix(_req(d, "T_mount_tag", where), f"tag {tag_id}: T_mount_tag", (4, 4), where)
         _check_rigid(T, f"tag {tag_id}: T_mount_tag", where)
+        offset = float(np.max(np.abs(T[:3, 3])))
+        if offset > MAX_MOUNT_OFFSET_M:
+            raise VtbenchError(f"tag {tag_id}: T_mount_tag puts the tag {offset:.4g} m along an axis of its {mount}'s frame,"
+                               f" over {MAX_MOUNT_OFFSET_M:g} m: its translation must be in metres (in mm? divide by 1000)",
+                               where)
         sigmas = []
         for key, limit in (("mount_sigma_m", 0.05), ("mount_sigma_deg", 45.0)):
             v = _number(d.get(key, 0.0), f"tag {tag_id}: {key}", where)
@@ -255,6 +271,11 @@ class TrialMeta:
         trial_id = _req(d, "trial_id", where)
         if not isinstance(trial_id, str) or not trial_id.strip():
             raise VtbenchError(f"trial_id must be a non-empty string, got {trial_id!r}", where)
+        if trial_id in (".", "..") or any(c in "/\\" or not c.isprintable() for c in trial_id) or len(trial_id) > 200:
+            shown = repr(trial_id) if len(trial_id) <= 60 else repr(trial_id[:60]) + f"... ({len(trial_id)} characters)"
+            raise VtbenchError(f"trial_id {shown} is not a file name (figures and exports are named after it):"
+                               " no '/', '\\' or control characters, not '.' or '..', at most 200 characters;"
+                               " use the trial folder's name", where)
         status = d.get("status", "complete")
         if status not in VALID_STATUSES:
             raise VtbenchError(f"status must be one of {VALID_STATUSES}, got {status!r}", where)
@@ -393,6 +414,21 @@ class Trial:
 # --------------------------------------------------------------------------------------------
 
 
+#: the largest tag edge (m) and tag offset from its mount (m) a hand-held rig has: a larger value is
+#: a unit mistake (mm for m), and 1e300 breaks the geometry
+MAX_TAG_SIZE_M = 1.0
+MAX_MOUNT_OFFSET_M = 1.0
+#: the field of view (deg) a camera's focal lengths may give across the image: outside it K is
+#: not in pixels of this resolution (and a focal length of 1e-300 or 1e300 px breaks the geometry)
+FOV_RANGE_DEG = (0.1, 179.0)
+
+
+def _focal_range(size_px: float) -> tuple[float, float]:
+    """The focal lengths (px) that give a field of view in :data:`FOV_RANGE_DEG` across ``size_px``."""
+    lo_deg, hi_deg = FOV_RANGE_DEG
+    return (size_px / (2 * math.tan(math.radians(hi_deg) / 2)), size_px / (2 * math.tan(math.radians(lo_deg) / 2)))
+
+
 def _req(d: dict[str, Any], key: str, where: str | Path) -> Any:
     if not isinstance(d, dict) or key not in d:
         raise VtbenchError(f"required field {key!r} is missing", where)
@@ -408,15 +444,26 @@ def _number(v: Any, what: str, where: str | Path, *, integer: bool = False) -> f
 
 
 def _matrix(v: Any, what: str, shape: tuple[int, ...] | None, where: str | Path) -> NDArray[np.float64]:
-    """``v`` (nested lists of numbers) as a finite float array of ``shape``; else a VtbenchError."""
+    """``v`` (nested lists of numbers; a flat list if ``shape`` is None) as a finite float array of
+    ``shape``; else a VtbenchError. Strings and booleans are not numbers ("611", true)."""
     try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
+        a = np.asarray(v, dtype=float) if _all_numbers(v) else None
+    except (TypeError, ValueError, RecursionError):
         a = None
-    if a is None or a.ndim == 0 or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
+    if a is None or a.ndim != (1 if shape is None else len(shape)) or (shape is not None and a.shape != shape) \
+            or not np.all(np.isfinite(a)):
         want = "x".join(map(str, shape)) + " matrix" if shape else "list"
         raise VtbenchError(f"{what} must be a {want} of finite numbers, got {v!r}"[:300], where)
     return a
+
+
+def _all_numbers(v: Any) -> bool:
+    """Whether ``v`` is a number or a (nested) list of numbers, booleans and strings excluded."""
+    if isinstance(v, np.ndarray):
+        return v.dtype.kind in "iuf"
+    if isinstance(v, (list, tuple)):
+        return all(_all_numbers(x) for x in v)
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
 def _check_rigid(T: NDArray[np.float64], what: str, where: str | Path) -> None:
