@@ -1223,6 +1223,20 @@ def _(tmp, t):
     return ["info", str(t)], ["meta.json", "family ['tag36h11'] is not supported"]
 
 
+@case("info: hand.csv separated by semicolons")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    p.write_text(p.read_text().replace(",", ";"))
+    return ["info", str(t)], ["hand.csv", "semicolons", "','"]
+
+
+@case("info: events.csv separated by tabs")
+def _(tmp, t):
+    p = t / "events.csv"
+    p.write_text(p.read_text().replace(",", "\t"))
+    return ["info", str(t)], ["events.csv", "tabs"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -510,6 +510,12 @@ def read_csv_table(
     if not rows:
         raise VtbenchError(f"file is empty; expected header {','.join(columns)}", path)
     header = [h.strip() for h in rows[0]]
+    if len(header) == 1 and len(columns) > 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if header[0].count(sep) >= len(columns) - 1:
+                raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV with"
+                                   f" ',' between fields and '.' as the decimal point (header {','.join(columns)[:80]}...)",
+                                   path)
     if sorted(header) != sorted(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]
