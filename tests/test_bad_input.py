@@ -1237,6 +1237,24 @@ def _(tmp, t):
     return ["info", str(t)], ["events.csv", "tabs"]
 
 
+@case("info: hand.csv joint angles in degrees")
+def _(tmp, t):
+    def edit(rows: list[list[str]]) -> None:
+        j = rows[0].index("f2_proximal")
+        for k, r in enumerate(rows[1:]):
+            r[j] = str(10.0 * k)  # 0..70 deg
+    _hand_rows(t, edit)
+    return ["info", str(t)], ["hand.csv", "'f2_proximal'", "70 at data row 8", "radians", "degrees"]
+
+
+@case("import frames --hand: joint angles in degrees, nothing imported")
+def _(tmp, t):
+    hand = _hand_csv(tmp / "hand.csv", [k * 25_000_000 for k in range(6)])
+    hand.write_text(hand.read_text().replace("\n0,0,0,", "\n0,0,90,", 1))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand.csv", "'f1_proximal'", "90", "radians"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

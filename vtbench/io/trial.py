@@ -742,6 +742,7 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
         return np.stack([_floats(tab[c], c, path) for c in cols], axis=1) if n else np.zeros((0, len(cols)))
 
     joints = block(JOINT_COLUMNS)
+    check_joint_angles(joints, path)
     contact = block(CONTACT_COLUMNS)
     if n and not np.all(np.isin(contact, (0.0, 1.0))):
         raise VtbenchError("contact columns c_* must hold 0 or 1", path)
@@ -753,6 +754,24 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
         pressure=block(PRESSURE_COLUMNS),
         contact=contact.astype(bool),
     )
+
+
+#: no ReFlex joint turns further than this (rad; the fingers' range is about 0..3): a larger angle is
+#: in degrees (or another unit), which the hand model would read as turns past a full circle
+MAX_JOINT_RAD = 2 * math.pi
+
+
+def check_joint_angles(joints: NDArray[np.float64], path: str | Path) -> None:
+    """``joints`` (N, 7) in :data:`JOINT_COLUMNS` order must be radians within +-2 pi; else a
+    VtbenchError quoting the largest, with the hint that it looks like degrees."""
+    if joints.size == 0:
+        return
+    r, c = np.unravel_index(int(np.argmax(np.abs(joints))), joints.shape)
+    v = float(joints[r, c])
+    if abs(v) > MAX_JOINT_RAD:
+        raise VtbenchError(f"column {JOINT_COLUMNS[c]!r} has {v:g} at data row {r + 1}: joint angles are radians, within"
+                           f" +-{MAX_JOINT_RAD:.4g}{' (it looks like degrees: divide by 57.3)' if abs(v) <= 360 else ''}",
+                           path)
 
 
 def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:

@@ -32,6 +32,7 @@ from vtbench.io.trial import (
     Trial,
     TrialMeta,
     TrialWriter,
+    check_joint_angles,
     check_same_clock,
 )
 from vtbench.record.camera import camera_kind, open_camera
@@ -108,6 +109,7 @@ def read_hand_csv(path: str | Path, contact_threshold: float = 20.0) -> dict[str
         return a
 
     joints, pressure = block(JOINT_COLUMNS), block(PRESSURE_COLUMNS)
+    check_joint_angles(joints, path)
     if all(c in df.columns for c in CONTACT_COLUMNS):
         contact = block(CONTACT_COLUMNS)
         if not np.all(np.isin(contact, (0.0, 1.0))):
