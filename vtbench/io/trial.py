@@ -444,14 +444,15 @@ def _number(v: Any, what: str, where: str | Path, *, integer: bool = False) -> f
 
 
 def _matrix(v: Any, what: str, shape: tuple[int, ...] | None, where: str | Path) -> NDArray[np.float64]:
-    """``v`` (nested lists of numbers; a flat list if ``shape`` is None) as a finite float array of
-    ``shape``; else a VtbenchError. Strings and booleans are not numbers ("611", true)."""
+    """``v`` (nested lists of numbers) as a finite float array of ``shape``; else a VtbenchError.
+    A None ``shape`` takes a list, or a row or column of one (OpenCV's 1xN ``dist``). Strings and
+    booleans are not numbers ("611", true)."""
     try:
         a = np.asarray(v, dtype=float) if _all_numbers(v) else None
     except (TypeError, ValueError, RecursionError):
         a = None
-    if a is None or a.ndim != (1 if shape is None else len(shape)) or (shape is not None and a.shape != shape) \
-            or not np.all(np.isfinite(a)):
+    if a is None or a.ndim == 0 or (shape is None and sum(n > 1 for n in a.shape) > 1) \
+            or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
         want = "x".join(map(str, shape)) + " matrix" if shape else "list"
         raise VtbenchError(f"{what} must be a {want} of finite numbers, got {v!r}"[:300], where)
     return a
