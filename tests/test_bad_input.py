@@ -1255,6 +1255,14 @@ def _(tmp, t):
         "hand.csv", "'f1_proximal'", "90", "radians"]
 
 
+@case("info: two frame files swapped in timestamps.csv")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    p.write_text(p.read_text().replace("000001.png", "x").replace("000002.png", "000001.png").replace("x", "000002.png"))
+    return ["info", str(t)], ["000002.png", "frame 1 was taken at t_ns=66666666", "lists it at t_ns=33333333",
+                              "2 of 5 frames disagree"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -852,7 +852,39 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     trial = Trial(root, meta, t_frames, files, hand, events)
     if check_frames:
         check_frames_readable(trial)
+        check_frame_times(trial)
     return trial
+
+
+def png_time(path: Path) -> int | None:
+    """The trial-clock time in the ``vtbench.t_ns`` chunk right after a frame file's ``IHDR``
+    (:func:`write_frame_file`), or None if it has none (a frame written by other means)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(33 + 8 + len(PNG_TIME_KEY) + 1 + 24)
+    except OSError:
+        return None
+    key = b"tEXt" + PNG_TIME_KEY + b"\x00"
+    if head[37 : 37 + len(key)] != key:
+        return None
+    n = int.from_bytes(head[33:37], "big") - len(key) + 4
+    value = head[37 + len(key) : 37 + len(key) + n]
+    return int(value) if 0 < n <= 24 and value.isdigit() else None
+
+
+def check_frame_times(trial: Trial) -> None:
+    """Each frame file that carries its time (``vtbench.t_ns``, written with it) must be
+    listed in ``camera/timestamps.csv`` at that time: rows edited, or files swapped or renamed,
+    would pair every frame with another's time and pose; VtbenchError naming the first such
+    file and the count."""
+    bad = [(i, t) for i in range(trial.n_frames)
+           if (t := png_time(trial.frame_path(i))) is not None and t != int(trial.frame_t_ns[i])]
+    if bad:
+        i, t = bad[0]
+        raise VtbenchError(f"frame {i} was taken at t_ns={t} (its vtbench.t_ns chunk) but {FRAME_TIMES_FILE} lists it at"
+                           f" t_ns={int(trial.frame_t_ns[i])}; {len(bad)} of {trial.n_frames} frames disagree (rows"
+                           f" edited, or files swapped or renamed): restore {FRAME_TIMES_FILE} and the frames from the"
+                           " recording", trial.frame_path(i))
 
 
 def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], where: str | Path,
