@@ -1263,6 +1263,13 @@ def _(tmp, t):
                               "2 of 5 frames disagree"]
 
 
+@case("eval: events.csv commands on another clock (no 'no contact' run)")
+def _(tmp, t):
+    (t / "events.csv").write_text("t_ns,event\n0,start\n5000000000,close_command\n6000000000,open_command\n")
+    return ["eval", str(t), "--runs", "1", "-e", "tactile"], [
+        "events.csv", "close_command at t_ns=5000000000", "outside the trial's streams", "t_ns 0..175000000"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

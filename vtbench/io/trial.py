@@ -791,6 +791,29 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
     return events
 
 
+GRASP_EVENTS = ("close_command", "first_contact", "open_command")
+#: how far (ns) a grasp event may lie outside the streams (a command sent just before the first
+#: frame arrived, or as the camera stopped)
+EVENT_SLACK_NS = 1_000_000_000
+
+
+def check_events_in_streams(events: Sequence[Event], frame_t: NDArray[np.int64], hand_t: NDArray[np.int64],
+                            where: str | Path) -> None:
+    """The grasp events (commands, first contact) of a complete trial lie within the time its
+    streams span, give or take :data:`EVENT_SLACK_NS`: one further out (an events file on
+    another clock or in other units) would leave the grasp without samples; VtbenchError with
+    both ranges. ``start`` and ``stop`` may lie anywhere."""
+    spans = [(int(a[0]), int(a[-1])) for a in (frame_t, hand_t) if len(a)]
+    if not spans:
+        return
+    t0, t1 = min(a for a, _ in spans), max(b for _, b in spans)
+    for e in events:
+        if e.name in GRASP_EVENTS and not t0 - EVENT_SLACK_NS <= e.t_ns <= t1 + EVENT_SLACK_NS:
+            raise VtbenchError(f"{e.name} at t_ns={e.t_ns} is more than {EVENT_SLACK_NS / 1e9:g} s outside the trial's"
+                               f" streams, t_ns {t0}..{t1} ({(t1 - t0) / 1e9:.3g} s, camera and hand): event times"
+                               " must be integer nanoseconds on the streams' clock", where)
+
+
 def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     """Load and validate a trial folder (see ``docs/trial-format.md``). With ``check_frames``
     every listed frame must exist and be a complete PNG of the metadata's size
@@ -849,6 +872,8 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     check_same_clock(hand.t_ns, t_frames, root / HAND_FILE)
     ev_path = root / EVENTS_FILE
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
+    if not partial:
+        check_events_in_streams(events, t_frames, hand.t_ns, ev_path)
     trial = Trial(root, meta, t_frames, files, hand, events)
     if check_frames:
         check_frames_readable(trial)
