@@ -1270,6 +1270,68 @@ def _(tmp, t):
         "events.csv", "close_command at t_ns=5000000000", "outside the trial's streams", "t_ns 0..175000000"]
 
 
+def _edit_derived_csv(trial: Path, rel: str, edit: Callable[[list[list[str]]], None]) -> None:
+    """Edit ``derived/<rel>`` as rows of fields (header first), as a user's spreadsheet would."""
+    import csv
+
+    p = trial / "derived" / rel
+    rows = list(csv.reader(p.read_text().splitlines()))
+    edit(rows)
+    p.write_text("".join(",".join(r) + "\n" for r in rows))
+
+
+def _zero_quaternions(rows: list[list[str]]) -> None:
+    for j, c in enumerate(rows[0]):
+        if c.startswith("T_cam_wrist_q"):
+            rows[1][j] = "0"
+
+
+@case("report: ground-truth groundtruth.csv empty")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "groundtruth" / "groundtruth.csv").write_text("")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["groundtruth.csv", "damaged", "annotate --force"]
+
+
+@case("export tum: ground-truth groundtruth.csv with a zero quaternion")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _edit_derived_csv(ev, "groundtruth/groundtruth.csv", _zero_quaternions)
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_cam_wrist poses", "annotate --force"]
+
+
+@case("export bop: ground-truth groundtruth.csv t_ns a word")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _edit_derived_csv(ev, "groundtruth/groundtruth.csv", lambda r: r[2].__setitem__(r[0].index("t_ns"), "abc"))
+    return ["export", "bop", str(ev), "--out", str(tmp / "bop")], ["groundtruth.csv", "'t_ns'", "annotate --force"]
+
+
+@case("report: errors.csv with a word for an error")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+
+    def edit(rows: list[list[str]]) -> None:
+        h = rows[0]
+        i = next(k for k, r in enumerate(rows) if r[h.index("has_est")] == "True" and r[h.index("has_ref")] == "True")
+        rows[i][h.index("pos_err_m")] = "abc"
+    _edit_derived_csv(ev, "errors.csv", edit)
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'pos_err_m' has 'abc'", "eval --force"]
+
+
+@case("report: errors.csv without its phase column")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+
+    def edit(rows: list[list[str]]) -> None:
+        j = rows[0].index("phase")
+        for r in rows:
+            del r[j]
+    _edit_derived_csv(ev, "errors.csv", edit)
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "['phase']", "eval --force"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

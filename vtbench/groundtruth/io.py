@@ -157,14 +157,18 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
     if not p.is_file() or not sp.is_file():
         raise VtbenchError(f"no ground truth: run `vtbench annotate {trial.path}` first", d)
     summary = read_json(sp, damaged="re-run `vtbench annotate --force`")
+    fix = "; the file is damaged: re-run `vtbench annotate --force`"
     try:
         df = pd.read_csv(p, keep_default_na=False, na_values=["nan", "NaN", ""])
-    except (pd.errors.ParserError, UnicodeDecodeError) as e:
-        raise VtbenchError(f"unreadable CSV ({e}); re-run `vtbench annotate --force`", p) from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
+        raise VtbenchError(f"unreadable CSV ({e}){fix}", p) from None
     missing = [c for c in GROUNDTRUTH_COLUMNS if c not in df.columns]
     if missing:
-        raise VtbenchError(f"wrong columns: missing {missing[:5]}; re-run `vtbench annotate --force`", p)
-    t = df["t_ns"].to_numpy(np.int64)
+        raise VtbenchError(f"wrong columns: missing {missing[:5]}{fix}", p)
+    try:
+        t = df["t_ns"].to_numpy(np.int64)
+    except (ValueError, TypeError, OverflowError) as e:  # a word or an empty field
+        raise VtbenchError(f"column 't_ns' is not integer nanoseconds ({e})"[:200] + fix, p) from None
     if len(t) != trial.n_frames or not np.array_equal(t, trial.frame_t_ns):
         raise VtbenchError(
             f"ground truth has {len(t)} frames but the trial has {trial.n_frames} (or times differ): stale file;"
@@ -175,7 +179,10 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
         raise VtbenchError(f"unknown quality flags {bad}; expected {QUALITIES}", p)
 
     def poses(prefix: str) -> NDArray[np.float64]:
-        return _from_vec7_or_nan(df[pose_columns(prefix)].to_numpy(float))
+        try:
+            return _from_vec7_or_nan(df[pose_columns(prefix)].to_numpy(float))
+        except (ValueError, TypeError) as e:  # a word, or a zero quaternion
+            raise VtbenchError(f"cannot read the {prefix} poses ({e})"[:200] + fix, p) from None
 
     return GroundTruth(
         frame_t_ns=t,

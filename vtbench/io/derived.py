@@ -17,6 +17,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from vtbench.errors import VtbenchError
@@ -35,6 +36,26 @@ _RUN_RE = re.compile(r"run_(\d+)\.csv")
 # and keeps the others' (imported BOP results), so it has to read the file too
 DAMAGED_ERRORS = ("; the file is damaged: delete it and re-run `vtbench eval --force` (and `vtbench import bop`"
                   " for imported results)")
+
+
+def _check_errors_table(df: pd.DataFrame, path: Path) -> None:
+    """Every column of ``errors.csv`` is there, and the numeric ones hold numbers (NaN where a
+    frame has no estimate or reference); a VtbenchError quoting the first bad value otherwise."""
+    from vtbench.evaluation.errors import ERRORS_CSV_COLUMNS
+
+    missing = [c for c in ERRORS_CSV_COLUMNS if c not in df.columns]
+    if missing:
+        raise VtbenchError(f"per-frame errors lack the columns {missing[:5]}{DAMAGED_ERRORS}", path)
+    for c in ERRORS_CSV_COLUMNS:
+        if c in ("estimator", "reference", "phase") or pd.api.types.is_numeric_dtype(df[c]):
+            continue  # (booleans are numeric)
+        bad = pd.to_numeric(df[c], errors="coerce").isna() & df[c].notna()
+        if c in ("has_ref", "has_est"):
+            bad = ~df[c].astype(str).isin(["True", "False", "0", "1"])
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise VtbenchError(f"column {c!r} has {str(df[c].iloc[i])[:40]!r} at data row {i + 1}, not a number"
+                               f"{DAMAGED_ERRORS}", path)
 
 
 class DerivedStore:
@@ -92,6 +113,7 @@ class DerivedStore:
             raise VtbenchError(f"cannot parse per-frame errors ({e}){DAMAGED_ERRORS}", path) from None
         if "estimator" not in df.columns:
             raise VtbenchError(f"per-frame errors have no 'estimator' column{DAMAGED_ERRORS}", path)
+        _check_errors_table(df, path)
         rows_path = self.root / ERRORS_ROWS_FILE
         if rows_path.is_file():  # evaluations before this record have none
             rec = read_json(rows_path, damaged="re-run `vtbench eval --force`")
