@@ -1332,6 +1332,51 @@ def _(tmp, t):
     return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "['phase']", "eval --force"]
 
 
+def _with_truth(t: Path) -> None:
+    """Give the template trial a synthetic truth (static poses) as the rig writes it."""
+    from vtbench import pose
+    from vtbench.groundtruth.synth import write_truth
+    from vtbench.io.trial import load_trial
+
+    trial = load_trial(t)
+    F = trial.n_frames
+    T = np.repeat(pose.make(np.eye(3), [0, 0, 0.5])[None], F, 0)
+    write_truth(t, trial.frame_t_ns, T, T, trial.meta.camera)
+
+
+@case("export tum: truth/frames.csv with a zero quaternion")
+def _(tmp, t):
+    t = _evaluated(tmp)
+    _with_truth(t)
+    p = t / "truth" / "frames.csv"
+    rows = [ln.split(",") for ln in p.read_text().splitlines()]
+    _zero_quaternions(rows)
+    p.write_text("".join(",".join(r) + "\n" for r in rows))
+    return ["export", "tum", str(t), "--out", str(tmp / "tum")], ["truth/frames.csv", "T_cam_wrist at data row 1",
+                                                                  "norm 0"]
+
+
+@case("export tum: truth/hand.csv short of the hand's samples")
+def _(tmp, t):
+    t = _evaluated(tmp)
+    _with_truth(t)
+    from vtbench.io.trial import TRUTH_HAND_COLUMNS
+
+    row = ",".join(["0"] + ["0", "0", "0", "1", "0", "0", "0"] + ["0"] * (len(TRUTH_HAND_COLUMNS) - 8))
+    (t / "truth" / "hand.csv").write_text(",".join(TRUTH_HAND_COLUMNS) + "\n" + row + "\n")
+    return ["export", "tum", str(t), "--out", str(tmp / "tum")], ["truth/hand.csv", "do not match hand/hand.csv",
+                                                                  "1 rows for 13 samples"]
+
+
+@case("export bop: truth/frames.csv damaged, nothing written")
+def _(tmp, t):
+    t = _evaluated(tmp)
+    _with_truth(t)
+    p = t / "truth" / "frames.csv"
+    p.write_text(p.read_text().replace("\n1,", "\n1,x", 1))
+    return ["export", "bop", str(t), "--out", str(tmp / "bop")], ["truth/frames.csv", "'t_ns'", "'x"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -278,6 +278,7 @@ def export_bop(
     gts = []
     for t in trials:
         gts.append(load_groundtruth(t))  # raises "run vtbench annotate" when missing
+    truths = [load_truth(t) for t in trials]  # a damaged truth refused before anything is written
     _prepare_out(out, split, force)
 
     objects: dict[int, dict[str, Any]] = {}
@@ -309,7 +310,7 @@ def export_bop(
     targets: list[dict[str, int]] = []
     undistorted: list[int] = []
     n_omitted = 0
-    for si, (t, gt, keep, oid) in enumerate(zip(trials, gts, keeps, scene_obj), start=1):
+    for si, (t, gt, keep, oid, truth) in enumerate(zip(trials, gts, keeps, scene_obj, truths), start=1):
         sdir = out / split / f"{si:06d}"
         cam = t.meta.camera
         K = np.asarray(cam.K, dtype=float)
@@ -319,7 +320,6 @@ def export_bop(
             undistorted.append(si)
             m1, m2 = cv2.initUndistortRectifyMap(K, dist, None, K, (cam.width, cam.height), cv2.CV_32FC1)
         pose_ok = gt.measured & np.all(np.isfinite(gt.T_cam_object.reshape(gt.n_frames, -1)), axis=1)
-        truth = load_truth(t)
         vis = _Visibility(t, models[oid]) if masks and bool(pose_ok[keep].any()) else None
         scene_gt_info: dict[str, Any] = {}
         scene_camera: dict[str, Any] = {}

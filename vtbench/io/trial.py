@@ -1202,11 +1202,20 @@ def load_truth(trial: Trial) -> Truth | None:
 
     def poses(tab: dict[str, list[str]], prefix: str, path: Path) -> NDArray[np.float64]:
         cols = pose_columns(prefix)
-        return pose.from_vec7(np.stack([_floats(tab[c], c, path) for c in cols], axis=1))
+        vec = np.stack([_floats(tab[c], c, path) for c in cols], axis=1)
+        norm = np.linalg.norm(vec[:, :4], axis=1)
+        if len(vec) and not np.all(np.abs(norm - 1) < 1e-3):
+            i = int(np.flatnonzero(~(np.abs(norm - 1) < 1e-3))[0])
+            raise VtbenchError(f"{prefix} at data row {i + 1} has a quaternion of norm {norm[i]:.6g}, not a unit"
+                               " one: the truth is damaged (regenerate the trial with `vtbench sim`)", path)
+        return pose.from_vec7(vec)
 
     hpath = root / TRUTH_HAND_FILE
     htab = read_csv_table(hpath, TRUTH_HAND_COLUMNS)
     ht = int_column(htab["t_ns"], "t_ns", hpath)
+    if len(ht) and trial.meta.status == "complete" and not np.array_equal(ht, trial.hand.t_ns):
+        raise VtbenchError(f"truth hand times do not match {HAND_FILE} ({len(ht)} rows for {len(trial.hand)} samples)",
+                           hpath)
     contact = np.stack([_floats(htab[f"tc_{s}"], f"tc_{s}", hpath) for s in SENSOR_NAMES], axis=1) > 0.5
     cam_path = root / TRUTH_CAMERA_FILE
     return Truth(

@@ -140,20 +140,21 @@ def export_tum(trial_dirs: list[Path], out: str | Path, *, sampling: str = "nati
                                t.path)
         seen[t.trial_id] = t.path
     gts = [load_groundtruth(t) for t in trials]  # "run vtbench annotate" when missing
+    # everything read (and a damaged file refused) before the first file is written
+    truths = [load_truth(t) for t in trials]
+    runs = [[(est, k, EstimateTrack.load(f, est)) for est, k, f in stored_runs(t)] for t in trials]
     res = TumExport(out, sampling)
-    for t, gt in zip(trials, gts):
+    for t, gt, truth, tracks in zip(trials, gts, truths, runs):
         d = out / t.trial_id
         files: dict[str, int] = {}
         what = f"trial {t.trial_id} ({t.meta.object.name}), {t.path}"
         T_gt = np.where(gt.ok[:, None, None], gt.T_wrist_object, np.nan)
         files[GT_FILE] = write_tum(d / GT_FILE, gt.frame_t_ns, T_gt,
                                    f"vtbench ground truth T_wrist_object (AprilTags, quality ok), {what}")
-        truth = load_truth(t)
         if truth is not None:
             files[TRUTH_FILE] = write_tum(d / TRUTH_FILE, truth.frame_t_ns, truth.T_wrist_object,
                                           f"synthetic rig's exact T_wrist_object, {what}")
-        for est, k, f in stored_runs(t):
-            tr = EstimateTrack.load(f, est)
+        for est, k, tr in tracks:
             if sampling == "gt":
                 T, has = tr.at(gt.frame_t_ns, max_age_ns=int(round(max_age_s * 1e9)))
                 T = np.where((has & gt.ok)[:, None, None], T, np.nan)
