@@ -1377,6 +1377,35 @@ def _(tmp, t):
     return ["export", "bop", str(t), "--out", str(tmp / "bop")], ["truth/frames.csv", "'t_ns'", "'x"]
 
 
+@case("tune --out a trial's own meta.json (it was overwritten)")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(t / "meta.json"), "--runs", "1"], [
+        "meta.json: --out lies in the trial folder", "raw recording", "under its derived/"]
+
+
+@case("sweep --out the trial folder itself")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(t)], ["--out lies in the trial folder"]
+
+
+@case("report --out inside the trial's camera folder")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    return ["report", str(ev), "--out", str(ev / "camera" / "report")], ["camera/report", "raw recording"]
+
+
+@case("export tum --out the trial folder itself")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    return ["export", "tum", str(ev), "--out", str(ev)], ["--out lies in the trial folder", "raw recording"]
+
+
+@case("export bop --out under the trial's hand folder")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    return ["export", "bop", str(ev), "--out", str(ev / "hand" / "bop")], ["hand/bop", "raw recording"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -186,3 +186,14 @@ def test_damaged_metrics_are_recomputed_not_fatal(tmp_path: Path) -> None:
     store = DerivedStore(ev)
     store.metrics_path.write_bytes(store.metrics_path.read_bytes()[:-20])
     assert up_to_date(store, EvalConfig(), ["vision"], 1, 0) is None
+
+
+def test_report_may_be_written_under_the_trials_derived_folder(tmp_path: Path) -> None:
+    """Only the raw part of a trial is off limits to --out: its derived/ takes a report."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.cli.main import main
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    assert main(["report", str(ev), "--out", str(ev / "derived" / "report"), "--no-figures"]) == 0
+    assert (ev / "derived" / "report" / "table3.csv").is_file()

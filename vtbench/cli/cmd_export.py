@@ -41,11 +41,12 @@ def register(app: typer.Typer) -> None:
         from vtbench.io.atomic import check_writable_dir
         from vtbench.io.bop import export_bop as run
         from vtbench.io.bop_results import check_dataset_name, write_estimator_results
-        from vtbench.io.trial import check_frames_readable, find_trials, load_trial
+        from vtbench.io.trial import check_frames_readable, check_out_not_raw, find_trials, load_trial
 
         if results:  # refuse a name the BOP toolkit cannot parse before writing anything
             check_dataset_name(bop_name if bop_name is not None else out.resolve().name)
         trials = find_trials(dataset)
+        check_out_not_raw(out, trials)
         check_writable_dir(out, "--out")
         for p in trials:  # PNG frames are copied byte for byte: check every chunk's CRC first
             check_frames_readable(load_trial(p), crc=True)
@@ -78,10 +79,11 @@ def register(app: typer.Typer) -> None:
                                         "this at a ground-truth frame is left out (vtbench eval's default)."),
     ) -> None:
         from vtbench.io.atomic import check_writable_dir
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_out_not_raw, find_trials
         from vtbench.io.tum import export_tum as run
 
         trials = find_trials(dataset)
+        check_out_not_raw(out, trials)
         check_writable_dir(out, "--out")
         res = run(trials, out, sampling=sampling, max_age_s=max_age_s)
         n = sum(len(f) for f in res.files.values())

@@ -23,13 +23,15 @@ def register(app: typer.Typer) -> None:
 
         from vtbench.errors import VtbenchError
         from vtbench.io.atomic import check_writable_dir
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_out_not_raw, find_trials
         from vtbench.report.build import build_report, compare_reports
 
         if compare is not None and not (compare / "table3.csv").is_file():  # checked before writing anything
             raise VtbenchError("no table3.csv here: --compare takes an earlier report folder", compare)
+        trials = find_trials(dataset)
+        check_out_not_raw(out, trials)
         check_writable_dir(out, "--out")
-        rep = build_report(find_trials(dataset), out, figures=not no_figures, title=title)
+        rep = build_report(trials, out, figures=not no_figures, title=title)
         console = Console()
         t = Table(title="Table 3 (vs AprilTag ground truth)")
         for c in ("object", "trial", "estimator", "position cm", "orientation deg", "frames", "runs"):

@@ -30,10 +30,11 @@ def register(app: typer.Typer) -> None:
         from vtbench.evaluation.sweep import plot_error_vs_cost, sweep
         from vtbench.io import atomic
         from vtbench.io.lock import derived_locks
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_out_not_raw, find_trials
 
         atomic.check_writable_dir(out, "--out")  # before computing anything
         trials = find_trials(dataset)
+        check_out_not_raw(out, trials)
         with derived_locks(trials, "sweep"):  # sweep writes missing ground truth
             table, cost = sweep(trials, param, config_path=config, overrides=overrides,
                                 estimators=parse_estimators(estimators), runs=runs, seed=seed, workers=workers,

@@ -29,13 +29,14 @@ def register(app: typer.Typer) -> None:
         from vtbench.evaluation.pipeline import evaluate_many
         from vtbench.evaluation.tune import AXES, noise_study, tuned_config
         from vtbench.io.atomic import check_writable_file
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_out_not_raw, find_trials
 
         if not scale > 0:
             raise VtbenchError(f"--scale must be > 0, got {scale}")
         check_writable_file(out, "--out")  # before computing anything
         cfg = load_config(config, overrides)
         trials = find_trials(dataset)
+        check_out_not_raw(out, trials)  # e.g. a trial's meta.json
         errors: list[str] = []
         evaluate_many(trials, cfg=cfg, estimators=["vision", "tactile"], runs=runs, seed=seed, force=False,
                       workers=workers, on_done=lambda p, r, e: errors.append(e) if e else None)

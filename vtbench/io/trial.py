@@ -935,6 +935,22 @@ def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], wher
                                        f" one of them is not in nanoseconds; {fix}", where)
 
 
+def check_out_not_raw(out: str | Path, trial_dirs: Iterable[str | Path], what: str = "--out") -> None:
+    """An output path of a command that reads ``trial_dirs`` must not lie in one of them outside
+    its ``derived/`` (the trial folder itself, ``camera/``, ``hand/``, ``meta.json``, ...): raw
+    recordings are never written. A VtbenchError naming ``out`` and the trial otherwise."""
+    o = Path(out).absolute().resolve()
+    for t in trial_dirs:
+        r = Path(t).absolute().resolve()
+        if o != r and r not in o.parents:
+            continue
+        d = r / DERIVED_DIR
+        if o == d or d in o.parents:
+            continue
+        raise VtbenchError(f"{what} lies in the trial folder {t}, whose files outside derived/ are its raw recording"
+                           " (never written by vtbench): choose a path outside the trial, or under its derived/", out)
+
+
 def is_trial_dir(path: str | Path) -> bool:
     """A folder with ``meta.json``, or with the raw streams of a trial (whose metadata may be lost)."""
     p = Path(path)
