@@ -1406,6 +1406,12 @@ def _(tmp, t):
     return ["export", "bop", str(ev), "--out", str(ev / "hand" / "bop")], ["hand/bop", "raw recording"]
 
 
+@case("sim --contact-sheet into the trial's camera/frames")
+def _(tmp, t):
+    return ["sim", str(t), "--contact-sheet", str(t / "camera" / "frames" / "sheet.png")], [
+        "sheet.png: --contact-sheet lies in the trial folder", "raw recording"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

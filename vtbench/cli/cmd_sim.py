@@ -44,9 +44,10 @@ def register(app: typer.Typer) -> None:
         if trial is not None:
             if contact_sheet is None:
                 raise VtbenchError("a positional TRIAL is only used with --contact-sheet OUT.png")
-            from vtbench.io.trial import load_trial
+            from vtbench.io.trial import check_out_not_raw, load_trial
             from vtbench.sim.contact_sheet import save_contact_sheet
 
+            check_out_not_raw(contact_sheet, [trial], "--contact-sheet")  # e.g. into its camera/frames/
             load_trial(trial)  # validates the trial, its frames included
             p = save_contact_sheet(trial, contact_sheet)
             typer.echo(str(p))
