@@ -1412,6 +1412,12 @@ def _(tmp, t):
         "sheet.png: --contact-sheet lies in the trial folder", "raw recording"]
 
 
+@case("info: meta.json object.model_dir missing on disk")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(model_dir=str(tmp / "models" / "gone")))
+    return ["info", str(t)], ["meta.json", "object.model_dir", "gone", "does not exist", "null"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -722,6 +722,10 @@ def check_trial_object(trial: Trial) -> None:
     """The object of ``trial``'s metadata must be one the registry knows (``vtbench objects
     list``) or have its ``model_dir``; a VtbenchError naming meta.json otherwise."""
     o = trial.meta.object
+    if o.model_dir is not None and not Path(o.model_dir).expanduser().exists():
+        raise VtbenchError(f"object.model_dir {o.model_dir!r} does not exist (a model folder or mesh file, relative"
+                           " to the working folder): fix the path, or set it to null to use the registry's"
+                           f" {o.name!r}", trial.path / META_FILE)
     if not is_known_name(o.name, o.model_dir):
         known = ", ".join(i.name for i in list_objects())
         raise VtbenchError(f"object.name {o.name!r} is not in the object registry (known: {known});"
