@@ -41,7 +41,12 @@ def register(app: typer.Typer) -> None:
         from vtbench.io.atomic import check_writable_dir
         from vtbench.io.bop import export_bop as run
         from vtbench.io.bop_results import check_dataset_name, write_estimator_results
-        from vtbench.io.trial import check_frames_readable, check_out_not_raw, find_trials, load_trial
+        from vtbench.io.trial import (
+            check_frames_readable,
+            check_out_not_raw,
+            find_trials,
+            load_trial,
+        )
 
         if results:  # refuse a name the BOP toolkit cannot parse before writing anything
             check_dataset_name(bop_name if bop_name is not None else out.resolve().name)
