@@ -1356,18 +1356,6 @@ def _(tmp, t):
                                                                   "norm 0"]
 
 
-@case("export tum: truth/hand.csv short of the hand's samples")
-def _(tmp, t):
-    t = _evaluated(tmp)
-    _with_truth(t)
-    from vtbench.io.trial import TRUTH_HAND_COLUMNS
-
-    row = ",".join(["0"] + ["0", "0", "0", "1", "0", "0", "0"] + ["0"] * (len(TRUTH_HAND_COLUMNS) - 8))
-    (t / "truth" / "hand.csv").write_text(",".join(TRUTH_HAND_COLUMNS) + "\n" + row + "\n")
-    return ["export", "tum", str(t), "--out", str(tmp / "tum")], ["truth/hand.csv", "do not match hand/hand.csv",
-                                                                  "1 rows for 13 samples"]
-
-
 @case("export bop: truth/frames.csv damaged, nothing written")
 def _(tmp, t):
     t = _evaluated(tmp)

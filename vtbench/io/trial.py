@@ -1233,9 +1233,6 @@ def load_truth(trial: Trial) -> Truth | None:
     hpath = root / TRUTH_HAND_FILE
     htab = read_csv_table(hpath, TRUTH_HAND_COLUMNS)
     ht = int_column(htab["t_ns"], "t_ns", hpath)
-    if len(ht) and trial.meta.status == "complete" and not np.array_equal(ht, trial.hand.t_ns):
-        raise VtbenchError(f"truth hand times do not match {HAND_FILE} ({len(ht)} rows for {len(trial.hand)} samples)",
-                           hpath)
     contact = np.stack([_floats(htab[f"tc_{s}"], f"tc_{s}", hpath) for s in SENSOR_NAMES], axis=1) > 0.5
     cam_path = root / TRUTH_CAMERA_FILE
     return Truth(
