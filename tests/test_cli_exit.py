@@ -15,6 +15,8 @@ from vtbench.cli.main import main
         (["eval"], "Missing argument"),
         (["sim", "--seed", "abc"], "Invalid value for '--seed'"),
         (["eval", "x", "--runs", "abc"], "Invalid value for '--runs'"),
+        (["eval", "x", "--runs", "1000000000"], "less than or equal to 1000"),
+        (["tune", "x", "--out", "c.toml", "--runs", "5000"], "Invalid value for '--runs'"),
     ],
 )
 def test_usage_error_is_exit_2_one_line(

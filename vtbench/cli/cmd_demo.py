@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vtbench.cli.console import make_console, progress_bar
+from vtbench.cli.console import MAX_RUNS, make_console, progress_bar
 
 
 def register(app: typer.Typer) -> None:
@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("reports/demo"), "--out", "-o", help="Report folder (the data goes to OUT/dataset)."),
         quick: bool = typer.Option(False, "--quick", help="One short trial per object, one run: a first look."),
         workers: int = typer.Option(2, "--workers", min=1, help="Processes for rendering and evaluation."),
-        runs: int | None = typer.Option(None, "--runs", min=1, help="Runs per trial (default 5, quick 1)."),
+        runs: int | None = typer.Option(None, "--runs", min=1, max=MAX_RUNS, help="Runs per trial (default 5, quick 1)."),
         seed: int = typer.Option(0, "--seed"),
         clean: bool = typer.Option(False, "--clean", help="Generate the trials without the realism block (the clean rig; use a new --out)."),
     ) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from vtbench.cli.console import make_console, progress_bar
+from vtbench.cli.console import MAX_RUNS, make_console, progress_bar
 
 # the CLI stays light to import: the estimator registry is imported when a command runs
 ESTIMATORS_HELP = ("Comma list of registered estimators (vtbench/evaluation/registry.py; an unknown name lists "
@@ -26,7 +26,7 @@ def register(app: typer.Typer) -> None:
     def eval_cmd(
         path: Path = typer.Argument(..., help="A trial folder or a dataset folder of trials."),
         estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
-        runs: int = typer.Option(5, "--runs", min=1, help="Repetitions of the stochastic parts (the paper: 5)."),
+        runs: int = typer.Option(5, "--runs", min=1, max=MAX_RUNS, help="Repetitions of the stochastic parts (the paper: 5)."),
         seed: int = typer.Option(0, "--seed", help="Base seed; run k of a trial derives its own."),
         config: Path | None = typer.Option(None, "--config", help="TOML config (e.g. written by vtbench tune)."),
         overrides: list[str] = typer.Option([], "--set", help="Override a setting: section.key=value (repeatable)."),

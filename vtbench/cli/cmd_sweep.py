@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vtbench.cli.cmd_eval import ESTIMATORS_HELP, parse_estimators
+from vtbench.cli.console import MAX_RUNS
 
 
 def register(app: typer.Typer) -> None:
@@ -17,7 +18,7 @@ def register(app: typer.Typer) -> None:
         param: list[str] = typer.Option(..., "--param", "-p", help="section.key=v1,v2,... (repeatable: grid)."),
         out: Path = typer.Option(Path("reports/sweep"), "--out", "-o", help="Folder for sweep.csv, costs.csv, plot."),
         estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
-        runs: int = typer.Option(1, "--runs", min=1),
+        runs: int = typer.Option(1, "--runs", min=1, max=MAX_RUNS),
         seed: int = typer.Option(0, "--seed"),
         config: Path | None = typer.Option(None, "--config"),
         overrides: list[str] = typer.Option([], "--set", help="Fixed override for every setting."),

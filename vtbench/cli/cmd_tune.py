@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from vtbench.cli.console import MAX_RUNS
+
 
 def register(app: typer.Typer) -> None:
     @app.command("tune", help="Offline noise study: run vision and tactile on training trials, measure "
@@ -13,7 +15,7 @@ def register(app: typer.Typer) -> None:
     def tune_cmd(
         dataset: Path = typer.Argument(..., help="Training trials (a dataset folder or a trial)."),
         out: Path = typer.Option(..., "--out", "-o", help="Config TOML to write."),
-        runs: int = typer.Option(1, "--runs", min=1, help="Runs of each estimator per trial."),
+        runs: int = typer.Option(1, "--runs", min=1, max=MAX_RUNS, help="Runs of each estimator per trial."),
         seed: int = typer.Option(1000, "--seed", help="Base seed (keep it apart from the evaluation seed)."),
         scale: float = typer.Option(0.01, "--scale", help="R sigma = scale x mean |error| per axis (paper: 1/100)."),
         config: Path | None = typer.Option(None, "--config", help="Start from this config."),

@@ -12,6 +12,10 @@ from typing import Any
 from rich.console import Console
 from rich.progress import Progress, ProgressColumn
 
+#: the most ``--runs`` a command takes (the paper: 5): a larger count is a typo, and 1e9 runs
+#: filled the memory with their work units before the first one started
+MAX_RUNS = 1000
+
 
 def make_console(stderr: bool = False) -> Console:
     """A rich Console that does not hard-wrap text when it is not a terminal."""
