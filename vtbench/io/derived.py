@@ -38,16 +38,21 @@ DAMAGED_ERRORS = ("; the file is damaged: delete it and re-run `vtbench eval --f
                   " for imported results)")
 
 
+ERRORS_CORE_COLUMNS = ("estimator", "run", "reference", "frame", "t_ns", "phase", "has_ref", "has_est", "pos_err_m",
+                       "rot_err_deg")
+
+
 def _check_errors_table(df: pd.DataFrame, path: Path) -> None:
-    """Every column of ``errors.csv`` is there, and the numeric ones hold numbers (NaN where a
-    frame has no estimate or reference); a VtbenchError quoting the first bad value otherwise."""
+    """The columns every ``errors.csv`` has had are there (older ones lack ``nees``), and the
+    numeric ones hold numbers (NaN where a frame has no estimate or reference); a VtbenchError
+    quoting the first bad value otherwise."""
     from vtbench.evaluation.errors import ERRORS_CSV_COLUMNS
 
-    missing = [c for c in ERRORS_CSV_COLUMNS if c not in df.columns]
+    missing = [c for c in ERRORS_CORE_COLUMNS if c not in df.columns]
     if missing:
         raise VtbenchError(f"per-frame errors lack the columns {missing[:5]}{DAMAGED_ERRORS}", path)
     for c in ERRORS_CSV_COLUMNS:
-        if c in ("estimator", "reference", "phase") or pd.api.types.is_numeric_dtype(df[c]):
+        if c not in df.columns or c in ("estimator", "reference", "phase") or pd.api.types.is_numeric_dtype(df[c]):
             continue  # (booleans are numeric)
         bad = pd.to_numeric(df[c], errors="coerce").isna() & df[c].notna()
         if c in ("has_ref", "has_est"):
