@@ -1406,6 +1406,18 @@ def _(tmp, t):
     return ["info", str(t)], ["meta.json", "object.model_dir", "gone", "does not exist", "null"]
 
 
+@case("eval --set tactile.sigma_c=inf")
+def _(tmp, t):
+    return ["eval", str(t), "--runs", "1", "-e", "tactile", "--set", "tactile.sigma_c=inf"], [
+        "tactile.sigma_c", "finite number", "inf"]
+
+
+@case("eval --config with nan for a number")
+def _(tmp, t):
+    cfg = _config(tmp / "c.toml", "[tactile]\nsigma_a = nan\n")
+    return ["eval", str(t), "--runs", "1", "--config", str(cfg)], ["c.toml", "tactile.sigma_a", "finite number", "nan"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

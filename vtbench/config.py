@@ -5,6 +5,7 @@ Nothing here runs at import time: paths are computed when asked for.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -93,6 +94,8 @@ def check_type(key: str, value: Any, default: Any, where: str | Path | None = No
     if want is None or (isinstance(value, dict) and isinstance(default, dict)):
         return
     got = _kind(value)
+    if want == "a number" and got == "a number" and not math.isfinite(value) and math.isfinite(default):
+        raise VtbenchError(f"{key} must be a finite number, got {value!r}", where)  # TOML's inf, nan
     if got == want or (want == "a number" and got == "an integer"):
         return
     raise VtbenchError(f"{key} must be {want}, got {value!r}", where)
