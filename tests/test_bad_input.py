@@ -1128,6 +1128,297 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# found by fuzzing a synthetic trial (seventh session): values of the right type but absurd,
+# names that are paths, numbers written as strings, another field separator
+# --------------------------------------------------------------------------------------------
+
+
+@case("eval: meta.json fx 1e300 (no file name too long)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][0].__setitem__(0, 1e300))
+    return ["eval", str(t), "--runs", "1", "-e", "vision"], ["meta.json", "fx = 1e+300", "field of view", "pixels"]
+
+
+@case("annotate: meta.json fy 1e-300 (no SVD failure)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][1].__setitem__(1, 1e-300))
+    return ["annotate", str(t)], ["meta.json", "fy = 1e-300", "field of view", "48 px high"]
+
+
+@case("import frames: intrinsics fx in metres")
+def _(tmp, t):
+    K = _intrinsics(tmp / "K.json", K=[[0.004, 0, 32], [0, 0.004, 24], [0, 0, 1]])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=K), ["K.json", "fx = 0.004", "pixels"]
+
+
+@case("info: meta.json K numbers as strings")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(K=[[str(x) for x in row] for row in d["camera"]["K"]]))
+    return ["info", str(t)], ["meta.json", "camera.K", "finite numbers", "'50.0'"]
+
+
+@case("info: meta.json K with a boolean")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"]["K"][0].__setitem__(0, True))
+    return ["info", str(t)], ["meta.json", "camera.K", "True"]
+
+
+@case("info: meta.json dist a 2x2 matrix")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(dist=[[0.1, 0], [0, 0]]))
+    return ["info", str(t)], ["meta.json", "camera.dist", "list", "[[0.1, 0], [0, 0]]"]
+
+
+@case("export tum: meta.json trial_id an absolute path")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _meta(ev, lambda d: d.update(trial_id=str(tmp / "elsewhere")))
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], ["meta.json", "trial_id", "not a file name"]
+
+
+@case("report: meta.json trial_id climbs out with ../")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _meta(ev, lambda d: d.update(trial_id="../../../escape"))
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["meta.json", "'../../../escape'", "folder's name"]
+
+
+@case("info: meta.json trial_id with a newline")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(trial_id="t\n0"))
+    return ["info", str(t)], ["meta.json", "trial_id", "control characters"]
+
+
+@case("info: meta.json tag size_m in millimetres")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(size_m=30))
+    return ["info", str(t)], ["meta.json", "size_m = 30", "size_m = 0.03"]
+
+
+@case("annotate: meta.json tag size_m 1e308 (no SVD failure)")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(size_m=1e308))
+    return ["annotate", str(t)], ["meta.json", "size_m = 1e+308", "metres"]
+
+
+@case("annotate: meta.json T_mount_tag translation 1e300")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0]["T_mount_tag"][0].__setitem__(3, 1e300))
+    return ["annotate", str(t)], ["meta.json", "tag 0", "T_mount_tag", "1e+300 m", "metres"]
+
+
+@case("import frames --tags: T_mount_tag in millimetres")
+def _(tmp, t):
+    tags = tmp / "tags.json"
+    T = np.eye(4)
+    T[:3, 3] = [12.0, -45.0, 30.0]
+    tags.write_text(json.dumps({"tags": [{"id": 0, "size_m": 0.03, "mount": "hand", "T_mount_tag": T.tolist()}]}))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), [
+        "tags.json", "45 m", "divide by 1000"]
+
+
+@case("info: meta.json tag family a list")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(family=["tag36h11"]))
+    return ["info", str(t)], ["meta.json", "family ['tag36h11'] is not supported"]
+
+
+@case("info: hand.csv separated by semicolons")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    p.write_text(p.read_text().replace(",", ";"))
+    return ["info", str(t)], ["hand.csv", "semicolons", "','"]
+
+
+@case("info: events.csv separated by tabs")
+def _(tmp, t):
+    p = t / "events.csv"
+    p.write_text(p.read_text().replace(",", "\t"))
+    return ["info", str(t)], ["events.csv", "tabs"]
+
+
+@case("info: hand.csv joint angles in degrees")
+def _(tmp, t):
+    def edit(rows: list[list[str]]) -> None:
+        j = rows[0].index("f2_proximal")
+        for k, r in enumerate(rows[1:]):
+            r[j] = str(10.0 * k)  # 0..70 deg
+    _hand_rows(t, edit)
+    return ["info", str(t)], ["hand.csv", "'f2_proximal'", "70 at data row 8", "radians", "degrees"]
+
+
+@case("import frames --hand: joint angles in degrees, nothing imported")
+def _(tmp, t):
+    hand = _hand_csv(tmp / "hand.csv", [k * 25_000_000 for k in range(6)])
+    hand.write_text(hand.read_text().replace("\n0,0,0,", "\n0,0,90,", 1))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand.csv", "'f1_proximal'", "90", "radians"]
+
+
+@case("info: two frame files swapped in timestamps.csv")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    p.write_text(p.read_text().replace("000001.png", "x").replace("000002.png", "000001.png").replace("x", "000002.png"))
+    return ["info", str(t)], ["000002.png", "frame 1 was taken at t_ns=66666666", "lists it at t_ns=33333333",
+                              "2 of 5 frames disagree"]
+
+
+@case("eval: events.csv commands on another clock (no 'no contact' run)")
+def _(tmp, t):
+    (t / "events.csv").write_text("t_ns,event\n0,start\n5000000000,close_command\n6000000000,open_command\n")
+    return ["eval", str(t), "--runs", "1", "-e", "tactile"], [
+        "events.csv", "close_command at t_ns=5000000000", "outside the trial's streams", "t_ns 0..175000000"]
+
+
+def _edit_derived_csv(trial: Path, rel: str, edit: Callable[[list[list[str]]], None]) -> None:
+    """Edit ``derived/<rel>`` as rows of fields (header first), as a user's spreadsheet would."""
+    import csv
+
+    p = trial / "derived" / rel
+    rows = list(csv.reader(p.read_text().splitlines()))
+    edit(rows)
+    p.write_text("".join(",".join(r) + "\n" for r in rows))
+
+
+def _zero_quaternions(rows: list[list[str]]) -> None:
+    for j, c in enumerate(rows[0]):
+        if c.startswith("T_cam_wrist_q"):
+            rows[1][j] = "0"
+
+
+@case("report: ground-truth groundtruth.csv empty")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "groundtruth" / "groundtruth.csv").write_text("")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["groundtruth.csv", "damaged", "annotate --force"]
+
+
+@case("export tum: ground-truth groundtruth.csv with a zero quaternion")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _edit_derived_csv(ev, "groundtruth/groundtruth.csv", _zero_quaternions)
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_cam_wrist poses", "annotate --force"]
+
+
+@case("export bop: ground-truth groundtruth.csv t_ns a word")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _edit_derived_csv(ev, "groundtruth/groundtruth.csv", lambda r: r[2].__setitem__(r[0].index("t_ns"), "abc"))
+    return ["export", "bop", str(ev), "--out", str(tmp / "bop")], ["groundtruth.csv", "'t_ns'", "annotate --force"]
+
+
+@case("report: errors.csv with a word for an error")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+
+    def edit(rows: list[list[str]]) -> None:
+        h = rows[0]
+        i = next(k for k, r in enumerate(rows) if r[h.index("has_est")] == "True" and r[h.index("has_ref")] == "True")
+        rows[i][h.index("pos_err_m")] = "abc"
+    _edit_derived_csv(ev, "errors.csv", edit)
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'pos_err_m' has 'abc'", "eval --force"]
+
+
+@case("report: errors.csv without its phase column")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+
+    def edit(rows: list[list[str]]) -> None:
+        j = rows[0].index("phase")
+        for r in rows:
+            del r[j]
+    _edit_derived_csv(ev, "errors.csv", edit)
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "['phase']", "eval --force"]
+
+
+def _with_truth(t: Path) -> None:
+    """Give the template trial a synthetic truth (static poses) as the rig writes it."""
+    from vtbench import pose
+    from vtbench.groundtruth.synth import write_truth
+    from vtbench.io.trial import load_trial
+
+    trial = load_trial(t)
+    F = trial.n_frames
+    T = np.repeat(pose.make(np.eye(3), [0, 0, 0.5])[None], F, 0)
+    write_truth(t, trial.frame_t_ns, T, T, trial.meta.camera)
+
+
+@case("export tum: truth/frames.csv with a zero quaternion")
+def _(tmp, t):
+    t = _evaluated(tmp)
+    _with_truth(t)
+    p = t / "truth" / "frames.csv"
+    rows = [ln.split(",") for ln in p.read_text().splitlines()]
+    _zero_quaternions(rows)
+    p.write_text("".join(",".join(r) + "\n" for r in rows))
+    return ["export", "tum", str(t), "--out", str(tmp / "tum")], ["truth/frames.csv", "T_cam_wrist at data row 1",
+                                                                  "norm 0"]
+
+
+@case("export bop: truth/frames.csv damaged, nothing written")
+def _(tmp, t):
+    t = _evaluated(tmp)
+    _with_truth(t)
+    p = t / "truth" / "frames.csv"
+    p.write_text(p.read_text().replace("\n1,", "\n1,x", 1))
+    return ["export", "bop", str(t), "--out", str(tmp / "bop")], ["truth/frames.csv", "'t_ns'", "'x"]
+
+
+@case("tune --out a trial's own meta.json (it was overwritten)")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(t / "meta.json"), "--runs", "1"], [
+        "meta.json: --out lies in the trial folder", "raw recording", "under its derived/"]
+
+
+@case("sweep --out the trial folder itself")
+def _(tmp, t):
+    return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(t)], ["--out lies in the trial folder"]
+
+
+@case("report --out inside the trial's camera folder")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    return ["report", str(ev), "--out", str(ev / "camera" / "report")], ["camera/report", "raw recording"]
+
+
+@case("export tum --out the trial folder itself")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    return ["export", "tum", str(ev), "--out", str(ev)], ["--out lies in the trial folder", "raw recording"]
+
+
+@case("export bop --out under the trial's hand folder")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    return ["export", "bop", str(ev), "--out", str(ev / "hand" / "bop")], ["hand/bop", "raw recording"]
+
+
+@case("sim --contact-sheet into the trial's camera/frames")
+def _(tmp, t):
+    return ["sim", str(t), "--contact-sheet", str(t / "camera" / "frames" / "sheet.png")], [
+        "sheet.png: --contact-sheet lies in the trial folder", "raw recording"]
+
+
+@case("info: meta.json object.model_dir missing on disk")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(model_dir=str(tmp / "models" / "gone")))
+    return ["info", str(t)], ["meta.json", "object.model_dir", "gone", "does not exist", "null"]
+
+
+@case("eval --set tactile.sigma_c=inf")
+def _(tmp, t):
+    return ["eval", str(t), "--runs", "1", "-e", "tactile", "--set", "tactile.sigma_c=inf"], [
+        "tactile.sigma_c", "finite number", "inf"]
+
+
+@case("eval --config with nan for a number")
+def _(tmp, t):
+    cfg = _config(tmp / "c.toml", "[tactile]\nsigma_a = nan\n")
+    return ["eval", str(t), "--runs", "1", "--config", str(cfg)], ["c.toml", "tactile.sigma_a", "finite number", "nan"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 

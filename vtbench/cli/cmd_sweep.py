@@ -7,6 +7,7 @@ from pathlib import Path
 import typer
 
 from vtbench.cli.cmd_eval import ESTIMATORS_HELP, parse_estimators
+from vtbench.cli.console import MAX_RUNS
 
 
 def register(app: typer.Typer) -> None:
@@ -17,7 +18,7 @@ def register(app: typer.Typer) -> None:
         param: list[str] = typer.Option(..., "--param", "-p", help="section.key=v1,v2,... (repeatable: grid)."),
         out: Path = typer.Option(Path("reports/sweep"), "--out", "-o", help="Folder for sweep.csv, costs.csv, plot."),
         estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
-        runs: int = typer.Option(1, "--runs", min=1),
+        runs: int = typer.Option(1, "--runs", min=1, max=MAX_RUNS),
         seed: int = typer.Option(0, "--seed"),
         config: Path | None = typer.Option(None, "--config"),
         overrides: list[str] = typer.Option([], "--set", help="Fixed override for every setting."),
@@ -30,10 +31,11 @@ def register(app: typer.Typer) -> None:
         from vtbench.evaluation.sweep import plot_error_vs_cost, sweep
         from vtbench.io import atomic
         from vtbench.io.lock import derived_locks
-        from vtbench.io.trial import find_trials
+        from vtbench.io.trial import check_out_not_raw, find_trials
 
         atomic.check_writable_dir(out, "--out")  # before computing anything
         trials = find_trials(dataset)
+        check_out_not_raw(out, trials)
         with derived_locks(trials, "sweep"):  # sweep writes missing ground truth
             table, cost = sweep(trials, param, config_path=config, overrides=overrides,
                                 estimators=parse_estimators(estimators), runs=runs, seed=seed, workers=workers,

@@ -115,6 +115,14 @@ class CameraInfo:
         if not (-0.5 <= cx <= w - 0.5 and -0.5 <= cy <= h - 0.5):
             raise VtbenchError(f"camera.K's principal point (cx, cy) = ({cx:g}, {cy:g}) lies outside the {int(w)}x{int(h)}"
                                " image: K is for another resolution (recalibrate, or scale K with the image)", where)
+        for f, size, name, side in ((float(K[0, 0]), w, "fx", "wide"), (float(K[1, 1]), h, "fy", "high")):
+            lo, hi = _focal_range(size)
+            if not lo <= f <= hi:
+                fov = math.degrees(2 * math.atan(size / (2 * f)))
+                raise VtbenchError(f"camera.K's {name} = {f:g} px gives a {fov:.3g} deg field of view across the {int(size)}"
+                                   f" px {side} image; a pinhole camera's lies within {FOV_RANGE_DEG[0]:g}..{FOV_RANGE_DEG[1]:g}"
+                                   f" deg ({name} {lo:.3g}..{hi:.3g} px): K must be in pixels for this resolution"
+                                   " (recalibrate)", where)
         return CameraInfo(width=int(w), height=int(h), K=K, dist=dist, fps=float(fps))
 
 
@@ -157,7 +165,7 @@ class TagSpec:
         if not isinstance(tag_id, int) or isinstance(tag_id, bool) or tag_id < 0:
             raise VtbenchError(f"tag id must be a non-negative integer, got {tag_id!r}", where)
         family = d.get("family", "tag36h11")
-        if family not in FAMILIES:
+        if not isinstance(family, str) or family not in FAMILIES:
             raise VtbenchError(f"tag {tag_id}: family {family!r} is not supported; use one of {', '.join(FAMILIES)}",
                                where)
         n_codes = FAMILIES[family][2]
@@ -167,11 +175,19 @@ class TagSpec:
         size = _number(_req(d, "size_m", where), f"tag {tag_id}: size_m", where)
         if not size > 0 or not math.isfinite(size):
             raise VtbenchError(f"tag {tag_id}: size_m must be > 0 (metres), got {size}", where)
+        if size > MAX_TAG_SIZE_M:
+            raise VtbenchError(f"tag {tag_id}: size_m = {size:g} is over {MAX_TAG_SIZE_M:g} m: the edge of the black"
+                               f" square must be in metres (a size in mm? {size:g} mm is size_m = {size / 1000:g})", where)
         mount = _req(d, "mount", where)
         if mount not in VALID_MOUNTS:
             raise VtbenchError(f"tag {tag_id}: mount must be one of {VALID_MOUNTS}, got {mount!r}", where)
         T = _matrix(_req(d, "T_mount_tag", where), f"tag {tag_id}: T_mount_tag", (4, 4), where)
         _check_rigid(T, f"tag {tag_id}: T_mount_tag", where)
+        offset = float(np.max(np.abs(T[:3, 3])))
+        if offset > MAX_MOUNT_OFFSET_M:
+            raise VtbenchError(f"tag {tag_id}: T_mount_tag puts the tag {offset:.4g} m along an axis of its {mount}'s frame,"
+                               f" over {MAX_MOUNT_OFFSET_M:g} m: its translation must be in metres (in mm? divide by 1000)",
+                               where)
         sigmas = []
         for key, limit in (("mount_sigma_m", 0.05), ("mount_sigma_deg", 45.0)):
             v = _number(d.get(key, 0.0), f"tag {tag_id}: {key}", where)
@@ -255,6 +271,11 @@ class TrialMeta:
         trial_id = _req(d, "trial_id", where)
         if not isinstance(trial_id, str) or not trial_id.strip():
             raise VtbenchError(f"trial_id must be a non-empty string, got {trial_id!r}", where)
+        if trial_id in (".", "..") or any(c in "/\\" or not c.isprintable() for c in trial_id) or len(trial_id) > 200:
+            shown = repr(trial_id) if len(trial_id) <= 60 else repr(trial_id[:60]) + f"... ({len(trial_id)} characters)"
+            raise VtbenchError(f"trial_id {shown} is not a file name (figures and exports are named after it):"
+                               " no '/', '\\' or control characters, not '.' or '..', at most 200 characters;"
+                               " use the trial folder's name", where)
         status = d.get("status", "complete")
         if status not in VALID_STATUSES:
             raise VtbenchError(f"status must be one of {VALID_STATUSES}, got {status!r}", where)
@@ -406,6 +427,21 @@ class Trial:
 # --------------------------------------------------------------------------------------------
 
 
+#: the largest tag edge (m) and tag offset from its mount (m) a hand-held rig has: a larger value is
+#: a unit mistake (mm for m), and 1e300 breaks the geometry
+MAX_TAG_SIZE_M = 1.0
+MAX_MOUNT_OFFSET_M = 1.0
+#: the field of view (deg) a camera's focal lengths may give across the image: outside it K is
+#: not in pixels of this resolution (and a focal length of 1e-300 or 1e300 px breaks the geometry)
+FOV_RANGE_DEG = (0.1, 179.0)
+
+
+def _focal_range(size_px: float) -> tuple[float, float]:
+    """The focal lengths (px) that give a field of view in :data:`FOV_RANGE_DEG` across ``size_px``."""
+    lo_deg, hi_deg = FOV_RANGE_DEG
+    return (size_px / (2 * math.tan(math.radians(hi_deg) / 2)), size_px / (2 * math.tan(math.radians(lo_deg) / 2)))
+
+
 def _req(d: dict[str, Any], key: str, where: str | Path) -> Any:
     if not isinstance(d, dict) or key not in d:
         raise VtbenchError(f"required field {key!r} is missing", where)
@@ -421,15 +457,27 @@ def _number(v: Any, what: str, where: str | Path, *, integer: bool = False) -> f
 
 
 def _matrix(v: Any, what: str, shape: tuple[int, ...] | None, where: str | Path) -> NDArray[np.float64]:
-    """``v`` (nested lists of numbers) as a finite float array of ``shape``; else a VtbenchError."""
+    """``v`` (nested lists of numbers) as a finite float array of ``shape``; else a VtbenchError.
+    A None ``shape`` takes a list, or a row or column of one (OpenCV's 1xN ``dist``). Strings and
+    booleans are not numbers ("611", true)."""
     try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError):
+        a = np.asarray(v, dtype=float) if _all_numbers(v) else None
+    except (TypeError, ValueError, RecursionError):
         a = None
-    if a is None or a.ndim == 0 or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
+    if a is None or a.ndim == 0 or (shape is None and sum(n > 1 for n in a.shape) > 1) \
+            or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
         want = "x".join(map(str, shape)) + " matrix" if shape else "list"
         raise VtbenchError(f"{what} must be a {want} of finite numbers, got {v!r}"[:300], where)
     return a
+
+
+def _all_numbers(v: Any) -> bool:
+    """Whether ``v`` is a number or a (nested) list of numbers, booleans and strings excluded."""
+    if isinstance(v, np.ndarray):
+        return v.dtype.kind in "iuf"
+    if isinstance(v, (list, tuple)):
+        return all(_all_numbers(x) for x in v)
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
 
 
 def _check_rigid(T: NDArray[np.float64], what: str, where: str | Path) -> None:
@@ -476,6 +524,12 @@ def read_csv_table(
     if not rows:
         raise VtbenchError(f"file is empty; expected header {','.join(columns)}", path)
     header = [h.strip() for h in rows[0]]
+    if len(header) == 1 and len(columns) > 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if header[0].count(sep) >= len(columns) - 1:
+                raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV with"
+                                   f" ',' between fields and '.' as the decimal point (header {','.join(columns)[:80]}...)",
+                                   path)
     if sorted(header) != sorted(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]
@@ -681,7 +735,12 @@ def check_trial_object(trial: Trial) -> None:
     """The object of ``trial``'s metadata must be one the registry knows (``vtbench objects
     list``) or have its ``model_dir``; a VtbenchError naming meta.json otherwise."""
     o = trial.meta.object
-    if not is_known_name(o.name, trial.model_dir):
+    md = trial.model_dir
+    if md is not None and not md.exists():
+        raise VtbenchError(f"object.model_dir {o.model_dir!r} does not exist (a model folder or mesh file, relative"
+                           " to the trial folder or absolute): fix the path, or set it to null to use the registry's"
+                           f" {o.name!r}", trial.path / META_FILE)
+    if not is_known_name(o.name, md):
         known = ", ".join(i.name for i in list_objects())
         raise VtbenchError(f"object.name {o.name!r} is not in the object registry (known: {known});"
                            " fix the name or add object.model_dir", trial.path / META_FILE)
@@ -702,6 +761,7 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
         return np.stack([_floats(tab[c], c, path) for c in cols], axis=1) if n else np.zeros((0, len(cols)))
 
     joints = block(JOINT_COLUMNS)
+    check_joint_angles(joints, path)
     contact = block(CONTACT_COLUMNS)
     if n and not np.all(np.isin(contact, (0.0, 1.0))):
         raise VtbenchError("contact columns c_* must hold 0 or 1", path)
@@ -713,6 +773,24 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
         pressure=block(PRESSURE_COLUMNS),
         contact=contact.astype(bool),
     )
+
+
+#: no ReFlex joint turns further than this (rad; the fingers' range is about 0..3): a larger angle is
+#: in degrees (or another unit), which the hand model would read as turns past a full circle
+MAX_JOINT_RAD = 2 * math.pi
+
+
+def check_joint_angles(joints: NDArray[np.float64], path: str | Path) -> None:
+    """``joints`` (N, 7) in :data:`JOINT_COLUMNS` order must be radians within +-2 pi; else a
+    VtbenchError quoting the largest, with the hint that it looks like degrees."""
+    if joints.size == 0:
+        return
+    r, c = np.unravel_index(int(np.argmax(np.abs(joints))), joints.shape)
+    v = float(joints[r, c])
+    if abs(v) > MAX_JOINT_RAD:
+        raise VtbenchError(f"column {JOINT_COLUMNS[c]!r} has {v:g} at data row {r + 1}: joint angles are radians, within"
+                           f" +-{MAX_JOINT_RAD:.4g}{' (it looks like degrees: divide by 57.3)' if abs(v) <= 360 else ''}",
+                           path)
 
 
 def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
@@ -729,6 +807,29 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
         raise VtbenchError(f"open_command at t_ns={first['open_command']} comes before close_command at"
                            f" t_ns={first['close_command']}: the hand must close before it opens", path)
     return events
+
+
+GRASP_EVENTS = ("close_command", "first_contact", "open_command")
+#: how far (ns) a grasp event may lie outside the streams (a command sent just before the first
+#: frame arrived, or as the camera stopped)
+EVENT_SLACK_NS = 1_000_000_000
+
+
+def check_events_in_streams(events: Sequence[Event], frame_t: NDArray[np.int64], hand_t: NDArray[np.int64],
+                            where: str | Path) -> None:
+    """The grasp events (commands, first contact) of a complete trial lie within the time its
+    streams span, give or take :data:`EVENT_SLACK_NS`: one further out (an events file on
+    another clock or in other units) would leave the grasp without samples; VtbenchError with
+    both ranges. ``start`` and ``stop`` may lie anywhere."""
+    spans = [(int(a[0]), int(a[-1])) for a in (frame_t, hand_t) if len(a)]
+    if not spans:
+        return
+    t0, t1 = min(a for a, _ in spans), max(b for _, b in spans)
+    for e in events:
+        if e.name in GRASP_EVENTS and not t0 - EVENT_SLACK_NS <= e.t_ns <= t1 + EVENT_SLACK_NS:
+            raise VtbenchError(f"{e.name} at t_ns={e.t_ns} is more than {EVENT_SLACK_NS / 1e9:g} s outside the trial's"
+                               f" streams, t_ns {t0}..{t1} ({(t1 - t0) / 1e9:.3g} s, camera and hand): event times"
+                               " must be integer nanoseconds on the streams' clock", where)
 
 
 def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
@@ -789,10 +890,44 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     check_same_clock(hand.t_ns, t_frames, root / HAND_FILE)
     ev_path = root / EVENTS_FILE
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
+    if not partial:
+        check_events_in_streams(events, t_frames, hand.t_ns, ev_path)
     trial = Trial(root, meta, t_frames, files, hand, events)
     if check_frames:
         check_frames_readable(trial)
+        check_frame_times(trial)
     return trial
+
+
+def png_time(path: Path) -> int | None:
+    """The trial-clock time in the ``vtbench.t_ns`` chunk right after a frame file's ``IHDR``
+    (:func:`write_frame_file`), or None if it has none (a frame written by other means)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(33 + 8 + len(PNG_TIME_KEY) + 1 + 24)
+    except OSError:
+        return None
+    key = b"tEXt" + PNG_TIME_KEY + b"\x00"
+    if head[37 : 37 + len(key)] != key:
+        return None
+    n = int.from_bytes(head[33:37], "big") - len(key) + 4
+    value = head[37 + len(key) : 37 + len(key) + n]
+    return int(value) if 0 < n <= 24 and value.isdigit() else None
+
+
+def check_frame_times(trial: Trial) -> None:
+    """Each frame file that carries its time (``vtbench.t_ns``, written with it) must be
+    listed in ``camera/timestamps.csv`` at that time: rows edited, or files swapped or renamed,
+    would pair every frame with another's time and pose; VtbenchError naming the first such
+    file and the count."""
+    bad = [(i, t) for i in range(trial.n_frames)
+           if (t := png_time(trial.frame_path(i))) is not None and t != int(trial.frame_t_ns[i])]
+    if bad:
+        i, t = bad[0]
+        raise VtbenchError(f"frame {i} was taken at t_ns={t} (its vtbench.t_ns chunk) but {FRAME_TIMES_FILE} lists it at"
+                           f" t_ns={int(trial.frame_t_ns[i])}; {len(bad)} of {trial.n_frames} frames disagree (rows"
+                           f" edited, or files swapped or renamed): restore {FRAME_TIMES_FILE} and the frames from the"
+                           " recording", trial.frame_path(i))
 
 
 def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], where: str | Path,
@@ -816,6 +951,22 @@ def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], wher
                 if factor / 3 <= r <= factor * 3:
                     raise VtbenchError(f"the {longer} stream spans ~{factor:.0e} times as long as the other: {ranges};"
                                        f" one of them is not in nanoseconds; {fix}", where)
+
+
+def check_out_not_raw(out: str | Path, trial_dirs: Iterable[str | Path], what: str = "--out") -> None:
+    """An output path of a command that reads ``trial_dirs`` must not lie in one of them outside
+    its ``derived/`` (the trial folder itself, ``camera/``, ``hand/``, ``meta.json``, ...): raw
+    recordings are never written. A VtbenchError naming ``out`` and the trial otherwise."""
+    o = Path(out).absolute().resolve()
+    for t in trial_dirs:
+        r = Path(t).absolute().resolve()
+        if o != r and r not in o.parents:
+            continue
+        d = r / DERIVED_DIR
+        if o == d or d in o.parents:
+            continue
+        raise VtbenchError(f"{what} lies in the trial folder {t}, whose files outside derived/ are its raw recording"
+                           " (never written by vtbench): choose a path outside the trial, or under its derived/", out)
 
 
 def is_trial_dir(path: str | Path) -> bool:
@@ -1085,7 +1236,13 @@ def load_truth(trial: Trial) -> Truth | None:
 
     def poses(tab: dict[str, list[str]], prefix: str, path: Path) -> NDArray[np.float64]:
         cols = pose_columns(prefix)
-        return pose.from_vec7(np.stack([_floats(tab[c], c, path) for c in cols], axis=1))
+        vec = np.stack([_floats(tab[c], c, path) for c in cols], axis=1)
+        norm = np.linalg.norm(vec[:, :4], axis=1)
+        if len(vec) and not np.all(np.abs(norm - 1) < 1e-3):
+            i = int(np.flatnonzero(~(np.abs(norm - 1) < 1e-3))[0])
+            raise VtbenchError(f"{prefix} at data row {i + 1} has a quaternion of norm {norm[i]:.6g}, not a unit"
+                               " one: the truth is damaged (regenerate the trial with `vtbench sim`)", path)
+        return pose.from_vec7(vec)
 
     hpath = root / TRUTH_HAND_FILE
     htab = read_csv_table(hpath, TRUTH_HAND_COLUMNS)
