@@ -1406,6 +1406,11 @@ def _(tmp, t):
     return ["info", str(t)], ["meta.json", "object.model_dir", "gone", "does not exist", "null"]
 
 
+@case("info --set fusion.variant=bogus (would be ignored)")
+def _(tmp, t):
+    return ["info", "--set", "fusion.variant=bogus"], ["fusion.variant", "bogus", "drop the key"]
+
+
 @case("eval --set tactile.sigma_c=inf")
 def _(tmp, t):
     return ["eval", str(t), "--runs", "1", "-e", "tactile", "--set", "tactile.sigma_c=inf"], [

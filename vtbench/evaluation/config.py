@@ -122,6 +122,11 @@ class EvalConfig:
         bad = sorted(set(d) - set(SECTIONS))
         if bad:
             raise VtbenchError(f"unknown config section(s) {bad}; known: {list(SECTIONS)}", where)
+        for sec, variant in (("fusion", "paper"), ("fusion-adaptive", "adaptive")):
+            given = d.get(sec, {}).get("variant", variant)
+            if given != variant:  # the section names the variant; another value would be ignored
+                raise VtbenchError(f"{sec}.variant is {variant!r} (the section says which fusion it configures),"
+                                   f" got {given!r}; drop the key", where)
         try:
             cfg = EvalConfig(
                 vision=dict(d.get("vision", {})),
