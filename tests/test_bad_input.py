@@ -919,6 +919,15 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "hand t_ns 0..175 ", "camera t_ns 0..133333333", "not in nanoseconds"]
 
 
+@case("info: camera t_ns in milliseconds: timestamps.csv named")
+def _(tmp, t):
+    p = t / "camera" / "timestamps.csv"
+    head, *rows = p.read_text().splitlines()
+    rows = [",".join([f, str(int(ts) // 1_000_000), name]) for f, ts, name in (r.split(",") for r in rows)]
+    p.write_text("\n".join([head, *rows]) + "\n")
+    return ["info", str(t)], ["timestamps.csv", "the camera stream is not in nanoseconds", "camera t_ns 0..133 "]
+
+
 @case("info: complete trial, hand.csv last line cut short")
 def _(tmp, t):
     p = t / "hand" / "hand.csv"

@@ -887,7 +887,7 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
         raise VtbenchError("the camera stream has no frames", ft_path)
 
     hand = load_hand(root / HAND_FILE, allow_partial_tail=partial)
-    check_same_clock(hand.t_ns, t_frames, root / HAND_FILE)
+    check_same_clock(hand.t_ns, t_frames, root / HAND_FILE, camera_where=ft_path)
     ev_path = root / EVENTS_FILE
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
     if not partial:
@@ -931,11 +931,13 @@ def check_frame_times(trial: Trial) -> None:
 
 
 def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], where: str | Path,
-                     camera: str = FRAME_TIMES_FILE) -> None:
+                     camera: str = FRAME_TIMES_FILE, camera_where: str | Path | None = None) -> None:
     """The hand and the camera share one nanosecond clock: a hand stream wholly outside the
     camera's time range, or spanning a time a thousand (or million, billion) times longer or
     shorter, is a clock or unit mistake; VtbenchError naming ``where`` with both ranges
-    (``camera`` says where the frame times come from)."""
+    (``camera`` says where the frame times come from). For a unit mistake, the file named is
+    the stream whose median interval no camera or hand has (under 0.1 ms or over 10 s between
+    samples): ``camera_where`` when it is the camera's (and given), else ``where``."""
     if len(hand_t) == 0 or len(frame_t) == 0:
         return
     h0, h1, c0, c1 = int(hand_t[0]), int(hand_t[-1]), int(frame_t[0]), int(frame_t[-1])
@@ -949,8 +951,12 @@ def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], wher
         for factor in (1e3, 1e6, 1e9):
             for r, longer in ((ratio, "camera"), (1 / ratio, "hand")):
                 if factor / 3 <= r <= factor * 3:
+                    odd = [name for name, t in (("camera", frame_t), ("hand", hand_t))
+                           if not 1e5 <= float(np.median(np.diff(t))) <= 1e10]
+                    which = f"the {odd[0]} stream is not" if len(odd) == 1 else "one of them is not"
+                    blame = camera_where if odd == ["camera"] and camera_where is not None else where
                     raise VtbenchError(f"the {longer} stream spans ~{factor:.0e} times as long as the other: {ranges};"
-                                       f" one of them is not in nanoseconds; {fix}", where)
+                                       f" {which} in nanoseconds; {fix}", blame)
 
 
 def check_out_not_raw(out: str | Path, trial_dirs: Iterable[str | Path], what: str = "--out") -> None:
