@@ -1127,6 +1127,13 @@ for _name, _rel, _cut, _needles in (
     case(f"report: {_name}")(_damaged_report_case(_rel, _cut, _needles))
 
 
+@case("report: metrics.json an empty object")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "metrics.json").write_text("{}")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["metrics.json", "lacks trial_id", "eval --force"]
+
+
 @case("report: errors.csv cut at a line end (it still parses)")
 def _(tmp, t):
     ev = _evaluated(tmp)

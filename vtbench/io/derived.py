@@ -153,6 +153,10 @@ class DerivedStore:
         m = read_json(self.metrics_path, damaged="re-run `vtbench eval --force`")
         if not isinstance(m, dict):
             raise VtbenchError("metrics file is not a JSON object; re-run `vtbench eval --force`", self.metrics_path)
+        missing = [k for k in ("trial_id", "stamp", "estimators") if k not in m]
+        if missing:
+            raise VtbenchError(f"metrics file lacks {', '.join(missing)} (not written by vtbench eval);"
+                               " re-run `vtbench eval --force`", self.metrics_path)
         return m
 
     def write_metrics(self, metrics: dict[str, Any]) -> None:
