@@ -157,7 +157,7 @@ def test_distorted_camera_is_undistorted(tmp_path) -> None:
     root = tmp_path / "dist"
     scene = make_tag_trial(root, n_frames=6, camera=cam, seed=3)
     res = annotate_trial(load_trial(root))
-    assert res.summary["undistortion"].startswith("image")
+    assert res.summary["undistortion"].startswith("corner points")
     gt = res.groundtruth
     assert gt.ok.all()
     mm, deg = _errors(gt.T_wrist_object, pose.invert(scene.T_cam_wrist) @ scene.T_cam_object)

@@ -222,6 +222,62 @@ def _distort_pixels(uv: NDArray[np.float64], camera: CameraInfo) -> NDArray[np.f
     return out.reshape(-1, 2)
 
 
+def _ideal_pixels(uv: NDArray[np.float64], camera: CameraInfo) -> NDArray[np.float64]:
+    """Map raw (distorted) pixel positions (N, 2) to undistorted pixels of the ideal pinhole K
+    (``vtbench.render.camera.undistort_pixels``: iterated, within 1e-4 px)."""
+    from vtbench.render.camera import undistort_pixels
+
+    xy = undistort_pixels(camera, uv)
+    K = camera.K
+    return np.stack([K[0, 0] * xy[:, 0] + K[0, 1] * xy[:, 1] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]], axis=1)
+
+
+def _warped_template(full: NDArray[np.float32], tc: NDArray[np.float32], corners: NDArray[np.float64],
+                     camera: CameraInfo, x0: int, y0: int
+                     ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.float64]]:
+    """The tag template for ECC in a raw (distorted) frame's window at (x0, y0).
+
+    A tag is an exact homography of the template only in the undistorted image; in the raw frame
+    it is ``distort(H0 x)`` (H0: template -> undistorted px, from the corners ``corners`` (raw
+    px)). That map is ``Hp R``: Hp the homography that best fits it over the template and R a
+    warp of the template within a fraction of a pixel of the identity. ECC fits a homography to
+    the template warped by R^-1 (``full`` sampled at ``H0^-1 undistort(Hp z)``, bilinearly: the
+    exact pixel-area average of the template, whose cells are whole pixels), so the raw image is
+    never resampled. Returns (the warped template, Hp (template -> window px), R of the
+    template's corners ``tc`` (where the fitted homography maps them onto the raw corners))."""
+    import cv2
+
+    n = full.shape[0]
+    H0 = cv2.getPerspectiveTransform(tc, _ideal_pixels(corners, camera).astype(np.float32)).astype(np.float64)
+    g = np.linspace(-0.5, n - 0.5, 9)
+    G = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+    M = _distort_pixels(cv2.perspectiveTransform(G.reshape(-1, 1, 2), H0).reshape(-1, 2), camera) - [x0, y0]
+    Hp = cv2.findHomography(G, M, 0)[0]
+    z = np.stack(np.meshgrid(np.arange(n, dtype=np.float64), np.arange(n, dtype=np.float64)), axis=-1).reshape(-1, 2)
+    S = cv2.perspectiveTransform(
+        _ideal_pixels(cv2.perspectiveTransform(z.reshape(-1, 1, 2), Hp).reshape(-1, 2) + [x0, y0], camera)
+        .reshape(-1, 1, 2), np.linalg.inv(H0)).reshape(n, n, 2)
+    warped = _bilinear(full, S[..., 0], S[..., 1])
+    raw_tc = _distort_pixels(cv2.perspectiveTransform(tc.reshape(-1, 1, 2).astype(np.float64), H0).reshape(-1, 2),
+                             camera) - [x0, y0]
+    R_tc = cv2.perspectiveTransform(raw_tc.reshape(-1, 1, 2), np.linalg.inv(Hp)).reshape(-1, 2)
+    return warped, Hp, R_tc
+
+
+def _bilinear(img: NDArray[np.float32], x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float32]:
+    """``img`` at positions (x, y) (pixel centres at integers, edge pixels repeated), bilinearly
+    and in double precision (``cv2.remap`` rounds positions to 1/32 px)."""
+    h, w = img.shape
+    x = np.clip(x, 0.0, w - 1.0)
+    y = np.clip(y, 0.0, h - 1.0)
+    ix = np.minimum(np.floor(x).astype(np.int64), w - 2)
+    iy = np.minimum(np.floor(y).astype(np.int64), h - 2)
+    fx, fy = x - ix, y - iy
+    top = img[iy, ix] * (1 - fx) + img[iy, ix + 1] * fx
+    bot = img[iy + 1, ix] * (1 - fx) + img[iy + 1, ix + 1] * fx
+    return np.ascontiguousarray(top * (1 - fy) + bot * fy, dtype=np.float32)
+
+
 def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4) -> NDArray[np.float32]:
     """Normalised 2-D Gaussian kernel of covariance ``cov`` (2, 2) [px^2] (x = column), each tap
     the Gaussian's mean over its pixel (``sub`` x ``sub`` samples: exact also below 1 px)."""
@@ -253,7 +309,8 @@ def refine_corners_ecc(grey: NDArray[np.uint8], corners: NDArray[np.float64], ta
 
 def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64], tag_id: int, family: str,
                             min_cc: float = 0.8, max_blur_px: float = 2.0, blur_step_px: float = 0.4,
-                            blur: tuple[str, float] | None = None, iterations: int = 50, eps: float = 1e-6
+                            blur: tuple[str, float] | None = None, iterations: int = 50, eps: float = 1e-6,
+                            camera: CameraInfo | None = None
                             ) -> tuple[NDArray[np.float64] | None, tuple[str, float] | None, float]:
     """Refine a tag's 4 corners (OpenCV px, pupil order) by aligning the official tag image to
     the grey image with a homography (``cv2.findTransformECC``, zero-mean normalised correlation,
@@ -273,7 +330,13 @@ def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64
     template only. ``blur`` (shape, sigma), the blur found for this tag before (the second
     value returned; shape "" for the sharp template): one alignment with that template instead
     of the search. Returns (corners (4, 2) or None, the blur (shape, sigma) of the kept
-    alignment or None, its correlation)."""
+    alignment or None, its correlation).
+
+    ``camera`` with non-zero distortion: ``corners`` and ``grey`` are the raw (distorted) frame's
+    and the returned corners are *undistorted* pixels (ideal pinhole ``camera.K``). The image is
+    never resampled: the template is warped instead (:func:`_warped_template`) by the part of the
+    distortion over the tag that a homography does not capture, so that the fitted homography
+    plus that warp is the exact image of the tag (a homography in the undistorted image)."""
     import cv2
 
     nb = bits_per_side(family)
@@ -287,9 +350,14 @@ def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64
     x0, y0 = np.maximum(np.floor(corners.min(0)).astype(int) - m, 0)
     x1, y1 = np.ceil(corners.max(0)).astype(int) + m
     roi = np.ascontiguousarray(grey[y0:y1, x0:x1], dtype=np.float32)
+    H_start, tc_raw = None, None
+    if camera is not None and np.any(np.asarray(camera.dist) != 0) and min(roi.shape) >= 8:
+        # the template warped by the distortion's non-projective part (_warped_template)
+        full, H_start, tc_raw = _warped_template(full, tc, corners, camera, int(x0), int(y0))
     if roi.shape[0] < 8 or roi.shape[1] < 8:
         return None, None, -1.0
-    H_full0 = cv2.getPerspectiveTransform(tc, (corners - [x0, y0]).astype(np.float32)).astype(np.float64)
+    H_full0 = cv2.getPerspectiveTransform(tc, (corners - [x0, y0]).astype(np.float32)).astype(np.float64) \
+        if H_start is None else H_start
     # Jacobian (roi px per template px) of the homography at the template centre
     c = 0.5 * (n_full - 1)
     h = H_full0 @ np.array([c, c, 1.0])
@@ -342,9 +410,12 @@ def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64
     key, (cc, H) = max(fits.items(), key=lambda f: f[1][0])
     if cc < min_cc:
         return None, None, cc
-    out = cv2.perspectiveTransform(tc.reshape(-1, 1, 2).astype(np.float64), H).reshape(-1, 2) + [x0, y0]
+    out = cv2.perspectiveTransform((tc if tc_raw is None else tc_raw).reshape(-1, 1, 2).astype(np.float64),
+                                   H).reshape(-1, 2) + [x0, y0]
     if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - corners, axis=1)) > max(1.0, 0.1 * side):
         return None, None, cc
+    if tc_raw is not None and camera is not None:
+        out = _ideal_pixels(out, camera)
     return out, key, cc
 
 
@@ -357,8 +428,6 @@ class TagDetector:
     """pupil-apriltags over frames of one camera, with undistortion and tag-pose candidates."""
 
     def __init__(self, camera: CameraInfo, tags: list[TagSpec], options: AnnotateOptions) -> None:
-        import cv2
-
         self.camera = camera
         self.options = options
         self.specs = {t.id: t for t in tags}
@@ -372,20 +441,9 @@ class TagDetector:
         self._prev: dict[int, NDArray[np.float64]] = {}
         # per layout tag, for the blur reuse: (frame, AprilTag's corners, blur, correlation, frame of the search)
         self._blur: dict[int, tuple[int, NDArray[np.float64], tuple[str, float], float, int]] = {}
+        # with distortion, tags are detected and refined in the raw frame and their corner points
+        # undistorted (the frame itself is never resampled as a whole)
         self.distorted = bool(np.any(np.asarray(camera.dist) != 0))
-        self.maps = None
-        if self.distorted:
-            self.maps = cv2.initUndistortRectifyMap(
-                camera.K, np.asarray(camera.dist, float), None, camera.K, (camera.width, camera.height),
-                cv2.CV_32FC1)
-
-    def undistort(self, grey: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        import cv2
-
-        if self.maps is None:
-            return grey
-        return cv2.remap(grey, self.maps[0], self.maps[1], cv2.INTER_CUBIC, borderMode=cv2.BORDER_CONSTANT,
-                         borderValue=128)
 
     def _make_detector(self, quad_decimate: float) -> Any:
         o = self.options
@@ -393,7 +451,7 @@ class TagDetector:
                                 quad_sigma=float(o.quad_sigma), refine_edges=1, decode_sharpening=float(o.decode_sharpening))
 
     def _search(self, grey: NDArray[np.uint8], detector: Any, x0: int = 0, y0: int = 0) -> list[tuple]:
-        """AprilTags in ``grey`` (a crop at (x0, y0) of the undistorted frame): (family, id,
+        """AprilTags in ``grey`` (a crop at (x0, y0) of the raw frame): (family, id,
         corners (4, 2) OpenCV px in the frame, decision margin, hamming) each."""
         out = []
         for d in detector.detect(np.ascontiguousarray(grey)):
@@ -444,12 +502,12 @@ class TagDetector:
                 frame - prev[4] < o.blur_reuse_frames and np.max(np.linalg.norm(c - prev[1], axis=1)) < o.blur_reuse_px:
             blur = prev[2]
             r, key, cc = refine_corners_ecc_blur(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px, blur=blur,
-                                                 iterations=o.ecc_iterations, eps=o.ecc_eps)
+                                                 iterations=o.ecc_iterations, eps=o.ecc_eps, camera=self.camera)
             if r is not None and key is not None and cc >= prev[3] - o.blur_reuse_cc:
                 self._blur[tid] = (frame, c, key, cc, prev[4])
                 return r
         r, key, cc = refine_corners_ecc_blur(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px,
-                                             iterations=o.ecc_iterations, eps=o.ecc_eps)
+                                             iterations=o.ecc_iterations, eps=o.ecc_eps, camera=self.camera)
         if r is not None and key is not None:
             self._blur[tid] = (frame, c, key, cc, frame)
         else:
@@ -465,7 +523,7 @@ class TagDetector:
 
         o = self.options
         grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
-        grey = np.ascontiguousarray(self.undistort(grey))
+        grey = np.ascontiguousarray(grey)
         follows = frame == self._last_frame + 1 and frame - self._last_full < int(o.full_search_every)
         raws = None
         if o.region_search and follows and self._prev and set(self._prev) == set(self.specs):
@@ -481,17 +539,23 @@ class TagDetector:
             mount = spec.mount if spec and spec.family == fam else ""
             refined = False
             doomed = hamming > o.max_hamming or margin < o.min_decision_margin or side < o.min_side_px  # see _judge
+            r = None
             if mount and o.refine == "ecc" and not doomed:  # the refinement cannot change a rejection
-                r = self._refine(frame, grey, c, tid, fam)
+                r = self._refine(frame, grey, c, tid, fam)  # undistorted corners
+            if not self.distorted:
                 if r is not None:
                     c, refined = r, True
-            raw = _distort_pixels(c, self.camera) if self.distorted else c.copy()
+                raw = c.copy()
+            elif r is not None:  # refined (undistorted) corners, and where they are in the raw frame
+                c, raw, refined = r, _distort_pixels(r, self.camera), True
+            else:  # AprilTag's raw corners, undistorted as points
+                c, raw = _ideal_pixels(c, self.camera), c
             det = _Det(frame, tid, fam, mount, c, raw, margin, hamming, side, refined)
             if det.mount and spec is not None:
                 det.sols, det.errs = tag_pose_candidates(c, spec.size_m, self.camera.K)
             out.append(det)
         ids = [d.tag_id for d in out if d.mount]
-        self._prev = {d.tag_id: d.corners_ud for d in out if d.mount} if len(ids) == len(set(ids)) else {}
+        self._prev = {d.tag_id: d.corners_raw for d in out if d.mount} if len(ids) == len(set(ids)) else {}
         return out
 
 
@@ -601,6 +665,10 @@ def _fingerprint(trial: Trial, options: AnnotateOptions) -> str:
     if options.wrist_file:
         p = Path(options.wrist_file)
         h.update(p.read_bytes() if p.is_file() else b"missing")
+    if np.any(np.asarray(trial.meta.camera.dist) != 0):
+        # ground truth of distorted trials made before the raw-frame refinement (the frame was
+        # undistorted whole) is out of date; distortion-free trials keep their fingerprint
+        h.update(b"distortion: raw-frame detection, warped template, undistorted corner points")
     return h.hexdigest()
 
 
@@ -804,7 +872,8 @@ def annotate_trial(
                           "kind": "fixed" if wrist.t_ns is None else "track",
                           "hand_tag_vs_file": wrist_check} if wrist is not None else "hand tags"),
         "object_groundtruth": has_object,
-        "undistortion": "image (cv2.remap, same K)" if detector.distorted else "none (zero distortion)",
+        "undistortion": ("corner points (detected and refined in the raw frame)" if detector.distorted
+                         else "none (zero distortion)"),
         "options": o.fingerprint_dict(),
         "ms_per_frame": 1000.0 * elapsed / F,
         "fingerprint": _fingerprint(trial, o),
