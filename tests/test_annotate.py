@@ -172,6 +172,42 @@ def test_distorted_camera_is_undistorted(tmp_path) -> None:
     assert np.abs(got - uv.reshape(4, 2)).max() < 0.5
 
 
+def test_distorted_tags_are_as_accurate_as_undistorted() -> None:
+    """Tags near the edge of a wide-angle lens (k1 = -0.25, k2 = 0.05), rendered exactly, Gaussian
+    blur 0.7 px, noise 1: detected and refined in the raw frame, their corners undistorted as
+    points, they have no depth bias. Undistorting the whole frame (cv2.remap) before the
+    refinement resampled the tags' edges: corners 0.01 px outward, tags 0.15 mm too near."""
+    import cv2
+
+    from vtbench.groundtruth.annotate import TagDetector
+    from vtbench.groundtruth.synth import add_noise, pixel_rays, render_planes, tag_plane
+
+    cam = CameraInfo(640, 480, K, np.array([-0.25, 0.05, 0.0, 0.0, 0.0]))
+    rays = pixel_rays(cam, 3)
+    tags = [TagSpec(k, 0.04, "object", np.eye(4)) for k in range(8)]
+    det = TagDetector(cam, tags, AnnotateOptions())
+    rng = np.random.default_rng(0)
+    depth, radial = [], []
+    for k in range(8):
+        ang = 2 * np.pi * (k + rng.uniform(0, 0.5)) / 8
+        z = rng.uniform(0.4, 0.5)
+        T = pose.make(Rotation.from_rotvec(rng.normal(0, 0.35, 3)), [0.42 * z * np.cos(ang), 0.32 * z * np.sin(ang), z])
+        img = add_noise(cv2.GaussianBlur(render_planes(cam, [tag_plane(k, 0.04, T)], rays=rays), (0, 0), 0.7), 1.0, k)
+        d = det.detect(10 * k, img)
+        assert len(d) == 1 and d[0].refined and d[0].sols
+        ray = T[:3, 3] / np.linalg.norm(T[:3, 3])
+        depth.append(1e3 * float((d[0].T[:3, 3] - T[:3, 3]) @ ray))
+        rvec = cv2.Rodrigues(T[:3, :3])[0]
+        uv = cv2.projectPoints(tag_corners(0.04), rvec, T[:3, 3], K, None)[0].reshape(4, 2)
+        out = (uv - uv.mean(0)) / np.linalg.norm(uv - uv.mean(0), axis=1, keepdims=True)
+        radial.append(float(np.sum((d[0].corners_ud - uv) * out, axis=1).mean()))
+        # the raw-frame corners lie on the distorted projection
+        raw = cv2.projectPoints(tag_corners(0.04), rvec, T[:3, 3], K, cam.dist)[0].reshape(4, 2)
+        assert np.abs(d[0].corners_raw - raw).max() < 0.1
+    assert abs(np.mean(radial)) < 0.005, radial  # whole-frame remap: +0.012
+    assert np.median(np.abs(depth)) < 0.1, depth  # whole-frame remap: 0.15 mm
+
+
 def test_ambiguity_resolved_by_temporal_consistency() -> None:
     """The wrong IPPE solution made 'best' by noise is rejected in favour of the one that
     agrees with the neighbouring frames."""
