@@ -249,15 +249,21 @@ def _warped_template(full: NDArray[np.float32], tc: NDArray[np.float32], corners
 
     n = full.shape[0]
     H0 = cv2.getPerspectiveTransform(tc, _ideal_pixels(corners, camera).astype(np.float32)).astype(np.float64)
-    g = np.linspace(-0.5, n - 0.5, 9)
+    m = min(max(n // 4, 16), 48) + 1  # grid nodes per side over the template (edges at -0.5 and n - 0.5)
+    g = np.linspace(-0.5, n - 0.5, m)
     G = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
     M = _distort_pixels(cv2.perspectiveTransform(G.reshape(-1, 1, 2), H0).reshape(-1, 2), camera) - [x0, y0]
     Hp = cv2.findHomography(G, M, 0)[0]
-    z = np.stack(np.meshgrid(np.arange(n, dtype=np.float64), np.arange(n, dtype=np.float64)), axis=-1).reshape(-1, 2)
+    # S(z) = H0^-1 undistort(Hp z) exactly on the grid; its offset from z (a smooth field, under
+    # a pixel) interpolated bilinearly to every template pixel (within 0.002 px of exact at k1 -0.25)
     S = cv2.perspectiveTransform(
-        _ideal_pixels(cv2.perspectiveTransform(z.reshape(-1, 1, 2), Hp).reshape(-1, 2) + [x0, y0], camera)
-        .reshape(-1, 1, 2), np.linalg.inv(H0)).reshape(n, n, 2)
-    warped = _bilinear(full, S[..., 0], S[..., 1])
+        _ideal_pixels(cv2.perspectiveTransform(G.reshape(-1, 1, 2), Hp).reshape(-1, 2) + [x0, y0], camera)
+        .reshape(-1, 1, 2), np.linalg.inv(H0)).reshape(-1, 2)
+    off = (S - G).reshape(m, m, 2).astype(np.float32)
+    q = (np.arange(n, dtype=np.float64) + 0.5) * (m - 1) / n  # template pixel centres in grid units
+    qx, qy = np.meshgrid(q, q)
+    zx, zy = np.meshgrid(np.arange(n, dtype=np.float64), np.arange(n, dtype=np.float64))
+    warped = _bilinear(full, zx + _bilinear(off[..., 0], qx, qy), zy + _bilinear(off[..., 1], qx, qy))
     raw_tc = _distort_pixels(cv2.perspectiveTransform(tc.reshape(-1, 1, 2).astype(np.float64), H0).reshape(-1, 2),
                              camera) - [x0, y0]
     R_tc = cv2.perspectiveTransform(raw_tc.reshape(-1, 1, 2), np.linalg.inv(Hp)).reshape(-1, 2)
