@@ -3,13 +3,20 @@
 Pipeline per trial (see ``docs/groundtruth.md``):
 
 1. Every frame is read; a frame that cannot be decoded fails the trial (docs/trial-format.md).
-2. Undistortion: when the trial's distortion is non-zero the grey image is undistorted with
-   ``cv2.remap`` (maps from ``cv2.initUndistortRectifyMap`` with the *same* K as new camera
-   matrix), so tag edges are straight lines again, as AprilTag's quad fit assumes, and the
-   pose is solved for an ideal pinhole camera K.
+2. Lens distortion (non-zero ``dist``): the frame is *not* resampled. Tags are detected and
+   refined in the raw frame (step 3 and 3b) and only their corner *points* are undistorted
+   (``vtbench.render.camera.undistort_pixels``, iterated, to the ideal pinhole K), so every pose
+   is solved for K without distortion. (Undistorting the whole grey frame with ``cv2.remap``, as
+   before, interpolated each pixel at its own sub-pixel phase, which blurred and shifted the tag
+   edges: 1.45 mm against 0.42 mm median on the rig with k1 = -0.1; docs/groundtruth.md.)
 3. Detection: pupil-apriltags (tag families of the layout). AprilTag puts pixel centres at
    (0.5, 0.5); corners are shifted by -0.5 px to OpenCV's convention (centre of the top-left
    pixel at (0, 0)) before any pose maths.
+3b. ECC corner refinement (:func:`refine_corners_ecc_blur`): the official tag image, blurred as
+   the tag is, aligned to the frame by a homography. With distortion the tag in the raw frame is
+   a homography of the template followed by the distortion, which over one tag is a homography
+   plus a sub-pixel warp; the template (not the image) is warped by that remainder
+   (:func:`_warped_template`), and the refined raw corners are undistorted as points.
 4. Pose of each tag: ``cv2.solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`` gives both solutions
    of the planar ambiguity, each refined with ``solvePnPRefineLM``. If the second solution's
    RMS reprojection error is within ``ambiguity_ratio`` of the first (or of the tag's median
