@@ -699,35 +699,80 @@ def png_problem(data: bytes | Path, width: int | None, height: int | None, *, cr
             data = data.read_bytes()
         except OSError as e:  # a folder or a dangling link named like a frame
             return f"cannot read it: {e.strerror.lower() if e.strerror else type(e).__name__}"
+    return _png_check(data, width, height, crc)[1]
+
+
+def _png_check(data: bytes, width: int | None, height: int | None, crc: bool) -> tuple[list[PngChunk], str | None]:
+    """:func:`png_chunks` of ``data`` and why it is not a readable ``width x height`` PNG (None: it is)."""
     chunks, why = png_chunks(data, crc=crc)
     if why is None and width is not None:
         a = chunks[0][1]
         w, h = int.from_bytes(data[a : a + 4], "big"), int.from_bytes(data[a + 4 : a + 8], "big")
         if (w, h) != (width, height):
             why = f"{w}x{h} pixels, metadata says {width}x{height}"
-    return why
+    return chunks, why
+
+
+def png_frame_time(data: bytes, chunks: list[PngChunk] | None = None) -> int | None:
+    """The trial-clock time in a frame PNG's ``vtbench.t_ns`` chunk (:func:`write_frame_file`),
+    or None (a frame written by other means, or not a complete PNG; ``chunks``: those of
+    :func:`png_chunks`, if already known)."""
+    if chunks is None:
+        chunks, why = png_chunks(data)
+        if why is not None:
+            return None
+    for ctype, a, b in chunks:
+        if ctype == b"tEXt":
+            key, _, value = data[a:b].partition(b"\x00")
+            if key == PNG_TIME_KEY and value.isdigit():
+                return int(value)
+    return None
+
+
+def _scan_frames(trial: Trial, crc: bool) -> tuple[list[tuple[int, str]], list[tuple[int, int]]]:
+    """One read of every frame file: (index, why) of those that are not a readable PNG of the
+    metadata's size, and (index, t_ns) of the readable ones whose own ``vtbench.t_ns`` chunk
+    differs from their row in ``camera/timestamps.csv``."""
+    cam = trial.meta.camera
+    bad: list[tuple[int, str]] = []
+    moved: list[tuple[int, int]] = []
+    for i in range(trial.n_frames):
+        try:
+            data = trial.frame_path(i).read_bytes()
+        except OSError as e:  # a folder or a dangling link named like a frame
+            bad.append((i, f"cannot read it: {e.strerror.lower() if e.strerror else type(e).__name__}"))
+            continue
+        chunks, why = _png_check(data, cam.width, cam.height, crc)
+        if why:
+            bad.append((i, why))
+        elif (t := png_frame_time(data, chunks)) is not None and t != int(trial.frame_t_ns[i]):
+            moved.append((i, t))
+    return bad, moved
 
 
 def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
     """(index, why) of every frame of ``trial`` that is not a readable PNG of the metadata's
     size (:func:`png_problem`; without ``crc`` only the structure)."""
-    cam = trial.meta.camera
-    out = []
-    for i in range(trial.n_frames):
-        why = png_problem(trial.frame_path(i), cam.width, cam.height, crc=crc)
-        if why:
-            out.append((i, why))
-    return out
+    return _scan_frames(trial, crc)[0]
 
 
 def check_frames_readable(trial: Trial, *, crc: bool = False) -> Trial:
     """The one unreadable-frame rule (docs/trial-format.md): a trial with a frame that is not
-    a readable PNG is invalid; VtbenchError naming the first such file and the count."""
-    bad = frame_problems(trial, crc=crc)
+    a readable PNG is invalid; VtbenchError naming the first such file and the count. In the
+    same read, each frame file that carries its time (``vtbench.t_ns``, written with it) must
+    be listed in ``camera/timestamps.csv`` at that time: rows edited, or files swapped or
+    renamed, would pair every frame with another's time and pose."""
+    bad, moved = _scan_frames(trial, crc)
     if bad:
         i, why = bad[0]
         raise VtbenchError(f"frame {i} is unreadable ({why}); {len(bad)} of {trial.n_frames} frames unreadable"
                            " (restore them from the recording, see docs/trial-format.md)", trial.frame_path(i))
+    if moved:
+        i, t = moved[0]
+        raise VtbenchError(f"frame {i} was taken at t_ns={t} (its vtbench.t_ns chunk) but {FRAME_TIMES_FILE} lists it at"
+                           f" t_ns={int(trial.frame_t_ns[i])}; {len(moved)} of {trial.n_frames} frames disagree (rows"
+                           f" edited, or files swapped or renamed): restore {FRAME_TIMES_FILE} and the frames from the"
+                           " recording", trial.frame_path(i))
     return trial
 
 
@@ -895,39 +940,7 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     trial = Trial(root, meta, t_frames, files, hand, events)
     if check_frames:
         check_frames_readable(trial)
-        check_frame_times(trial)
     return trial
-
-
-def png_time(path: Path) -> int | None:
-    """The trial-clock time in the ``vtbench.t_ns`` chunk right after a frame file's ``IHDR``
-    (:func:`write_frame_file`), or None if it has none (a frame written by other means)."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(33 + 8 + len(PNG_TIME_KEY) + 1 + 24)
-    except OSError:
-        return None
-    key = b"tEXt" + PNG_TIME_KEY + b"\x00"
-    if head[37 : 37 + len(key)] != key:
-        return None
-    n = int.from_bytes(head[33:37], "big") - len(key) + 4
-    value = head[37 + len(key) : 37 + len(key) + n]
-    return int(value) if 0 < n <= 24 and value.isdigit() else None
-
-
-def check_frame_times(trial: Trial) -> None:
-    """Each frame file that carries its time (``vtbench.t_ns``, written with it) must be
-    listed in ``camera/timestamps.csv`` at that time: rows edited, or files swapped or renamed,
-    would pair every frame with another's time and pose; VtbenchError naming the first such
-    file and the count."""
-    bad = [(i, t) for i in range(trial.n_frames)
-           if (t := png_time(trial.frame_path(i))) is not None and t != int(trial.frame_t_ns[i])]
-    if bad:
-        i, t = bad[0]
-        raise VtbenchError(f"frame {i} was taken at t_ns={t} (its vtbench.t_ns chunk) but {FRAME_TIMES_FILE} lists it at"
-                           f" t_ns={int(trial.frame_t_ns[i])}; {len(bad)} of {trial.n_frames} frames disagree (rows"
-                           f" edited, or files swapped or renamed): restore {FRAME_TIMES_FILE} and the frames from the"
-                           " recording", trial.frame_path(i))
 
 
 def check_same_clock(hand_t: NDArray[np.int64], frame_t: NDArray[np.int64], where: str | Path,

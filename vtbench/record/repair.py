@@ -36,7 +36,6 @@ from vtbench.io.trial import (
     FRAMES_DIR,
     HAND_FILE,
     META_FILE,
-    PNG_TIME_KEY,
     PngChunk,
     Trial,
     encode_png,
@@ -45,6 +44,7 @@ from vtbench.io.trial import (
     load_meta,
     load_trial,
     png_chunks,
+    png_frame_time,
     read_csv_table,
     write_frame_file,
 )
@@ -86,17 +86,6 @@ def _png_chunks(data: bytes) -> list[PngChunk] | None:
 def png_is_complete(data: bytes) -> bool:
     """True if ``data`` is a whole PNG whose chunks all check (see :func:`_png_chunks`)."""
     return _png_chunks(data) is not None
-
-
-def png_frame_time(data: bytes, chunks: list[tuple[bytes, int, int]] | None = None) -> int | None:
-    """The ``vtbench.t_ns`` time chunk of a complete frame PNG, or None (``chunks``: those of
-    :func:`_png_chunks`, if already known)."""
-    for ctype, a, b in chunks if chunks is not None else _png_chunks(data) or []:
-        if ctype == b"tEXt":
-            key, _, value = data[a:b].partition(b"\x00")
-            if key == PNG_TIME_KEY and value.isdigit():
-                return int(value)
-    return None
 
 
 def _cut_torn_tail(path: Path) -> int:
