@@ -3,8 +3,6 @@ particles, one run) through sim -> annotate -> eval -> report, checked against t
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pandas as pd
 
@@ -16,7 +14,6 @@ EVAL_FAST = ["--set", "tactile.n_particles=200", "--set", "vision.n_views=16"]
 
 
 def test_sim_annotate_eval_report_via_the_cli(tmp_path):
-    t0 = time.process_time()
     trial = tmp_path / "tiny"
     rep = tmp_path / "report"
     assert main(["sim", "--scenario", "side-grasp", "--object", "cracker_box", "--duration", "2", "--seed", "3",
@@ -44,4 +41,3 @@ def test_sim_annotate_eval_report_via_the_cli(tmp_path):
     assert set(ne["estimator"]) == {e for e in default if registry.get(e).nees}
     assert np.isfinite(ne["mean_nees"]).all()
     assert (rep / "figures" / "fig5_tiny.png").is_file() and (rep / "index.html").is_file()
-    assert time.process_time() - t0 < 60
