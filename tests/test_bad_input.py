@@ -303,6 +303,18 @@ def _(tmp, t):
     return ["info", str(t)], ["meta.json", "contact_threshold", "'high'"]
 
 
+@case("info: meta.json created_utc is a number")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(created_utc=1766370684))
+    return ["info", str(t)], ["meta.json", "created_utc", "1766370684"]
+
+
+@case("info: meta.json created_utc is not a time")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(created_utc="yesterday"))
+    return ["info", str(t)], ["meta.json", "created_utc", "'yesterday'"]
+
+
 @case("info: meta.json tags is an object")
 def _(tmp, t):
     _meta(t, lambda d: d.update(tags={"id": 0}))

@@ -230,19 +230,33 @@ def test_load_berkeley_and_plain_layouts(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "kwargs, match",
+    "kwargs, match, named",
     [
-        ({"with_vt": False}, "untextured"),
-        ({"with_image": False}, "untextured"),
-        ({"drop_face": "+x"}, "open edges that no repair closes"),
-        ({"size": 50.0}, "millimetres"),
+        ({"with_vt": False}, "untextured", "textured.obj"),
+        ({"with_image": False}, "texture image 'texture_map.png' it names .map_Kd. does not exist", "textured.mtl"),
+        ({"drop_face": "+x"}, "open edges that no repair closes", "textured.obj"),
+        ({"size": 50.0}, "millimetres", "textured.obj"),
     ],
 )
-def test_loader_defects(tmp_path, kwargs, match):
+def test_loader_defects(tmp_path, kwargs, match, named):
     of.write_cube_folder(tmp_path / "bad", **kwargs)
     with pytest.raises(VtbenchError, match=match) as e:
         load_model_dir(tmp_path / "bad")
-    assert "textured.obj" in str(e.value)  # names the file
+    assert named in str(e.value)  # names the file
+
+
+def test_missing_or_unreadable_material_files_are_named(tmp_path):
+    """trimesh puts a 2 x 2 placeholder texture in place of a missing .mtl (the model then
+    loads with 3 SIFT keypoints and vision never detects it) and drops an unreadable image."""
+    no_mtl = of.write_cube_folder(tmp_path / "no_mtl")
+    (no_mtl / "textured.mtl").unlink()
+    with pytest.raises(VtbenchError, match="material library 'textured.mtl' it names .mtllib. does not exist"):
+        load_model_dir(no_mtl)
+    bad_png = of.write_cube_folder(tmp_path / "bad_png")
+    (bad_png / "texture_map.png").write_bytes(b"not a png")
+    with pytest.raises(VtbenchError, match="'texture_map.png' it names .map_Kd. cannot be read") as e:
+        load_model_dir(bad_png)
+    assert "textured.mtl" in str(e.value)
 
 
 def test_export_then_load_roundtrip(tmp_path):

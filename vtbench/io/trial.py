@@ -17,6 +17,7 @@ import re
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -313,11 +314,25 @@ class TrialMeta:
             camera=CameraInfo.from_json(_req(d, "camera", where), where),
             hand=hand,
             tags=tags,
-            created_utc=d.get("created_utc", ""),
+            created_utc=_created_utc(d.get("created_utc", ""), where),
             status=status,
             schema_version=version,
             extra=extra or {},
         )
+
+
+def _created_utc(value: object, where: str | Path) -> str:
+    """``created_utc`` as written: empty, or an ISO 8601 time (``2026-12-22T02:31:24Z``)."""
+    if not isinstance(value, str):
+        raise VtbenchError(f"created_utc must be an ISO 8601 time string such as \"2026-12-22T02:31:24Z\","
+                           f" got {value!r}", where)
+    if value:
+        try:
+            datetime.fromisoformat(value)
+        except ValueError:
+            raise VtbenchError(f"created_utc {value!r} is not an ISO 8601 time (such as \"2026-12-22T02:31:24Z\")",
+                               where) from None
+    return value
 
 
 # --------------------------------------------------------------------------------------------

@@ -120,6 +120,44 @@ def _texture_bgr(visual, where: Path) -> np.ndarray:
     return np.ascontiguousarray(arr[..., ::-1])
 
 
+def _referenced_file(line: str, base: Path) -> Path:
+    """The file a ``mtllib`` / ``map_Kd`` statement names, relative to ``base``: the whole
+    argument if that exists (names with spaces), else its last word (after options such as
+    ``-s 1 1 1``)."""
+    arg = line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else ""
+    whole = base / arg
+    return whole if whole.is_file() or not arg else base / arg.split()[-1]
+
+
+def check_obj_materials(obj_file: Path) -> None:
+    """Every material library an OBJ names (``mtllib``) exists, and every diffuse texture those
+    libraries name (``map_Kd``) exists and is a readable image. trimesh fills a missing library
+    with a 2 x 2 placeholder texture and drops an unreadable image without a word, and the
+    vision estimator then has nothing to detect; VtbenchError naming the file instead."""
+    from PIL import Image, UnidentifiedImageError
+
+    with open(obj_file, encoding="utf-8", errors="replace") as f:
+        libs = [ln for ln in f if ln.startswith("mtllib")]
+    for ln in libs:
+        mtl = _referenced_file(ln, obj_file.parent)
+        if not mtl.is_file():
+            raise VtbenchError(f"the material library {mtl.name!r} it names (mtllib) does not exist next to it; copy"
+                               " the .mtl with its texture image into the model folder", obj_file)
+        with open(mtl, encoding="utf-8", errors="replace") as f:
+            maps = [ln.strip() for ln in f if ln.strip().startswith("map_Kd")]
+        for m in maps:
+            img = _referenced_file(m, mtl.parent)
+            if not img.is_file():
+                raise VtbenchError(f"the texture image {img.name!r} it names (map_Kd) does not exist", mtl)
+            try:
+                with Image.open(img) as im:
+                    im.load()
+            except (OSError, UnidentifiedImageError, ValueError) as e:
+                detail = " ".join(str(e).split())[:120]
+                raise VtbenchError(f"the texture image {img.name!r} it names (map_Kd) cannot be read: {detail}",
+                                   mtl) from None
+
+
 def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     """Parse one mesh file (OBJ with its MTL and image, glTF/GLB, PLY) into a
     :class:`TexturedMesh` with per-corner UVs and vertices merged by position (so the mesh can
@@ -129,6 +167,8 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
 
     kind = mesh_file.suffix.lower().lstrip(".")
     what = kind.upper()
+    if kind == "obj":
+        check_obj_materials(mesh_file)
     # process=False keeps the per-(v, vt) vertex split trimesh makes, so visual.uv[faces] are the
     # per-corner UVs. Do NOT pass maintain_order=True: with it, trimesh 4.x keeps one UV per
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
