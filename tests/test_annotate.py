@@ -497,6 +497,20 @@ def test_wrist_interpolation_hand_computed(tmp_path) -> None:
     assert np.isclose(Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=True)[2], 22.5)
 
 
+def test_wrist_in_millimetres_is_refused(tmp_path) -> None:
+    from vtbench.groundtruth.wrist import load_wrist
+
+    T0 = pose.make(Rotation.identity(), [0.0, 0.0, 500.0])  # 0.5 m written in mm
+    p = tmp_path / "w.csv"
+    _write_wrist_csv(p, np.array([0, 1_000_000_000]), np.stack([T0, T0]))
+    with pytest.raises(VtbenchError, match=r"500 m from the camera \(row 2\), more than 10 m: translations must be in metres"):
+        load_wrist(p)
+    q = tmp_path / "hand_eye.toml"
+    q.write_text("T_cam_wrist = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 600], [0, 0, 0, 1]]\n")
+    with pytest.raises(VtbenchError, match="600 m from the camera, more than 10 m"):
+        load_wrist(q)
+
+
 def test_examples_load(tmp_path) -> None:
     from vtbench.groundtruth.wrist import load_wrist
     from vtbench.record.inputs import load_tag_layout

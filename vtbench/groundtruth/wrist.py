@@ -26,6 +26,19 @@ from vtbench.errors import VtbenchError
 from vtbench.io.trial import int_column, pose_columns, read_csv_table, read_json
 
 WRIST_COLUMNS = tuple(pose_columns("T_cam_wrist"))
+# no AprilTag on an in-hand object resolves from further away (a 5 cm tag is ~4 px at 10 m
+# with a 640 px, 60 deg camera): a wrist further out is in other units
+MAX_WRIST_DISTANCE_M = 10.0
+
+
+def _check_distance(T_cam_wrist: NDArray[np.float64], path: Path) -> None:
+    """Every translation of ``T_cam_wrist`` (M, 4, 4) within :data:`MAX_WRIST_DISTANCE_M`."""
+    d = np.linalg.norm(T_cam_wrist[:, :3, 3], axis=1)
+    if len(d) and float(d.max()) > MAX_WRIST_DISTANCE_M:
+        k = int(np.argmax(d))
+        where = "" if len(d) == 1 else f" (row {k + 2})"
+        raise VtbenchError(f"the wrist is {d[k]:.4g} m from the camera{where}, more than {MAX_WRIST_DISTANCE_M:g} m:"
+                           " translations must be in metres (millimetres x 0.001)", path)
 
 
 @dataclass(frozen=True)
@@ -71,6 +84,7 @@ def load_wrist(path: str | Path) -> ExternalWrist:
         if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6) or np.linalg.det(T[:3, :3]) < 0 \
                 or not np.allclose(T[3], [0, 0, 0, 1]):
             raise VtbenchError("T_cam_wrist is not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)", path)
+        _check_distance(T[None], path)
         return ExternalWrist(path, digest, None, T[None])
     if suffix != ".csv":
         raise VtbenchError(f"wrist poses must be a .csv track or a .toml/.json fixed transform, got {suffix!r}", path)
@@ -99,4 +113,6 @@ def load_wrist(path: str | Path) -> ExternalWrist:
     if np.any(np.abs(qn - 1.0) > 1e-3):
         k = int(np.argmax(np.abs(qn - 1.0)))
         raise VtbenchError(f"quaternion of row {k + 2} has norm {qn[k]:.4f}, not 1 (order qx,qy,qz,qw)", path)
-    return ExternalWrist(path, digest, t_ns, pose.from_vec7(vals))
+    T_track = pose.from_vec7(vals)
+    _check_distance(T_track, path)
+    return ExternalWrist(path, digest, t_ns, T_track)
