@@ -977,6 +977,12 @@ def _(tmp, t):
     return ["annotate", str(t)], ["000002.png", "frame 2 is unreadable", "no such file"]
 
 
+@case("info: events.csv rows out of time order")
+def _(tmp, t):
+    (t / "events.csv").write_text("t_ns,event\n100000000,close_command\n50000000,first_contact\n")
+    return ["info", str(t)], ["events.csv", "not in time order", "first_contact, t_ns=50000000", "sort the rows"]
+
+
 @case("info: events.csv opens before it closes")
 def _(tmp, t):
     (t / "events.csv").write_text("t_ns,event\n50000000,open_command\n100000000,close_command\n")

@@ -857,7 +857,10 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
     tab = read_csv_table(path, EVENT_COLUMNS, allow_partial_tail=allow_partial_tail)
     t = int_column(tab["t_ns"], "t_ns", path)
     if len(t) > 1 and np.any(np.diff(t) < 0):
-        raise VtbenchError("events are not in time order", path)
+        i = int(np.flatnonzero(np.diff(t) < 0)[0])
+        names = list(tab["event"])
+        raise VtbenchError(f"events are not in time order: data row {i + 2} ({names[i + 1]}, t_ns={t[i + 1]}) comes"
+                           f" after row {i + 1} ({names[i]}, t_ns={t[i]}); sort the rows by t_ns", path)
     for name in tab["event"]:
         if name not in KNOWN_EVENTS:
             raise VtbenchError(f"unknown event {name!r}; known events: {', '.join(KNOWN_EVENTS)}", path)
