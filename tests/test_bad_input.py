@@ -977,6 +977,22 @@ def _(tmp, t):
     return ["annotate", str(t)], ["000002.png", "frame 2 is unreadable", "no such file"]
 
 
+@case("info: events.csv in seconds on streams that start at 0")
+def _(tmp, t):
+    for name in ("camera/timestamps.csv", "hand/hand.csv"):  # a clock that starts at 0, as rosbag offsets do
+        rows = (t / name).read_text().splitlines()
+        i = rows[0].split(",").index("t_ns")
+        t0 = int(rows[1].split(",")[i])
+        (t / name).write_text("\n".join([rows[0]] + [",".join(str(int(v) - t0 + 1) if k == i else v
+                                                                for k, v in enumerate(r.split(",")))
+                                                       for r in rows[1:]]) + "\n")
+    for f in sorted((t / "camera" / "frames").glob("*.png")):  # frames without their time chunk
+        import cv2
+        cv2.imwrite(str(f), cv2.imread(str(f)))
+    (t / "events.csv").write_text("t_ns,event\n1,start\n2,close_command\n3,open_command\n")
+    return ["info", str(t)], ["events.csv", "within 1 ns of each other", "not seconds or milliseconds"]
+
+
 @case("info: events.csv rows out of time order")
 def _(tmp, t):
     (t / "events.csv").write_text("t_ns,event\n100000000,close_command\n50000000,first_contact\n")

@@ -888,6 +888,13 @@ def check_events_in_streams(events: Sequence[Event], frame_t: NDArray[np.int64],
     if not spans:
         return
     t0, t1 = min(a for a, _ in spans), max(b for _, b in spans)
+    grasp = sorted(e.t_ns for e in events if e.name in GRASP_EVENTS)
+    # commands and contacts of a grasp lie tens of ms apart at least; within 1 us of each other
+    # over streams of a tenth of a second or more they were written in seconds or milliseconds
+    if len(grasp) >= 2 and grasp[-1] - grasp[0] < 1_000 and t1 - t0 > 100_000_000:
+        raise VtbenchError(f"the grasp events lie within {grasp[-1] - grasp[0]} ns of each other (t_ns {grasp[0]}.."
+                           f"{grasp[-1]}) in streams of {(t1 - t0) / 1e9:.3g} s: event times must be integer nanoseconds"
+                           " (seconds x 1e9), not seconds or milliseconds", where)
     for e in events:
         if e.name in GRASP_EVENTS and not t0 - EVENT_SLACK_NS <= e.t_ns <= t1 + EVENT_SLACK_NS:
             raise VtbenchError(f"{e.name} at t_ns={e.t_ns} is more than {EVENT_SLACK_NS / 1e9:g} s outside the trial's"
