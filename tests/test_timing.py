@@ -44,3 +44,15 @@ def test_info_warns_of_a_gap_in_the_hand_stream(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "t0: warning: hand/hand.csv: 1 gap(s) longer than 5 x its 25 ms period" in out
     assert out.splitlines()[-1] == "all trials valid"
+
+
+def test_a_second_grasp_in_one_trial_is_named():
+    from vtbench.hand.events import repeated_grasp_warnings
+    from vtbench.io.trial import Event
+
+    one = [Event(1_000, "start"), Event(2_000, "close_command"), Event(5_000, "open_command")]
+    assert repeated_grasp_warnings(one) == [] and repeated_grasp_warnings([]) == []
+    two = one + [Event(7_000, "close_command"), Event(9_000, "open_command")]
+    (w,) = repeated_grasp_warnings(two)
+    assert w.startswith("events.csv holds 2 close_command and 2 open_command events")
+    assert "close_command at t_ns=2000, open_command at t_ns=5000" in w and "one trial per grasp" in w

@@ -166,6 +166,22 @@ def grasp_events(
     return GraspEvents(t_close, t_first, None if t_open is None else int(t_open), t_lost, source, how), det
 
 
+def repeated_grasp_warnings(recorded: list[Event]) -> list[str]:
+    """One line when ``events.csv`` holds more than one ``close_command`` or ``open_command``
+    (a regrasp within one trial): the phases use the first of each (:func:`grasp_events`), so a
+    second grasp is scored as the release; empty otherwise."""
+    closes = [e.t_ns for e in recorded if e.name == "close_command"]
+    opens = [e.t_ns for e in recorded if e.name == "open_command"]
+    if len(closes) <= 1 and len(opens) <= 1:
+        return []
+    first = f"close_command at t_ns={closes[0]}" if closes else "no close_command"
+    if opens:
+        first += f", open_command at t_ns={opens[0]}"
+    return [f"events.csv holds {len(closes)} close_command and {len(opens)} open_command events: only the first"
+            f" grasp ({first}) is evaluated as the grasp, and what follows its open command counts as the"
+            " release; to evaluate each grasp, split the recording into one trial per grasp"]
+
+
 def phase_of(t_ns: NDArray[np.int64], events: GraspEvents) -> NDArray[np.str_]:
     """(N,) grasp phase at each time: ``pre-grasp`` before the first contact, ``grasp`` from
     it, ``release`` from the open command (Table 1)."""
