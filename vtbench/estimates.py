@@ -7,6 +7,7 @@ metrics and reports consume nothing else. Stored as
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,10 @@ BASE_COLS = ["t_ns", "valid", *POSE_COLS, "confidence", "mode"]
 HOLD_INTERVALS = 1.5
 
 
+# pandas 3 parses every float exactly by default (and deprecates the option); pandas 2 needs it
+_EXACT_FLOATS: dict[str, Any] = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+
+
 @dataclass
 class EstimateTrack:
     """Per-sample estimates of ``T_wrist_object``.
@@ -38,7 +43,8 @@ class EstimateTrack:
     ``extra`` holds further per-sample float columns (e.g. ``ess``, ``reliability``).
     ``diagnostics``: what the estimator reports about the run as a whole (JSON-ready; e.g.
     ``warning``: one line saying why it gave no pose); not stored in the CSV, the evaluation
-    writes it to ``metrics.json``.
+    writes it to ``metrics.json`` and, with ``provenance`` (what the run read,
+    :mod:`vtbench.evaluation.provenance`), to the track's sidecar JSON.
     """
 
     estimator: str
@@ -51,6 +57,7 @@ class EstimateTrack:
     mode: list[str] = None  # type: ignore[assignment]  # (N,) "detected", "tracked", "lost", "contact", "fused"
     extra: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.t_ns)
@@ -95,10 +102,32 @@ class EstimateTrack:
             df[k] = np.asarray(v, dtype=float)
         return df
 
+    def digest(self) -> str:
+        """Digest of the content (times, validity, the poses of valid rows, covariances,
+        confidence, modes, extra columns; every NaN alike, -0.0 as 0.0): the same for a track and
+        its stored copy (``DerivedStore.load_track``); diagnostics and provenance left out."""
+        def floats(a: NDArray[np.float64]) -> bytes:
+            x = np.ascontiguousarray(a, dtype=np.float64) + 0.0
+            x[np.isnan(x)] = np.nan
+            return x.tobytes()
+
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.t_ns, dtype=np.int64).tobytes())
+        h.update(np.ascontiguousarray(self.valid, dtype=bool).tobytes())
+        h.update(floats(self.T_wrist_object[self.valid]))  # invalid rows carry no pose
+        h.update(floats(self.cov))
+        h.update(floats(self.confidence))
+        h.update("\n".join(self.mode).encode())
+        for k in sorted(self.extra):
+            h.update(k.encode() + b"\0")
+            h.update(floats(self.extra[k]))
+        return h.hexdigest()[:24]
+
     def save(self, path: str | Path) -> None:
-        """Write atomically as CSV."""
+        """Write atomically as CSV (17 significant digits: every float reads back exactly; the
+        poses through their 7-vectors, which the derived store keeps exactly beside it)."""
         df = self.to_frame()
-        atomic.write_with(path, lambda tmp: df.to_csv(tmp, index=False, float_format="%.9g"))
+        atomic.write_with(path, lambda tmp: df.to_csv(tmp, index=False, float_format="%.17g"))
 
     @staticmethod
     def load(path: str | Path, estimator: str | None = None) -> EstimateTrack:
@@ -109,7 +138,7 @@ class EstimateTrack:
         if not ends_with_newline(path):
             raise VtbenchError("the last line is cut short (no newline at the end)" + fix, path)
         try:
-            df = pd.read_csv(path, keep_default_na=True)
+            df = pd.read_csv(path, keep_default_na=True, **_EXACT_FLOATS)
         except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
             raise VtbenchError(f"cannot parse estimate CSV: {e}{fix}", path) from None
         missing = [c for c in BASE_COLS if c not in df.columns]

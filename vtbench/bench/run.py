@@ -404,7 +404,7 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
             c_gt_base = time.process_time() - c0
             t0, c0 = time.perf_counter(), time.process_time()
             ev = compute_trial(trial_dir, cfg=cfg, estimators=list(ESTIMATORS), runs=1, seed=ctx.seed,
-                               progress=on_stage)
+                               progress=on_stage, use_stored=False)  # every estimator computed, none taken
             total, total_cpu = time.perf_counter() - t0, time.process_time() - c0
             close_stage()
     m = ev.metrics

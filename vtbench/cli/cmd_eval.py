@@ -33,7 +33,9 @@ def register(app: typer.Typer) -> None:
         sdf_backend: str | None = typer.Option(None, "--sdf-backend",
                                                help="Signed distances of the tactile filter: grid, open3d or fcl "
                                                "(= --set tactile.sdf_backend=...)."),
-        force: bool = typer.Option(False, "--force", help="Re-evaluate trials already evaluated with these settings."),
+        force: bool = typer.Option(False, "--force", help="Re-evaluate trials already evaluated with these settings, computing every estimate"
+                                   " again (without it, a stored run made with the same code, inputs, settings and"
+                                   " seed is taken: its provenance, docs/trial-format.md)."),
         workers: int = typer.Option(1, "--workers", min=1,
                                     help="Run the units (per trial: ground truth, each run of each estimator, "
                                     "errors) in N local processes."),

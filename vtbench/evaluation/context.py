@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vtbench.evaluation import provenance
 from vtbench.fusion.ekf import FingerMotion
 from vtbench.fusion.inputs import finger_motion, hand_tag_covariance
 from vtbench.groundtruth.io import (
@@ -114,6 +115,11 @@ class TrialContext:
     def hand_tag_covariance(self) -> Any:
         """The hand-tag pose's error covariance of this trial (``fusion.inputs``), once."""
         return hand_tag_covariance(self.trial, self.groundtruth)
+
+    @cached_property
+    def inputs_digest(self) -> str:
+        """Digest of the trial's files the estimators read (``evaluation.provenance``), once."""
+        return provenance.inputs_digest(self)
 
     @cached_property
     def phases(self) -> NDArray[np.str_]:

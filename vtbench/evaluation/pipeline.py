@@ -10,7 +10,8 @@ vision and tactile), each with a seed derived from the base seed, the trial id a
 ``derived/estimates/<estimator>/run_<k>.csv``, per-frame errors to ``derived/errors.csv`` and
 the summary to ``derived/metrics.json`` (all atomic). Raw data is only read. A trial whose
 metrics were computed with the same configuration, seed, runs and estimators is skipped unless
-``force``.
+``force``; otherwise a stored run with this run's provenance is taken instead of computed
+(:mod:`vtbench.evaluation.provenance`; not with ``force``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import logging
 import time
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,7 @@ from vtbench import metrics as m
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
 from vtbench.evaluation import errors as err
-from vtbench.evaluation import registry
+from vtbench.evaluation import provenance, registry
 from vtbench.evaluation.config import EvalConfig
 from vtbench.evaluation.context import TrialContext, cached_context, load_context
 from vtbench.evaluation.distributed import Unit, run_units
@@ -118,12 +119,14 @@ def compute(
     seed: int = 0,
     progress: Progress | None = None,
     reuse_upstream: bool = False,
+    use_stored: bool = True,
 ) -> TrialEvaluation:
     """Run the needed estimators on one trial and compute the errors, here, serially. Reads
     only; see :func:`write_evaluation`. ``reuse_upstream``: estimators marked ``reusable``
     (vision, tactile) take each run's track from ``derived/estimates/`` where an earlier
     evaluation left it (the fusions are cheap; iterate on them without re-running the
-    estimators). :func:`evaluate_many` runs the same steps as units on workers."""
+    estimators). With ``use_stored`` a stored run whose provenance is this one's is taken
+    (:func:`run_estimator`). :func:`evaluate_many` runs the same steps as units on workers."""
     if runs < 1:
         raise VtbenchError(f"--runs must be >= 1, got {runs}")
     ctx = ctx.with_rules(*cfg.grasp_rules(ctx.trial.meta.hand.contact_threshold))
@@ -139,7 +142,7 @@ def compute(
         for est in wanted:
             report(f"{est.name} run {k + 1}/{runs}", step / n_steps)
             first = tracks[est.name][0] if k > 0 and est.checks_repeat else None
-            tr, secs, cpu_s = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream, first)
+            tr, secs, cpu_s = run_estimator(ctx, est, cfg, k, seed, done, reuse_upstream, first, use_stored)
             seconds[est.name] = seconds.get(est.name, 0.0) + secs
             cpu[est.name] = cpu.get(est.name, 0.0) + cpu_s
             done[est.name] = tr
@@ -151,23 +154,46 @@ def compute(
 
 def run_estimator(ctx: TrialContext, est: Estimator, cfg: EvalConfig, run: int, seed: int,
                   upstream: dict[str, EstimateTrack], reuse_upstream: bool = False,
-                  first: EstimateTrack | None = None) -> tuple[EstimateTrack, float, float]:
+                  first: EstimateTrack | None = None, use_stored: bool = True) -> tuple[EstimateTrack, float, float]:
     """Run ``run`` of ``est`` on the trial (its seed from :func:`run_seed`), given the same
-    run's tracks of what it requires; returns the completed track, its wall seconds and the
-    CPU seconds of this process meanwhile. ``first``: run 0's track of an estimator that
-    ``checks_repeat``, taken as this run's when :meth:`Estimator.repeats` says it is (vision
-    whose every detection has the same outcome with this run's seed)."""
+    run's tracks of what it requires; returns the completed track with its provenance, its wall
+    seconds and the CPU seconds of this process meanwhile.
+
+    Taken instead of computed, in this order: with ``reuse_upstream`` the stored track of a
+    ``reusable`` estimator, unchecked; the stored track whose provenance is this run's
+    (:mod:`vtbench.evaluation.provenance`: same code, inputs, parameters, upstream tracks and
+    seed); for an estimator that ``checks_repeat`` (vision, whose seed only reaches RANSAC),
+    ``first`` (run 0's track) or a stored track made with another seed when
+    :meth:`Estimator.repeats` says this seed gives it too. ``use_stored=False`` (``eval
+    --force``) takes no stored track but with ``reuse_upstream``."""
     ctx = ctx.with_rules(*cfg.grasp_rules(ctx.trial.meta.hand.contact_threshold))  # itself when set already
     params = est.params(cfg)
     s = run_seed(seed, ctx.trial_id, run)
     t0, c0 = time.perf_counter(), time.process_time()
+    ups = {r: upstream[r] for r in est.requires}
+    prov = provenance.of_run(ctx, est, cfg, params, s, ups)
     if reuse_upstream and est.reusable and ctx.store.has_track(est.name, run):
-        tr = est.complete(ctx, ctx.store.load_track(est.name, run))
+        # unchecked: the stored run as computed, with the provenance it has, or else the CSV's
+        # (older versions) with none, so that it is never taken unasked later
+        kept = ctx.store.load_stored(est.name, run)
+        tr = est.complete(ctx, kept if kept is not None else ctx.store.load_track(est.name, run))
+        return tr, time.perf_counter() - t0, time.process_time() - c0
+    stored = ctx.store.load_stored(est.name, run) if use_stored else None
+    if stored is not None and stored.provenance["key"] == prov["key"]:
+        tr = est.complete(ctx, stored)
+        log.info("%s: %s run %d taken from derived/ (same code, inputs, settings and seed)", ctx.trial.path,
+                 est.name, run)
     elif first is not None and est.repeats(ctx, first, params, s):
         tr = first
+    elif (est.checks_repeat and stored is not None and stored.provenance.get("seedless") == prov["seedless"]
+          and est.repeats(ctx, cand := est.complete(ctx, stored), params, s)):
+        tr = cand
+        log.info("%s: %s run %d taken from derived/ (made with another seed that gives the same)",
+                 ctx.trial.path, est.name, run)
     else:
-        tr = est.complete(ctx, est.run(ctx, {r: upstream[r] for r in est.requires}, params, s))
-    return tr, time.perf_counter() - t0, time.process_time() - c0
+        tr = est.complete(ctx, est.run(ctx, ups, params, s))
+    prov["digest"] = tr.digest()
+    return replace(tr, provenance=prov), time.perf_counter() - t0, time.process_time() - c0
 
 
 def finish_evaluation(ctx: TrialContext, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, *, runs: int,
@@ -353,7 +379,7 @@ def evaluate_many(
             continue
         try:
             trials[p] = load_trial(p, check_frames=False)
-            units += trial_units(trials[p], cfg, wanted, runs, seed, reuse_upstream)
+            units += trial_units(trials[p], cfg, wanted, runs, seed, reuse_upstream, use_stored=not force)
         except VtbenchError as e:
             if on_done:
                 on_done(p, None, str(e))
@@ -392,7 +418,7 @@ def evaluate_many(
 
 
 def trial_units(trial: Trial, cfg: EvalConfig, wanted: list[str], runs: int, seed: int,
-                reuse_upstream: bool = False) -> list[Unit]:
+                reuse_upstream: bool = False, use_stored: bool = True) -> list[Unit]:
     """The units of one trial's evaluation, keyed ``(trial path, kind, ...)``: its
     ``groundtruth``; ``(path, "estimate", run, name)`` for every run and needed estimator,
     after the ground truth and the same run's required estimators; ``errors`` after all."""
@@ -411,7 +437,7 @@ def trial_units(trial: Trial, cfg: EvalConfig, wanted: list[str], runs: int, see
             cost = est.cost_per_s * dur_s
             if k > 0 and est.checks_repeat:  # after run 0, which it is probably equal to
                 deps, cost = (*deps, (p, "estimate", 0, name)), REPEAT_CHECK_COST * cost
-            units.append(Unit(key, estimate_unit, partial(_estimate_args, p, name, cfg, k, seed, reuse_upstream),
+            units.append(Unit(key, estimate_unit, partial(_estimate_args, p, name, cfg, k, seed, reuse_upstream, use_stored),
                               deps=deps, cost=cost))
             est_keys.append(key)
     units.append(Unit((p, "errors"), errors_unit, partial(_errors_args, p, wanted, cfg, runs, seed),
@@ -440,17 +466,17 @@ def groundtruth_unit(trial_dir: Path, opts: AnnotateOptions) -> AnnotationResult
 
 def estimate_unit(trial_dir: Path, name: str, cfg: EvalConfig, run: int, seed: int,
                   upstream: dict[str, EstimateTrack], reuse_upstream: bool,
-                  first: EstimateTrack | None) -> tuple[EstimateTrack, float, float]:
+                  first: EstimateTrack | None, use_stored: bool = True) -> tuple[EstimateTrack, float, float]:
     """Worker unit: :func:`run_estimator` on the trial at ``trial_dir``."""
     return run_estimator(cached_context(trial_dir, cfg.grasp_rules), registry.get(name), cfg, run, seed, upstream,
-                         reuse_upstream, first)
+                         reuse_upstream, first, use_stored)
 
 
-def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse: bool,
+def _estimate_args(p: Path, name: str, cfg: EvalConfig, k: int, seed: int, reuse: bool, use_stored: bool,
                    done: dict[Any, Any]) -> tuple[Any, ...]:
     upstream = {key[3]: v[0] for key, v in done.items() if key[1] == "estimate" and key[2] == k}
     first = done[(p, "estimate", 0, name)][0] if k > 0 and (p, "estimate", 0, name) in done else None
-    return p, name, cfg, k, seed, upstream, reuse, first
+    return p, name, cfg, k, seed, upstream, reuse, first, use_stored
 
 
 def errors_unit(trial_dir: Path, tracks: dict[str, list[EstimateTrack]], cfg: EvalConfig, runs: int, seed: int,

@@ -4,6 +4,8 @@ ground truth, all written atomically (``vtbench.io.atomic``); raw recordings are
 Layout (see ``docs/trial-format.md``)::
 
     derived/estimates/<estimator>/run_<k>.csv   EstimateTrack per estimator and run
+    derived/estimates/<estimator>/run_<k>.json  its provenance and diagnostics (evaluation.provenance)
+    derived/estimates/<estimator>/run_<k>.poses.npy  its poses exactly (the CSV's quaternions to ~1e-16)
     derived/errors.csv                          per-frame errors (estimator, run, reference, ...)
     derived/metrics.json                        the evaluation summary (written last)
     derived/groundtruth/                        vtbench annotate (vtbench.groundtruth.io)
@@ -13,7 +15,9 @@ Every other module reaches these files through a :class:`DerivedStore`.
 
 from __future__ import annotations
 
+import json
 import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -78,8 +82,27 @@ class DerivedStore:
     def estimate_path(self, estimator: str, run: int) -> Path:
         return self.root / ESTIMATES_DIR / estimator / f"run_{int(run)}.csv"
 
+    def sidecar_path(self, estimator: str, run: int) -> Path:
+        """``run_<k>.json`` next to the track: its provenance and diagnostics."""
+        return self.estimate_path(estimator, run).with_suffix(".json")
+
     def save_track(self, estimator: str, run: int, track: EstimateTrack) -> None:
+        """Write the track, then its sidecar (the old sidecar removed first: a write cut short
+        leaves a track without one, which is computed again, never a sidecar that describes
+        another track)."""
+        side, exact = self.sidecar_path(estimator, run), self.exact_poses_path(estimator, run)
+        side.unlink(missing_ok=True)
+        exact.unlink(missing_ok=True)
         track.save(self.estimate_path(estimator, run))
+        if track.provenance:
+            atomic.write_with(exact, lambda tmp: np.save(tmp, np.asarray(track.T_wrist_object, np.float64)))
+            atomic.write_text(side, json.dumps({"provenance": track.provenance, "diagnostics": track.diagnostics},
+                                               indent=1, sort_keys=True, default=str) + "\n")
+
+    def exact_poses_path(self, estimator: str, run: int) -> Path:
+        """``run_<k>.poses.npy``: the track's poses (N, 4, 4) exactly as computed (the CSV's
+        quaternions give them back to about 1e-16 only)."""
+        return self.estimate_path(estimator, run).with_suffix(".poses.npy")
 
     def runs(self, estimator: str) -> list[int]:
         """The stored run indices of ``estimator``, ascending."""
@@ -90,6 +113,32 @@ class DerivedStore:
 
     def has_track(self, estimator: str, run: int) -> bool:
         return self.estimate_path(estimator, run).is_file()
+
+    def load_stored(self, estimator: str, run: int) -> EstimateTrack | None:
+        """The stored run as it was computed, with its provenance and diagnostics, when its
+        sidecar, its exact poses and its CSV agree (the content digest the sidecar recorded);
+        None otherwise (no track or sidecar, a damaged or edited file): then it is computed again."""
+        side = self.sidecar_path(estimator, run)
+        if not (side.is_file() and self.has_track(estimator, run) and self.exact_poses_path(estimator, run).is_file()):
+            return None
+        try:
+            d = json.loads(side.read_text(encoding="utf-8"))
+            track = EstimateTrack.load(self.estimate_path(estimator, run), estimator)
+            T = np.load(self.exact_poses_path(estimator, run), allow_pickle=False)
+        except (json.JSONDecodeError, UnicodeDecodeError, OSError, ValueError, VtbenchError):
+            return None
+        prov = d.get("provenance") if isinstance(d, dict) else None
+        diag = d.get("diagnostics") if isinstance(d, dict) else None
+        if not (isinstance(prov, dict) and isinstance(prov.get("key"), str) and isinstance(diag, dict)):
+            return None
+        v = track.valid
+        if T.shape != track.T_wrist_object.shape or T.dtype != np.float64 or \
+                not np.allclose(T[v], track.T_wrist_object[v], rtol=0.0, atol=1e-9):  # the CSV's poses
+            return None
+        T = np.array(T)
+        T[~v] = np.nan
+        track = replace(track, T_wrist_object=T, provenance=prov, diagnostics=diag)
+        return track if track.digest() == prov.get("digest") else None
 
     def load_track(self, estimator: str, run: int) -> EstimateTrack:
         return EstimateTrack.load(self.estimate_path(estimator, run), estimator)
