@@ -38,11 +38,11 @@ def _pressed_trial(root: Path, counts: float) -> Path:
 def test_rules_are_settings_checked_stamped_and_used(tmp_path):
     base = load_config(None)
     c0, m0 = base.grasp_rules(20.0)
-    assert c0.threshold == 20.0 and c0.spike_half_window == 3 and m0.move_rad == 0.05  # threshold 0: the trial's
-    cfg = load_config(None, ["contact.threshold=50", "contact.spike_half_window=2", "events.move_rad=0.08"])
+    assert c0.threshold == 20.0 and c0.spike_half_window_s == 0.075 and m0.move_rad == 0.05  # threshold 0: the trial's
+    cfg = load_config(None, ["contact.threshold=50", "contact.spike_half_window_s=0.05", "events.move_rad=0.08"])
     c, m = cfg.grasp_rules(20.0)
-    assert (c.threshold, c.spike_half_window, m.move_rad) == (50.0, 2, 0.08)
-    assert cfg.digest() != base.digest() and cfg.to_dict()["contact"]["spike_half_window"] == 2
+    assert (c.threshold, c.spike_half_window_s, m.move_rad) == (50.0, 0.05, 0.08)
+    assert cfg.digest() != base.digest() and cfg.to_dict()["contact"]["spike_half_window_s"] == 0.05
     stamp = _stamp(cfg, ["tactile"], 1, 0)
     assert stamp["contact"]["threshold"] == 50 and stamp["events"]["move_rad"] == 0.08
     for bad, needle in [("contact.min_sensors=1.5", "contact.min_sensors must be an integer"),
@@ -62,3 +62,47 @@ def test_rules_are_settings_checked_stamped_and_used(tmp_path):
     t1 = ctx.with_rules(*base.grasp_rules(trial.meta.hand.contact_threshold)).first_contact_ns
     assert t1 is not None and abs(t1 - 1e9) <= 25e6
     assert ctx.with_rules(*cfg.grasp_rules(trial.meta.hand.contact_threshold)).first_contact_ns is None
+
+
+def test_a_sample_count_key_is_refused_with_its_new_name_and_unit(tmp_path, capsys):
+    """The settings that were counts of samples or frames are times now: an old key, in a
+    config file or ``--set`` or a table given to the rule itself, fails in one line naming the
+    key in seconds and what the old default is in it (exit 2 on the CLI)."""
+    from vtbench.cli.main import main
+    from vtbench.hand.contact import ContactRule
+    from vtbench.vision.params import VisionParams
+
+    f = tmp_path / "old.toml"
+    f.write_text("[contact]\nspike_half_window = 3\n")
+    with pytest.raises(VtbenchError, match=r"old.toml: contact.spike_half_window \(hand samples\) is now"
+                                           r" contact.spike_half_window_s, in seconds \(3 samples at 40 Hz = 0.075 s\)"):
+        load_config(f)
+    f.write_text("[vision]\nredetect_interval = 10\n")
+    with pytest.raises(VtbenchError, match=r"vision.redetect_interval \(camera frames\) is now vision.redetect_interval_s"):
+        load_config(f)
+    with pytest.raises(VtbenchError, match=r"--set vision.redetect_interval=5: .*redetect_interval_s, in seconds"):
+        load_config(None, ["vision.redetect_interval=5"])
+    with pytest.raises(VtbenchError, match="is now contact.spike_half_window_s"):
+        ContactRule.from_dict({"spike_half_window": 3})
+    with pytest.raises(VtbenchError, match="is now vision.redetect_interval_s"):
+        VisionParams.from_dict({"redetect_interval": 10})
+    assert main(["info", "--set", "contact.spike_half_window=3"]) == 2
+    out = capsys.readouterr()
+    lines = [ln for ln in (out.out + out.err).splitlines() if ln.strip()]
+    assert lines == ["vtbench: error: --set contact.spike_half_window=3: contact.spike_half_window (hand samples) is"
+                     " now contact.spike_half_window_s, in seconds (3 samples at 40 Hz = 0.075 s): rename the key and"
+                     " give the time"]
+
+
+def test_a_stamp_from_before_the_seconds_reads_its_window_at_the_trials_rate():
+    """``metrics.json`` written before the change stamps ``spike_half_window`` in samples: the
+    report reads it as that many of the trial's own samples (3 at 40 Hz, 3 at 10 Hz too)."""
+    from vtbench.evaluation.config import stamped_rules
+    from vtbench.hand.contact import spike_samples
+
+    for rate in (40.0, 10.0):
+        t = np.round(np.arange(200) / rate * 1e9).astype(np.int64)
+        c, _ = stamped_rules({"threshold": 0.0, "spike_half_window": 3}, {}, 20.0, t)
+        assert spike_samples(c, 1.0 / rate) == 3 and c.threshold == 20.0
+    c, _ = stamped_rules({"spike_half_window_s": 0.075}, {}, 20.0, t)
+    assert c.spike_half_window_s == 0.075

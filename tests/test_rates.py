@@ -73,3 +73,72 @@ def test_the_rigs_rates_score_as_before() -> None:
                               np.arange(len(frames)) % 7 != 3)
     _, ok0 = at_frames.index_at(frames, max_age_ns=0)
     assert np.array_equal(ok0, at_frames.valid)
+
+
+# -- settings in seconds: the same meaning at any hand or camera rate (docs/conventions.md) ----
+
+
+def _presses(rate_hz: float, events: list[tuple[float, int, float]], duration_s: float = 4.0,
+             seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A hand stream of one sensor at ``rate_hz`` (0.4 ms jitter, +-1 count noise): (t_ns (N,),
+    pressure (N, 1)) with ``value`` counts added over ``n`` samples from ``at_s`` for each
+    (at_s, n, value) of ``events``."""
+    rng = np.random.default_rng(seed)
+    n = int(round(duration_s * rate_hz))
+    t = np.arange(n) / rate_hz + rng.normal(0.0, 0.4e-3, n)
+    p = rng.integers(-1, 2, (n, 1)).astype(float)
+    for at_s, k, value in events:
+        i = int(round(at_s * rate_hz))
+        p[i:i + k, 0] += value
+    return np.round(t * 1e9).astype(np.int64), p
+
+
+def test_a_short_real_press_survives_the_spike_filter_at_10_hz() -> None:
+    """At 10 Hz the 0.075 s half window is 1 sample: a one-sample bad read is removed, a 0.3 s
+    press (3 samples) is kept whole (the old 3-sample window, 0.3 s there, removed it)."""
+    from vtbench.hand.contact import ContactRule, detect_contacts, hampel
+
+    t, p = _presses(10.0, [(1.0, 1, 4000.0), (2.5, 3, 60.0)])
+    det = detect_contacts(t, p, ContactRule())
+    s = t / 1e9 - t[0] / 1e9
+    press = (s >= 2.45) & (s < 2.75)
+    assert det.contact[press, 0].all() and press.sum() == 3
+    assert not det.contact[~press, 0].any(), "the bad read at 1 s is no contact"
+    assert det.spikes[0] == 1
+    old, _ = hampel(p, 3, ContactRule().spike_k, 0.5 * ContactRule().threshold)  # 3 samples: 0.3 s at 10 Hz
+    assert (old[press, 0] < 20).all(), "the window in samples took the press for a burst"
+
+
+def test_a_30_ms_burst_is_removed_at_100_hz() -> None:
+    """At 100 Hz the half window is 8 samples: bursts of 3 and 7 samples (30, 70 ms) go, a 0.3 s
+    press stays."""
+    from vtbench.hand.contact import ContactRule, detect_contacts, spike_samples
+
+    assert spike_samples(ContactRule(), 0.01) == 8
+    t, p = _presses(100.0, [(1.0, 3, 900.0), (1.6, 7, 900.0), (2.5, 30, 60.0)])
+    det = detect_contacts(t, p, ContactRule())
+    s = t / 1e9 - t[0] / 1e9
+    press = (s >= 2.495) & (s < 2.795)
+    assert det.contact[press, 0].all() and not det.contact[~press, 0].any()
+    assert det.spikes[0] == 10
+
+
+def test_the_rigs_rates_give_the_old_counts() -> None:
+    """At 40 Hz and 30 fps (and with the rig's jitter in the median interval) the defaults in
+    seconds are exactly the old counts: 3 hand samples, 10 frames between redetections; at
+    other rates they scale with it."""
+    from vtbench.hand.contact import ContactRule, spike_samples
+    from vtbench.io.timing import median_interval_s, samples_in
+    from vtbench.vision.params import VisionParams
+
+    hand = median_interval_s(_track(40.0, 0.0, 10.0).t_ns, 0.0)
+    cam = median_interval_s(_track(30.0, 0.0, 10.0, jitter_ms=0.3).t_ns, 0.0)
+    assert abs(hand - 0.025) < 1e-4 and abs(cam - 1 / 30) < 1e-4
+    for h in (0.025, hand):
+        assert spike_samples(ContactRule(), h) == 3
+    assert spike_samples(ContactRule(), 0.1) == 1 and spike_samples(ContactRule(spike_half_window_s=0.0), 0.025) == 0
+    for c in (1 / 30, cam):
+        assert samples_in(VisionParams().redetect_interval_s, c) == 10
+    assert samples_in(VisionParams().redetect_interval_s, 1 / 15) == 5
+    assert samples_in(VisionParams().redetect_interval_s, 1 / 60) == 20
+    assert median_interval_s(np.array([5], np.int64), 0.025) == 0.025

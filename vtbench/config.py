@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +74,31 @@ def parse_override(text: str) -> tuple[list[str], Any]:
     return key.strip().split("."), parsed
 
 
+@dataclass(frozen=True)
+class Renamed:
+    """A setting that was renamed when its unit changed (a count of samples became seconds):
+    the old key is refused, with the new key, its unit and what the old default was in it."""
+
+    old: str  # the old key, e.g. "spike_half_window"
+    new: str  # the new key, e.g. "spike_half_window_s"
+    old_unit: str  # what the old key counted, e.g. "hand samples"
+    example: str  # the old default in the new unit at the rig's rate, e.g. "3 samples at 40 Hz = 0.075 s"
+
+    def message(self, section: str) -> str:
+        return (f"{section}.{self.old} ({self.old_unit}) is now {section}.{self.new}, in seconds"
+                f" ({self.example}): rename the key and give the time")
+
+
+def check_renamed(section: str, keys: Iterable[str], renamed: Iterable[Renamed], where: str | Path | None = None
+                  ) -> None:
+    """A VtbenchError naming the new key and its unit if ``keys`` (of ``[section]``) holds a
+    renamed one (:class:`Renamed`), so an old settings file fails in one line that says the fix."""
+    ks = set(keys)
+    for r in renamed:
+        if r.old in ks:
+            raise VtbenchError(r.message(section), where)
+
+
 def _kind(v: Any) -> str | None:
     """The TOML type a setting's default asks for (None: any)."""
     if isinstance(v, bool):
@@ -109,10 +136,11 @@ def check_types(defaults: dict[str, Any], values: dict[str, Any], where: str | P
             check_type(f"{prefix}{k}", v, defaults[k], where)
 
 
-def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+def apply_overrides(cfg: dict[str, Any], overrides: list[str],
+                    renamed: Mapping[str, tuple[Renamed, ...]] | None = None) -> dict[str, Any]:
     """Return a copy of the nested dict ``cfg`` with ``section.key=value`` overrides applied.
     Unknown keys are an error (a typo must not pass silently), and so is a value of another
-    type than the one it replaces."""
+    type than the one it replaces; a key of ``renamed[section]`` says its new name."""
     import copy
 
     out = copy.deepcopy(cfg)
@@ -124,6 +152,8 @@ def apply_overrides(cfg: dict[str, Any], overrides: list[str]) -> dict[str, Any]
                 raise VtbenchError(f"override {text!r}: no section {k!r}; known: {sorted(node)}")
             node = node[k]
         if keys[-1] not in node:
+            if renamed and len(keys) == 2:
+                check_renamed(keys[0], keys[-1:], renamed.get(keys[0], ()), f"--set {text}")
             raise VtbenchError(f"override {text!r}: no key {keys[-1]!r}; known: {sorted(node)}")
         check_type(".".join(keys), value, node[keys[-1]], f"--set {text}")
         node[keys[-1]] = value

@@ -10,7 +10,9 @@
 [events]           # vtbench.hand.events.MotionRule fields (grasp commands from joint motion)
 ```
 
-Unknown sections or keys are errors. ``vtbench tune`` writes such a file; ``vtbench eval
+Unknown sections or keys are errors; a key renamed when its unit became seconds (``RENAMED``:
+``contact.spike_half_window``, ``vision.redetect_interval``) is refused with its new name.
+``vtbench tune`` writes such a file; ``vtbench eval
 --config FILE --set section.key=value`` reads it.
 """
 
@@ -19,24 +21,34 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
+import numpy as np
 import tomli_w
+from numpy.typing import NDArray
 
-from vtbench.config import apply_overrides, check_types, read_toml
+from vtbench.config import Renamed, apply_overrides, check_renamed, check_types, read_toml
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import registry
 from vtbench.fusion.ekf import FusionParams
+from vtbench.hand import contact as contact_rule
 from vtbench.hand.contact import ContactRule
 from vtbench.hand.events import MotionRule
 from vtbench.io import atomic
+from vtbench.io.timing import median_interval_s
 from vtbench.tactile.params import TactileParams
+from vtbench.vision import params as vision_params
 from vtbench.vision.params import VisionParams
 
 ESTIMATORS = tuple(registry.default_names())  # the default set (the demo, `vtbench eval`)
 SECTIONS = ("vision", "tactile", "fusion", "fusion-adaptive", "eval", "contact", "events")  # the parameter sets
+# per section, the keys renamed when a count of samples or frames became seconds
+RENAMED: Mapping[str, tuple[Renamed, ...]] = MappingProxyType(
+    {"contact": contact_rule.RENAMED, "vision": vision_params.RENAMED})
 
 
 @dataclass
@@ -67,6 +79,20 @@ def grasp_rules(contact: dict[str, Any], events: dict[str, Any], trial_threshold
     if not c["threshold"]:
         c["threshold"] = float(trial_threshold)
     return ContactRule.from_dict(c), MotionRule(**{**dataclasses.asdict(MotionRule()), **events})
+
+
+def stamped_rules(contact: dict[str, Any], events: dict[str, Any], trial_threshold: float,
+                  hand_t_ns: NDArray[np.int64]) -> tuple[ContactRule, MotionRule]:
+    """The rules a ``metrics.json`` stamp records (:func:`grasp_rules`). A stamp written before
+    the spike window was a time has ``spike_half_window`` in hand samples: it is read as that
+    many of the trial's own samples (``hand_t_ns`` (N,) [ns], at their median interval), the
+    window the metrics were computed with."""
+    c = dict(contact)
+    if "spike_half_window" in c and "spike_half_window_s" not in c:
+        n = c.pop("spike_half_window")
+        if isinstance(n, (int, float)) and not isinstance(n, bool):
+            c["spike_half_window_s"] = float(n) * median_interval_s(hand_t_ns, contact_rule.RIG_INTERVAL_S)
+    return grasp_rules(c, events, trial_threshold)
 
 
 def default_config() -> dict[str, dict[str, Any]]:
@@ -160,6 +186,7 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None) -> 
         for sec, vals in user.items():
             if not isinstance(vals, dict):
                 raise VtbenchError(f"[{sec}] must be a table of settings, got {vals!r}", path)
+            check_renamed(sec, vals, RENAMED.get(sec, ()), path)
             unknown = sorted(set(vals) - set(d[sec]))
             if unknown:
                 raise VtbenchError(f"[{sec}] has unknown key(s) {unknown}", path)
@@ -167,7 +194,7 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None) -> 
             d[sec].update(vals)
         where = path
     if overrides:
-        d = apply_overrides(d, overrides)
+        d = apply_overrides(d, overrides, RENAMED)
     return EvalConfig.from_dict(d, where)
 
 

@@ -5,10 +5,11 @@ TakkTile cell (an MPL115A2 barometer under rubber, see ``docs/hand.md``) breaks 
 four ways, and each has its own remedy here (``docs/tactile.md`` states the rule):
 
 - **spikes** (a bad I2C read: one absurd sample, sometimes a short burst) -> a Hampel filter
-  over ``2 * spike_half_window + 1`` samples: a sample further than ``spike_k`` robust standard
-  deviations (1.4826 MAD) *and* more than half the threshold from the window's median is
-  replaced by that median. Bursts of up to ``spike_half_window`` samples are removed; a real
-  press, which lasts longer, keeps its step edges.
+  over ``2 * h + 1`` samples, ``h`` the samples of the stream in ``spike_half_window_s``
+  (``vtbench.io.timing.samples_in`` at its median interval: 3 at 40 Hz, 1 at 10 Hz, 8 at
+  100 Hz): a sample further than ``spike_k`` robust standard deviations (1.4826 MAD) *and*
+  more than half the threshold from the window's median is replaced by that median. Bursts of
+  up to ``h`` samples are removed; a real press, which lasts longer, keeps its step edges.
 - **drift** (temperature moves the zero offset during a trial) -> a per-sensor baseline taken
   before the grasp and then following the reading at most ``drift_rate_per_s`` while the sensor
   is not in contact (frozen while it is). A press rises by tens of counts within a few samples,
@@ -38,9 +39,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vtbench.config import Renamed, check_renamed
 from vtbench.errors import VtbenchError
+from vtbench.io.timing import median_interval_s, samples_in
 
 MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this = its standard deviation
+RIG_INTERVAL_S = 0.025  # the rig's 40 Hz hand stream: the interval of a stream of one sample
+RENAMED = (Renamed("spike_half_window", "spike_half_window_s", "hand samples", "3 samples at 40 Hz = 0.075 s"),)
 
 
 @dataclass(frozen=True)
@@ -51,8 +56,9 @@ class ContactRule:
     """Counts above the baseline that enter contact (the ReFlex driver's default threshold)."""
     release_fraction: float = 0.5
     """The baseline resumes following below ``baseline + release_fraction * threshold``."""
-    spike_half_window: int = 3
-    """Hampel filter half window in samples: bursts up to this long are removed (75 ms at 40 Hz)."""
+    spike_half_window_s: float = 0.075
+    """Hampel filter half window [s], as a count of the stream's samples (nearest, at its median
+    interval): bursts up to this long are removed (3 samples at 40 Hz, 1 at 10 Hz; 0: no filter)."""
     spike_k: float = 4.0
     """Hampel filter: robust standard deviations beyond which a sample is an outlier."""
     drift_rate_per_s: float = 5.0
@@ -87,6 +93,7 @@ class ContactRule:
     @staticmethod
     def from_dict(d: dict[str, Any]) -> ContactRule:
         known = {f.name for f in fields(ContactRule)}
+        check_renamed("contact", d, RENAMED)
         bad = sorted(set(d) - known)
         if bad:
             raise VtbenchError(f"unknown contact setting(s) {bad}; known: {sorted(known)}")
@@ -103,6 +110,12 @@ class ContactDetection:
     baseline: NDArray[np.float64]  # (N, S) baseline in force at each sample
     spikes: NDArray[np.int64]  # (S,) samples replaced by the spike filter
     constant: NDArray[np.bool_]  # (S,) the reading never changes over the stream
+
+
+def spike_samples(rule: ContactRule, interval_s: float) -> int:
+    """The Hampel half window in samples of a stream with median interval ``interval_s`` [s]:
+    ``rule.spike_half_window_s`` to the nearest sample (3 at the rig's 40 Hz)."""
+    return samples_in(rule.spike_half_window_s, interval_s)
 
 
 def hampel(x: NDArray[np.float64], half_window: int, k: float, floor: float) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
@@ -199,7 +212,9 @@ def detect_contacts(
     if n == 0:
         z = np.zeros((0, s))
         return ContactDetection(z.astype(bool), np.zeros(0, bool), z, z, np.zeros(s, np.int64), np.zeros(s, bool))
-    filt, spikes = hampel(p, rule.spike_half_window, rule.spike_k, 0.5 * rule.threshold)
+    interval = median_interval_s(t, RIG_INTERVAL_S)
+    rate = 1.0 / interval  # [Hz]
+    filt, spikes = hampel(p, spike_samples(rule, interval), rule.spike_k, 0.5 * rule.threshold)
     win_ns = int(rule.baseline_s * 1e9)
     quiet_end = int(t[0] + win_ns) if quiet_until_ns is None else int(quiet_until_ns)
     quiet = (t >= quiet_end - win_ns) & (t < quiet_end)
@@ -207,7 +222,6 @@ def detect_contacts(
         quiet = t <= t[0] + win_ns
     on, off = rule.threshold, rule.release_fraction * rule.threshold
     t_s = (t - t[0]) / 1e9
-    rate = 1e9 / float(np.median(np.diff(t))) if n > 1 else 40.0
     b0 = np.median(filt[quiet], axis=0)
     after: tuple[NDArray[np.float64], float] | None = None
     if rule.bridge_presses and released_ns is not None:

@@ -11,10 +11,16 @@ and ``metrics.json`` keeps them under ``warnings``. The rule (``docs/trial-forma
 - the hand **covers** the camera from its first to its last sample; under ``min_coverage``
   (90 %) of the camera's time range is reported with both ranges (a clock offset, or a hand
   log that started late or stopped early; its gaps are the line above).
+
+Settings that act on a number of samples or frames (a filter's window, a search every so many
+frames) are given in seconds and turned into that number where they are applied, with the
+stream's own median interval (:func:`median_interval_s`, :func:`samples_in`; the rule is in
+``docs/conventions.md``), so they mean the same at 10 or 100 Hz, 15 or 60 fps.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +56,26 @@ def stream_gaps(t_ns: NDArray[np.int64], gap_factor: float = GAP_FACTOR) -> Gaps
     period = float(np.median(dt))
     big = np.flatnonzero(dt > gap_factor * period)
     return Gaps(period, t[big], dt[big])
+
+
+def median_interval_s(t_ns: NDArray[np.int64], default_s: float) -> float:
+    """The median interval [s] between successive times ``t_ns`` (N,) [ns]: the stream's nominal
+    period read off the data (no rate is assumed). ``default_s`` when there are fewer than 2
+    samples or the median is not a positive interval."""
+    t = np.asarray(t_ns, np.int64)
+    if len(t) < 2:
+        return float(default_s)
+    dt = float(np.median(np.diff(t))) / 1e9
+    return dt if math.isfinite(dt) and dt > 0 else float(default_s)
+
+
+def samples_in(duration_s: float, interval_s: float) -> int:
+    """The whole number of samples of period ``interval_s`` [s] nearest to ``duration_s`` [s]
+    (halves round up; 1e-9 of slack so that 0.075 s at 25 ms is 3, not 2.9999...): how a
+    setting in seconds becomes the count it acts on. 0 s is 0 samples."""
+    if duration_s <= 0:
+        return 0
+    return int(math.floor(duration_s / interval_s + 0.5 + 1e-9))
 
 
 def _describe(name: str, gaps: Gaps, t0_ns: int) -> str:

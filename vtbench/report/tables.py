@@ -22,7 +22,7 @@ from vtbench import metrics
 from vtbench.errors import VtbenchError
 from vtbench.evaluation import errors as err
 from vtbench.evaluation import registry
-from vtbench.evaluation.config import grasp_rules
+from vtbench.evaluation.config import stamped_rules
 from vtbench.evaluation.context import TrialContext, load_context
 from vtbench.hand.events import PHASES
 from vtbench.io.derived import DerivedStore
@@ -58,7 +58,8 @@ def load_evaluated(trial_dirs: list[Path]) -> list[EvaluatedTrial]:
         metrics = ctx.store.read_metrics()
         stamp = metrics.get("stamp", {})
         if "contact" in stamp and "events" in stamp:  # the rules the metrics were computed with
-            ctx = ctx.with_rules(*grasp_rules(stamp["contact"], stamp["events"], trial.meta.hand.contact_threshold))
+            ctx = ctx.with_rules(*stamped_rules(stamp["contact"], stamp["events"], trial.meta.hand.contact_threshold,
+                                                trial.hand.t_ns))
         errors = ctx.store.read_errors()
         for est in errors["estimator"].unique():  # every stored track reads (a damaged one fails here,
             ctx.store.load_tracks(str(est))      # before the report writes anything)

@@ -16,7 +16,8 @@ it never repeats a stale pose as fresh.
 The control flow (paper section 2.1, after SimTrack): no pose -> detector on the frame (finger
 pixels masked out); pose -> tracker from the previous pose; tracking reliability below
 ``min_reliability`` -> the pose is dropped and the detector runs on the frame; reliability
-below ``doubt_reliability`` -> the detector also runs every ``redetect_interval`` frames and a
+below ``doubt_reliability`` -> the detector also runs every ``redetect_interval_s`` (as a count of
+frames at the recording's median frame interval: 10 at 30 fps) and a
 detection whose confidence beats the reliability by ``takeover_margin`` replaces the tracked
 pose. A detection is polished by one tracking pass on the same frame (render-flow-solve on
 the detected pose), which keeps its raw pose in the ``det_*`` columns.
@@ -40,6 +41,7 @@ from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
 from vtbench.groundtruth.io import load_groundtruth
 from vtbench.hand.reflex import interpolate_states
+from vtbench.io.timing import median_interval_s, samples_in
 from vtbench.io.trial import CameraInfo, pose_columns
 from vtbench.vision.detector import Detector
 from vtbench.vision.features import get_feature_model
@@ -71,9 +73,14 @@ class VisionPipeline:
     """Stateful detector + tracker over a sequence of frames of one camera."""
 
     def __init__(self, obj: Any, camera: CameraInfo, params: VisionParams | None = None, *,
-                 seed: int = 0, use_cache: bool = True, hand_occluder: Any = None) -> None:
+                 seed: int = 0, use_cache: bool = True, hand_occluder: Any = None,
+                 frame_interval_s: float | None = None) -> None:
+        """``frame_interval_s``: the recording's median frame interval [s] (None: ``1 / camera.fps``),
+        which turns the settings in seconds into frames (``redetect_interval_s``)."""
         self.params = params or VisionParams()
         self.camera = camera
+        interval = float(frame_interval_s) if frame_interval_s is not None else 1.0 / float(camera.fps)
+        self.redetect_frames = samples_in(self.params.redetect_interval_s, interval)  # 10 at 30 fps
         self.features = get_feature_model(obj, self.params, use_cache=use_cache, camera=camera)
         self.detector = Detector(self.features, camera, self.params)
         self.tracker = Tracker(obj.mesh, camera, self.params)
@@ -167,7 +174,7 @@ class VisionPipeline:
                     self.T = res.T_cam_object
                     est = FrameEstimate(res.T_cam_object, "tracked", res.reliability, res.reliability, res.cov,
                                         res.visible_fraction, res.n_points)
-                    if res.reliability < p.doubt_reliability and self.k - self._last_detect >= p.redetect_interval:
+                    if res.reliability < p.doubt_reliability and self.k - self._last_detect >= self.redetect_frames:
                         det = self._detect(frame, hand)
                         if det is not None and det.confidence > res.reliability + p.takeover_margin:
                             est = self._from_detection(frame, det, hand)
@@ -237,7 +244,8 @@ def run_frames(
     occluder = None
     if hand_joints is not None and T_cam_wrist is not None:
         occluder = HandOccluder(camera, params)
-    pipe = (pipeline or VisionPipeline)(obj, camera, params, seed=seed, use_cache=use_cache)
+    interval = median_interval_s(t, 1.0 / float(camera.fps))
+    pipe = (pipeline or VisionPipeline)(obj, camera, params, seed=seed, use_cache=use_cache, frame_interval_s=interval)
     T_cam = np.full((F, 4, 4), np.nan)
     T_wo = np.full((F, 4, 4), np.nan)
     valid = np.zeros(F, bool)
@@ -374,7 +382,8 @@ def repeats_with_seed(trial: Any, obj: Any, track: EstimateTrack, *, params: Vis
     tried = np.asarray(tried, dtype=float)
     joints = _frame_joints(trial, T_cam_wrist)
     occluder = HandOccluder(trial.meta.camera, params) if joints is not None else None
-    pipe = VisionPipeline(obj, trial.meta.camera, params, seed=seed)
+    pipe = VisionPipeline(obj, trial.meta.camera, params, seed=seed,
+                          frame_interval_s=median_interval_s(trial.frame_t_ns, 1.0 / float(trial.meta.camera.fps)))
     for i in np.flatnonzero(np.isfinite(tried)):
         Tw = T_cam_wrist[i]
         hand_fn = None

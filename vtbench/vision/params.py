@@ -12,7 +12,10 @@ import json
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from vtbench.config import Renamed, check_renamed
 from vtbench.errors import VtbenchError
+
+RENAMED = (Renamed("redetect_interval", "redetect_interval_s", "camera frames", "10 frames at 30 fps = 1/3 s"),)
 
 
 @dataclass(frozen=True)
@@ -141,10 +144,12 @@ class VisionParams:
     """Tracking reliability (share of the object's rendered silhouette with consistent,
     inlier flow) below which the tracker hands over to the detector."""
     doubt_reliability: float = 0.6
-    """Below this reliability the detector is also run (every ``redetect_interval`` frames) and a
+    """Below this reliability the detector is also run (every ``redetect_interval_s``) and a
     clearly better detection replaces the tracked pose."""
-    redetect_interval: int = 10
-    """Frames between detector runs while the tracker is in doubt."""
+    redetect_interval_s: float = 1 / 3
+    """Time between detector runs while the tracker is in doubt [s], as a count of the
+    recording's frames (nearest, at its median frame interval): 10 frames at 30 fps, 5 at
+    15 fps, 20 at 60 fps (0: every frame)."""
     takeover_margin: float = 0.25
     """A detection replaces a doubtful tracked pose if its confidence exceeds the tracking
     reliability by this margin."""
@@ -176,6 +181,8 @@ class VisionParams:
             raise VtbenchError(f"vision.ratio must be in (0, 1], got {self.ratio!r}")
         if not 0.1 <= self.track_scale <= 1.0:
             raise VtbenchError(f"vision.track_scale must be in [0.1, 1], got {self.track_scale!r}")
+        if not self.redetect_interval_s >= 0:
+            raise VtbenchError(f"vision.redetect_interval_s must be >= 0 s, got {self.redetect_interval_s!r}")
         if not 0.0 < self.view_fill <= 1.0:
             raise VtbenchError(f"vision.view_fill must be in (0, 1], got {self.view_fill!r}")
 
@@ -184,6 +191,7 @@ class VisionParams:
         """Build from a ``[vision]`` table; unknown keys are an error (a typo must not pass)."""
         d = dict(d or {})
         known = {f.name for f in fields(VisionParams)}
+        check_renamed("vision", d, RENAMED)
         bad = sorted(set(d) - known)
         if bad:
             raise VtbenchError(f"unknown vision setting(s) {bad}; known: {sorted(known)}")
