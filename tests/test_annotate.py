@@ -97,7 +97,7 @@ def test_blur_reuse_keeps_the_truth_with_fewer_alignments(tmp_path, monkeypatch)
     ecc = cv2.findTransformECC
     monkeypatch.setattr(cv2, "findTransformECC", lambda *a: (calls.__setitem__(0, calls[0] + 1), ecc(*a))[1])
     errs, n_calls = {}, {}
-    for name, o in (("reuse", AnnotateOptions(blur_reuse_px=3.0)), ("search", AnnotateOptions(blur_reuse_frames=0))):
+    for name, o in (("reuse", AnnotateOptions(blur_reuse_px=3.0)), ("search", AnnotateOptions(blur_reuse_s=0.0))):
         calls[0] = 0
         gt = annotate_trial(trial, o).groundtruth
         n_calls[name] = calls[0]
@@ -224,7 +224,8 @@ def test_ambiguity_resolved_by_temporal_consistency() -> None:
             d.sols, d.errs = [sols[1], sols[0]], [0.10, 0.12]
         dets.append(d)
     o = AnnotateOptions()
-    _resolve_ambiguity(dets, o)
+    window = o.frame_counts(1 / 30).temporal_window
+    _resolve_ambiguity(dets, o, window)
     d = dets[2]
     assert d.ambiguous
     Ttrue = pose.make(Rotation.from_euler("xyz", [32, -6, 30], degrees=True), [0.02, 0.0, 0.4])
@@ -233,7 +234,7 @@ def test_ambiguity_resolved_by_temporal_consistency() -> None:
     # without neighbours, an ambiguous detection whose solutions disagree is rejected
     lone = [dets[2]]
     lone[0].reason = ""
-    _resolve_ambiguity(lone, o)
+    _resolve_ambiguity(lone, o, window)
     assert lone[0].reason == "ambiguous"
 
 
@@ -537,3 +538,22 @@ def test_declared_tag_never_seen_is_a_warning(scene_trial, tmp_path) -> None:
     res = annotate_trial(load_trial(root))
     assert res.groundtruth.ok.sum() == 10
     assert any(w.startswith("tag id 20 ") for w in res.summary["warnings"])
+
+
+def test_the_frame_options_are_times_counted_at_the_trials_frame_rate() -> None:
+    """``temporal_window_s``, ``full_search_every_s``, ``blur_reuse_s`` are the old 15, 30 and 10
+    frames at 30 fps (also at its jittered median interval), half and twice that at 15 and 60 fps;
+    the detector counts at the interval it is given, else at the camera's nominal fps."""
+    from vtbench.groundtruth.annotate import FrameCounts, TagDetector
+    from vtbench.io.timing import median_interval_s
+
+    rng = np.random.default_rng(0)
+    t = np.round((np.arange(300) / 30 + rng.normal(0, 0.3e-3, 300)) * 1e9).astype(np.int64)
+    for c in (1 / 30, median_interval_s(t, 0.0)):
+        assert AnnotateOptions().frame_counts(c) == FrameCounts(temporal_window=15, full_search_every=30, blur_reuse=10)
+    assert AnnotateOptions().frame_counts(1 / 15) == FrameCounts(8, 15, 5)
+    assert AnnotateOptions().frame_counts(1 / 60) == FrameCounts(30, 60, 20)
+    assert AnnotateOptions.whole_search().frame_counts(1 / 30).blur_reuse == 0
+    cam15 = CameraInfo(64, 48, K, np.zeros(5), 15.0)
+    assert TagDetector(cam15, [], AnnotateOptions()).counts == FrameCounts(8, 15, 5)
+    assert TagDetector(cam15, [], AnnotateOptions(), frame_interval_s=1 / 30).counts == FrameCounts(15, 30, 10)

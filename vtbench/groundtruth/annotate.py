@@ -21,7 +21,7 @@ Pipeline per trial (see ``docs/groundtruth.md``):
    of the planar ambiguity, each refined with ``solvePnPRefineLM``. If the second solution's
    RMS reprojection error is within ``ambiguity_ratio`` of the first (or of the tag's median
    error over the trial, a data-driven noise floor, if larger), the detection is ambiguous and the solution whose rotation is closest to the same tag's pose in the nearest
-   decided frame (within ``temporal_window`` frames, forward then backward) is taken; an
+   decided frame (within ``temporal_window_s``, forward then backward) is taken; an
    ambiguous detection with no such reference is kept only if both solutions agree within
    ``max_ambiguity_deg``.
 5. Tag -> mount: ``T_cam_wrist = T_cam_tag @ inv(T_wrist_tag)``, ``T_cam_object = T_cam_tag @
@@ -32,6 +32,10 @@ Pipeline per trial (see ``docs/groundtruth.md``):
    gaps of at most that many frames between measured frames (slerp), flagged
    ``interpolated``.
 7. On synthetic trials, the measured ``T_wrist_object`` is compared with the rig's truth.
+
+The options that count frames (``temporal_window_s``, ``full_search_every_s``,
+``blur_reuse_s``) are times, turned into frames with the trial's median frame interval
+(:class:`FrameCounts`; 15, 30 and 10 frames at 30 fps), so they mean the same at 15 or 60 fps.
 """
 
 from __future__ import annotations
@@ -63,6 +67,7 @@ from vtbench.groundtruth.io import (
     write_groundtruth,
 )
 from vtbench.groundtruth.wrist import ExternalWrist, load_wrist
+from vtbench.io.timing import median_interval_s, samples_in
 from vtbench.io.trial import (
     FRAME_TIMES_FILE,
     META_FILE,
@@ -95,7 +100,7 @@ class AnnotateOptions:
     ambiguity_ratio: float = 3.0  # alt err < ratio * max(err, noise floor) -> ambiguous
     reproj_floor_px: float = 0.05  # least noise floor; the floor is the tag's median RMS error
     max_ambiguity_deg: float = 5.0  # unresolved ambiguous detection kept only below this
-    temporal_window: int = 15  # frames searched for an ambiguity reference
+    temporal_window_s: float = 0.5  # time searched for an ambiguity reference [s] (15 frames at 30 fps)
     interpolate_gaps: int = 0  # fill gaps of <= this many frames between measured frames
     refine: str = "ecc"  # "ecc": photometric corner refinement on the known tag image; "none"
     min_ecc: float = 0.8  # ECC correlation below this -> keep AprilTag's corners
@@ -103,17 +108,16 @@ class AnnotateOptions:
     wrist_file: str = ""  # T_cam_wrist from this file (groundtruth.wrist) instead of the hand tags
     # speed (docs/performance.md): tags searched in the regions predicted from the previous frame
     # (full frame when one is missed, when a layout tag was not seen in the previous frame, and
-    # every full_search_every frames); tags at least large_tag_px wide searched at twice
-    # quad_decimate
+    # every full_search_every_s); tags at least large_tag_px wide searched at twice quad_decimate
     region_search: bool = True
     region_margin: float = 0.5  # the region: the previous corners' box plus this x the side plus 16 px
-    full_search_every: int = 30
+    full_search_every_s: float = 1.0  # [s] (30 frames at 30 fps; 0: every frame searched whole)
     large_tag_px: float = 60.0  # 0: never decimate further
     # the ECC template's blur searched again only where it can have changed: a tag tracked from
     # the previous frame whose corners moved less than blur_reuse_px keeps the blur found then
     # (one alignment instead of the search) unless that correlates worse by blur_reuse_cc, and
-    # at most blur_reuse_frames frames after a search; 0 frames: always search
-    blur_reuse_frames: int = 10
+    # for less than blur_reuse_s after a search (10 frames at 30 fps); 0 s: always search
+    blur_reuse_s: float = 1 / 3
     blur_reuse_px: float = 1.0
     blur_reuse_cc: float = 0.005
     ecc_iterations: int = 50  # cv2.findTransformECC's termination: at most this many iterations ...
@@ -127,7 +131,23 @@ class AnnotateOptions:
         """The annotation without the speed-ups (the baseline of ``vtbench bench``): every frame
         searched whole at ``quad_decimate``, the template blur searched at every refinement, ECC
         run to an update of 1e-6."""
-        return cls(**{"region_search": False, "large_tag_px": 0.0, "blur_reuse_frames": 0, "ecc_eps": 1e-6, **changes})
+        return cls(**{"region_search": False, "large_tag_px": 0.0, "blur_reuse_s": 0.0, "ecc_eps": 1e-6, **changes})
+
+    def frame_counts(self, frame_interval_s: float) -> FrameCounts:
+        """The options in seconds as frames of a camera with median frame interval
+        ``frame_interval_s`` [s] (``vtbench.io.timing.samples_in``)."""
+        return FrameCounts(samples_in(self.temporal_window_s, frame_interval_s),
+                           samples_in(self.full_search_every_s, frame_interval_s),
+                           samples_in(self.blur_reuse_s, frame_interval_s))
+
+
+@dataclass(frozen=True)
+class FrameCounts:
+    """:class:`AnnotateOptions`' times as frames of one camera (15, 30, 10 at 30 fps)."""
+
+    temporal_window: int  # frames searched each way for an ambiguity reference
+    full_search_every: int  # a frame at least this many after the last whole-frame search is searched whole
+    blur_reuse: int  # a blur is reused for fewer than this many frames after its search
 
 
 @dataclass
@@ -440,9 +460,14 @@ def refine_corners_ecc_blur(grey: NDArray[np.uint8], corners: NDArray[np.float64
 class TagDetector:
     """pupil-apriltags over frames of one camera, with undistortion and tag-pose candidates."""
 
-    def __init__(self, camera: CameraInfo, tags: list[TagSpec], options: AnnotateOptions) -> None:
+    def __init__(self, camera: CameraInfo, tags: list[TagSpec], options: AnnotateOptions,
+                 frame_interval_s: float | None = None) -> None:
+        """``frame_interval_s``: the trial's median frame interval [s] (None: ``1 / camera.fps``),
+        which turns the options in seconds into frames (:meth:`AnnotateOptions.frame_counts`)."""
         self.camera = camera
         self.options = options
+        interval = float(frame_interval_s) if frame_interval_s is not None else 1.0 / float(camera.fps)
+        self.counts = options.frame_counts(interval)
         self.specs = {t.id: t for t in tags}
         self.families = sorted({t.family for t in tags}) or ["tag36h11"]
         self.detector = self._make_detector(float(options.quad_decimate))
@@ -507,12 +532,13 @@ class TagDetector:
     def _refine(self, frame: int, grey: NDArray[np.uint8], c: NDArray[np.float64], tid: int, fam: str
                 ) -> NDArray[np.float64] | None:
         """ECC corners of one layout tag (:func:`refine_corners_ecc_blur`), with the blur of the
-        previous frame where the tag barely moved (``AnnotateOptions.blur_reuse_frames``)."""
+        previous frame where the tag barely moved (``AnnotateOptions.blur_reuse_s``)."""
         o = self.options
+        reuse = self.counts.blur_reuse
         prev = self._blur.get(tid)
         blur = None
-        if prev is not None and o.blur_reuse_frames > 0 and prev[0] == frame - 1 and \
-                frame - prev[4] < o.blur_reuse_frames and np.max(np.linalg.norm(c - prev[1], axis=1)) < o.blur_reuse_px:
+        if prev is not None and reuse > 0 and prev[0] == frame - 1 and \
+                frame - prev[4] < reuse and np.max(np.linalg.norm(c - prev[1], axis=1)) < o.blur_reuse_px:
             blur = prev[2]
             r, key, cc = refine_corners_ecc_blur(grey, c, tid, fam, o.min_ecc, o.ecc_max_blur_px, blur=blur,
                                                  iterations=o.ecc_iterations, eps=o.ecc_eps, camera=self.camera)
@@ -537,7 +563,7 @@ class TagDetector:
         o = self.options
         grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
         grey = np.ascontiguousarray(grey)
-        follows = frame == self._last_frame + 1 and frame - self._last_full < int(o.full_search_every)
+        follows = frame == self._last_frame + 1 and frame - self._last_full < self.counts.full_search_every
         raws = None
         if o.region_search and follows and self._prev and set(self._prev) == set(self.specs):
             raws = self._search_regions(grey)
@@ -586,8 +612,9 @@ def _reject_reprojection_outliers(dets: list[_Det], o: AnnotateOptions) -> None:
             d.reason = "reprojection_outlier"
 
 
-def _resolve_ambiguity(dets: list[_Det], o: AnnotateOptions) -> None:
-    """Pick one pose per detection of ONE tag id (``dets`` in frame order)."""
+def _resolve_ambiguity(dets: list[_Det], o: AnnotateOptions, window: int) -> None:
+    """Pick one pose per detection of ONE tag id (``dets`` in frame order), an ambiguous one by
+    the nearest decided frame within ``window`` frames (``FrameCounts.temporal_window``)."""
     decided: dict[int, NDArray[np.float64]] = {}
     pending: list[_Det] = []
     # the corner noise of this tag in this trial: the median RMS error of its best solutions
@@ -604,7 +631,7 @@ def _resolve_ambiguity(dets: list[_Det], o: AnnotateOptions) -> None:
             decided[d.frame] = d.sols[0][:3, :3]
 
     def reference(frame: int, direction: int) -> NDArray[np.float64] | None:
-        for k in range(1, o.temporal_window + 1):
+        for k in range(1, window + 1):
             R = decided.get(frame + direction * k)
             if R is not None:
                 return R
@@ -731,7 +758,7 @@ def annotate_trial(
     meta = trial.meta
     cam = meta.camera
     specs = {t.id: t for t in meta.tags}
-    detector = TagDetector(cam, meta.tags, o)
+    detector = TagDetector(cam, meta.tags, o, median_interval_s(trial.frame_t_ns, 1.0 / float(cam.fps)))
     F = trial.n_frames
     dets: list[_Det] = []
     t0 = time.perf_counter()
@@ -773,7 +800,8 @@ def annotate_trial(
             d.reason = "duplicate_id"
     for tid in specs:
         _reject_reprojection_outliers([d for d in dets if d.tag_id == tid and d.mount and not d.reason], o)
-        _resolve_ambiguity([d for d in dets if d.tag_id == tid and d.mount and not d.reason], o)
+        _resolve_ambiguity([d for d in dets if d.tag_id == tid and d.mount and not d.reason], o,
+                           detector.counts.temporal_window)
     for d in dets:
         _judge(d, o)
 
@@ -888,6 +916,7 @@ def annotate_trial(
         "undistortion": ("corner points (detected and refined in the raw frame)" if detector.distorted
                          else "none (zero distortion)"),
         "options": o.fingerprint_dict(),
+        "frame_counts": asdict(detector.counts),  # the options in seconds as frames of this camera
         "ms_per_frame": 1000.0 * elapsed / F,
         "fingerprint": _fingerprint(trial, o),
     }
