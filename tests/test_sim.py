@@ -268,6 +268,24 @@ def test_same_seed_same_numbers_other_seed_differs():
     assert not np.allclose(a.camera_recorded.K, c.camera_recorded.K)
 
 
+def test_the_camera_rate_leaves_the_hand_stream_alone():
+    """camera.fps 15 or 30: the same hand stream to the bit (its own clock draws; the physics
+    steps at the rig's 30 fps frames whatever the camera's rate), and the 15 fps frames' truth
+    is the trial's own path at their times."""
+    from vtbench.objects import get_object
+    from vtbench.sim.rig import plan_trial
+    from vtbench.sim.scenario import load_scenario
+
+    obj = get_object("cracker_box")
+    a, b = (plan_trial(load_scenario("side-grasp", ["timing.time_scale=0.12", f"camera.fps={f}"]), obj, 1)
+            for f in (15, 30))
+    assert len(a.frame_t) < len(b.frame_t) and b.pressure.max() > 100
+    for k in ("hand_t_ns", "pressure", "contact", "hand_proximal", "hand_distal", "hand_T_wrist_object"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert np.array_equal(a.frame_T_world_object, b.object_path(a.frame_t))
+    assert np.array_equal(a.frame_T_world_wrist, b.path(a.frame_t))
+
+
 def test_sensor_model_eq9_spreading():
     """One point contact between two sensors loads both, the nearer more (the eq. 9 situation)."""
     from vtbench.sim.sensors import distal_approx, quantise, spring_pressures

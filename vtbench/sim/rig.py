@@ -71,9 +71,10 @@ Progress = Callable[[int, int], None]  # (done, total) frames
 
 # the trial seed's sub-streams, in spawn order (an index never changes: same seed, same trial)
 SEED_STREAMS = ("tremor", "calib", "sensors", "image", "settle", "clutter", "clock", "appearance",
-                "frame_render", "camera_noise", "light", "realism", "hand_build")
+                "frame_render", "camera_noise", "light", "realism", "hand_build", "camera_clock")
 _GENERATORS = SEED_STREAMS[:8]  # the streams drawn from as numpy Generators
 TAG_LIFT_M = 0.0004  # tag face this far outside the surface it is stuck on
+RIG_FPS = 30.0  # the rig's camera rate: the physics steps at its frames at any camera.fps (_clocks)
 
 
 def seed_stream(seed: int, name: str) -> np.random.SeedSequence:
@@ -466,15 +467,18 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
 
     # ---- clocks
     duration = sc.timing.duration_s * sc.timing.time_scale
-    frame_t, hand_t = _clocks(sc, duration, rng["clock"])
+    frame_t, hand_t, rig_t = _clocks(sc, duration, seed)
     t0_ns = int(sc.timing.clock_start_ns)
     frame_t_ns = t0_ns + np.round(frame_t * 1e9).astype(np.int64)
     hand_t_ns = t0_ns + np.round(hand_t * 1e9).astype(np.int64)
 
-    # ---- physics on the union of sample times (plus a regular grid while the fingers move)
+    # ---- physics at the hand samples and the frames of the rig's 30 fps camera (plus a regular
+    # grid while the fingers move): the grasp solver's result depends on its steps, so they do
+    # not follow camera.fps (the hand stream stays the same at any frame rate); frames of another
+    # rate are interpolated between the steps (frame_states)
     rate_p = sc.grasp.physics_rate_hz
     grid = (np.arange(T("close"), min(duration, t_open), 1.0 / rate_p) if rate_p > 0 else np.zeros(0))
-    phys_t = np.unique(np.concatenate([frame_t, hand_t, grid, [t_attach]]))
+    phys_t = np.unique(np.concatenate([rig_t, hand_t, grid, [t_attach]]))
     W_world_wrist = path(phys_t)
 
     held = HeldObject(T_wo0, t_attach, settle_fraction, settle)
@@ -527,9 +531,20 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
             raise RuntimeError("sample time missing from the physics timeline")
         return joints[idx], motor[idx], T_world_obj_phys[idx]
 
-    fj, _, fTo = interp_at(frame_t)
+    def frame_states(ts: Array) -> tuple[Array, Array, Array]:
+        """Joints (F, 7), T_world_object and T_world_wrist (F, 4, 4) at the frame times ``ts``:
+        the physics steps' where every frame is one (the rig's 30 fps), else the joints
+        interpolated linearly between the steps and the poses at the frame times themselves."""
+        idx = np.clip(np.searchsorted(phys_t, ts), 0, len(phys_t) - 1)
+        if np.all(np.isclose(phys_t[idx], ts, atol=1e-12)):
+            j, _, To = interp_at(ts)
+            return j, To, W_world_wrist[idx]
+        Tw = path(ts)
+        j = np.stack([np.interp(ts, phys_t, joints[:, k]) for k in range(joints.shape[1])], axis=1)
+        return j, np.stack([held.world(float(ti), Tw[i]) for i, ti in enumerate(ts)]), Tw
+
+    fj, fTo, fTw = frame_states(frame_t)
     hj, hm, hTo = interp_at(hand_t)
-    fTw = W_world_wrist[np.searchsorted(phys_t, frame_t)]
     hTw = W_world_wrist[np.searchsorted(phys_t, hand_t)]
     hand_T_wo = pose.invert(hTw) @ hTo
 
@@ -602,18 +617,33 @@ def plan_trial(scenario: Scenario, obj, seed: int, object_name: str | None = Non
     )
 
 
-def _clocks(sc: Scenario, duration: float, rng: np.random.Generator) -> tuple[Array, Array]:
-    """Sample times (s) of the camera frames (F,) and the hand stream (N,): nominal rates with
-    the scenario's jitter (the "clock" stream; frames first, then the hand's phase and jitter)."""
+def _clocks(sc: Scenario, duration: float, seed: int) -> tuple[Array, Array, Array]:
+    """Sample times (s) of the camera frames (F,), the hand stream (N,) and the frames of the
+    rig's 30 fps camera (R,; the physics steps at them, whatever ``camera.fps`` is): nominal
+    rates with the scenario's jitter, each from its own draws of the trial seed, so that
+    changing ``camera.fps`` leaves the hand stream as it was (and ``sensors.rate_hz`` the frames).
+
+    The "clock" stream draws the jitter of the R = ``floor(duration * RIG_FPS)`` rig frames,
+    then the hand's phase and jitter, at any ``camera.fps``; the camera's frames take the rig
+    frames' jitter, the ones beyond the R-th (a camera faster than 30 fps) from "camera_clock".
+    A 30 fps trial thus keeps the numbers of the one stream the camera and the hand shared."""
     fps = sc.camera.fps
     n_frames = max(1, int(math.floor(duration * fps)))
-    fr = np.arange(n_frames) / fps + rng.normal(0, sc.camera.frame_jitter_ms * 1e-3, n_frames)
-    frame_t = _monotone(np.maximum(fr, 0.0))
+    n_rig = max(1, int(math.floor(duration * RIG_FPS)))
+    sigma_f = sc.camera.frame_jitter_ms * 1e-3
+    clock = np.random.default_rng(seed_stream(seed, "clock"))
+    rig_jitter = clock.normal(0, sigma_f, n_rig)
+    jitter = rig_jitter[:n_frames]
+    if n_frames > n_rig:
+        extra = np.random.default_rng(seed_stream(seed, "camera_clock")).normal(0, sigma_f, n_frames - n_rig)
+        jitter = np.concatenate([jitter, extra])
+    frame_t = _monotone(np.maximum(np.arange(n_frames) / fps + jitter, 0.0))
+    rig_t = _monotone(np.maximum(np.arange(n_rig) / RIG_FPS + rig_jitter, 0.0))
     rate = sc.sensors.rate_hz
     n_hand = max(1, int(math.floor(duration * rate)))
-    h0 = rng.uniform(0, 1.0 / rate)
-    ht = h0 + np.arange(n_hand) / rate + rng.normal(0, sc.sensors.jitter_ms * 1e-3, n_hand)
-    return frame_t, _monotone(np.clip(ht, 0.0, None))
+    h0 = clock.uniform(0, 1.0 / rate)
+    ht = h0 + np.arange(n_hand) / rate + clock.normal(0, sc.sensors.jitter_ms * 1e-3, n_hand)
+    return frame_t, _monotone(np.clip(ht, 0.0, None)), rig_t
 
 
 def _events(frame_t_ns: NDArray[np.int64], hand_t_ns: NDArray[np.int64], contact: NDArray[np.bool_], t0_ns: int,
