@@ -551,7 +551,8 @@ def test_the_frame_options_are_times_counted_at_the_trials_frame_rate() -> None:
     t = np.round((np.arange(300) / 30 + rng.normal(0, 0.3e-3, 300)) * 1e9).astype(np.int64)
     for c in (1 / 30, median_interval_s(t, 0.0)):
         assert AnnotateOptions().frame_counts(c) == FrameCounts(temporal_window=15, full_search_every=30, blur_reuse=10)
-    assert AnnotateOptions().frame_counts(1 / 15) == FrameCounts(8, 15, 5)
+    for c in (1 / 15, 1.0005 / 15, 0.9995 / 15):  # a tie (7.5 frames) does not follow the median's jitter
+        assert AnnotateOptions().frame_counts(c) == FrameCounts(8, 15, 5), c
     assert AnnotateOptions().frame_counts(1 / 60) == FrameCounts(30, 60, 20)
     assert AnnotateOptions.whole_search().frame_counts(1 / 30).blur_reuse == 0
     cam15 = CameraInfo(64, 48, K, np.zeros(5), 15.0)

@@ -69,13 +69,17 @@ def median_interval_s(t_ns: NDArray[np.int64], default_s: float) -> float:
     return dt if math.isfinite(dt) and dt > 0 else float(default_s)
 
 
+TIE_SLACK = 0.01  # samples: a count within this of a half rounds up
+
+
 def samples_in(duration_s: float, interval_s: float) -> int:
-    """The whole number of samples of period ``interval_s`` [s] nearest to ``duration_s`` [s]
-    (halves round up; 1e-9 of slack so that 0.075 s at 25 ms is 3, not 2.9999...): how a
-    setting in seconds becomes the count it acts on. 0 s is 0 samples."""
+    """The whole number of samples of period ``interval_s`` [s] nearest to ``duration_s`` [s]:
+    how a setting in seconds becomes the count it acts on. Halves round up, and so does a count
+    within ``TIE_SLACK`` (1 %) of a sample below a half, so that a tie (0.5 s at 15 fps is 7.5
+    frames) does not go either way with the jitter of a measured median interval. 0 s is 0."""
     if duration_s <= 0:
         return 0
-    return int(math.floor(duration_s / interval_s + 0.5 + 1e-9))
+    return int(math.floor(duration_s / interval_s + 0.5 + TIE_SLACK))
 
 
 def _describe(name: str, gaps: Gaps, t0_ns: int) -> str:
