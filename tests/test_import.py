@@ -294,3 +294,31 @@ def test_rosbag_import_with_events_file(tmp_path: Path) -> None:
     with pytest.raises(VtbenchError, match=r"outside the imported streams' time range.*nanoseconds"):
         import_rosbag(bag, tmp_path / "u", object_name=OBJECT, events=ev)
     assert not (tmp_path / "u").exists()
+
+
+def test_import_frames_with_a_model_folder_of_ones_own(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A lab's own scan (`--object-dir`): the trial names it by its YCB id, keeps its absolute
+    path and content hash, and reads it from any working folder; no object at all is refused."""
+    import objects_factory as of
+
+    from vtbench.io.trial import check_trial_object
+    from vtbench.objects import get_object
+
+    models = tmp_path / "models"
+    of.write_ycb_google(models, "077_rubiks_cube", size=0.057)
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for i, img in enumerate(_images(3, seed=3)):
+        cv2.imwrite(str(folder / f"{i}.png"), img)
+    monkeypatch.chdir(tmp_path)
+    assert main(["import", "frames", "imgs", "--intrinsics", str(_calib(tmp_path / "cal.json")), "--out", "t",
+                 "--object-dir", "models/077_rubiks_cube"]) == 0
+    monkeypatch.chdir(models)  # evaluated from elsewhere
+    trial = load_trial(tmp_path / "t")
+    check_trial_object(trial)
+    o = trial.meta.object
+    assert o.name == "077_rubiks_cube" and Path(str(o.model_dir)).is_absolute()
+    assert o.model_sha256 == get_object(o.name, model_dir=trial.model_dir).content_hash
+    assert main(["import", "frames", str(folder), "--intrinsics", str(tmp_path / "cal.json"),
+                 "--out", str(tmp_path / "u")]) == 2
+    assert not (tmp_path / "u").exists()

@@ -23,7 +23,8 @@ def register(app: typer.Typer) -> None:
     def import_rosbag(
         bag: Path = typer.Argument(..., help="ROS 1 .bag file or ROS 2 bag folder."),
         out: Path = typer.Option(..., "--out", help="New trial folder (never overwritten)."),
-        object_name: str = typer.Option(..., "--object", help="Object name in the registry."),
+        object_name: str | None = typer.Option(None, "--object", help="Object name in the registry ('vtbench objects list')."),
+        object_dir: Path | None = typer.Option(None, "--object-dir", help="Or a model folder (YCB layouts, one OBJ, glTF or PLY) or mesh file: your own scan."),
         tags: Path | None = typer.Option(None, "--tags", help="Tag layout JSON/TOML."),
         calibration: Path | None = typer.Option(None, "--calibration", help="Intrinsics JSON (default: the bag's CameraInfo)."),
         image_topic: str | None = typer.Option(None, "--image-topic", help="Image or CompressedImage topic."),
@@ -41,7 +42,7 @@ def register(app: typer.Typer) -> None:
         check_writable_dir(out, "--out")
         with _progress("importing bag") as prog:
             task = prog.add_task("bag", total=None)
-            trial = run(bag, out, object_name=object_name, tags=tags, calibration=calibration, image_topic=image_topic,
+            trial = run(bag, out, object_name=object_name, object_dir=object_dir, tags=tags, calibration=calibration, image_topic=image_topic,
                         hand_topic=hand_topic, palm_topic=palm_topic, info_topic=info_topic, stamp=stamp,
                         msg_dirs=msg_dir, contact_threshold=contact_threshold, events=events,
                         progress=lambda i, n: prog.update(task, completed=i, total=n))
@@ -54,7 +55,8 @@ def register(app: typer.Typer) -> None:
         src: Path = typer.Argument(..., help="Image folder or video file."),
         intrinsics: Path = typer.Option(..., "--intrinsics", help="Intrinsics JSON (vtbench calibrate format)."),
         out: Path = typer.Option(..., "--out", help="New trial folder (never overwritten)."),
-        object_name: str = typer.Option(..., "--object", help="Object name in the registry."),
+        object_name: str | None = typer.Option(None, "--object", help="Object name in the registry ('vtbench objects list')."),
+        object_dir: Path | None = typer.Option(None, "--object-dir", help="Or a model folder (YCB layouts, one OBJ, glTF or PLY) or mesh file: your own scan."),
         tags: Path | None = typer.Option(None, "--tags", help="Tag layout JSON/TOML."),
         hand: Path | None = typer.Option(None, "--hand", help="Hand CSV (t_ns or t_s, joints, p_* [, c_*])."),
         timestamps: Path | None = typer.Option(None, "--timestamps", help="CSV of per-frame t_ns or t_s."),
@@ -69,7 +71,7 @@ def register(app: typer.Typer) -> None:
         check_writable_dir(out, "--out")
         with _progress("importing frames") as prog:
             task = prog.add_task("frames", total=None)
-            trial = run(src, out, intrinsics=intrinsics, object_name=object_name, tags=tags, hand_csv=hand,
+            trial = run(src, out, intrinsics=intrinsics, object_name=object_name, object_dir=object_dir, tags=tags, hand_csv=hand,
                         timestamps=timestamps, fps=fps, t0_ns=t0_ns, contact_threshold=contact_threshold, events=events,
                         progress=lambda i, n: prog.update(task, completed=i, total=n))
         make_console(stderr=True).print(f"{out}: {trial.n_frames} frames, {len(trial.hand)} hand samples from {src}", highlight=False)

@@ -17,6 +17,7 @@ def register(app: typer.Typer) -> None:
         hand: str | None = typer.Option(None, "--hand", help="udp://HOST:PORT, tcp://HOST:PORT, or replay://TRIAL (synthetic rig)."),
         calibration: Path | None = typer.Option(None, "--calibration", help="Intrinsics JSON from 'vtbench calibrate'."),
         object_name: str | None = typer.Option(None, "--object", help="Object name in the registry ('vtbench objects')."),
+        object_dir: Path | None = typer.Option(None, "--object-dir", help="Or a model folder (YCB layouts, one OBJ, glTF or PLY) or mesh file: your own scan."),
         tags: Path | None = typer.Option(None, "--tags", help="Tag layout JSON/TOML (list of TagSpec)."),
         out: Path | None = typer.Option(None, "--out", help="New trial folder (never overwritten)."),
         close_after: float | None = typer.Option(None, "--close-after", help="Send 'close' S seconds after the start."),
@@ -57,7 +58,7 @@ def register(app: typer.Typer) -> None:
                           f" {len(trial.events)} events", highlight=False)
             return
         missing = [n for n, v in (("--camera", camera), ("--hand", hand), ("--calibration", calibration),
-                                  ("--object", object_name), ("--tags", tags), ("--out", out)) if v is None]
+                                  ("--object", object_name or object_dir), ("--tags", tags), ("--out", out)) if v is None]
         if missing:
             raise VtbenchError(f"vtbench record needs {', '.join(missing)} (or --repair TRIAL)")
         from vtbench.io.atomic import check_writable_dir
@@ -70,7 +71,8 @@ def register(app: typer.Typer) -> None:
         from vtbench.record.recorder import Recorder, RecordOptions, RecordStatus
 
         opts = RecordOptions(
-            camera=str(camera), hand=str(hand), calibration=Path(str(calibration)), object_name=str(object_name),
+            camera=str(camera), hand=str(hand), calibration=Path(str(calibration)), object_name=object_name or "",
+            object_dir=object_dir,
             out=Path(str(out)), tags=tags, close_after_s=close_after, open_after_s=open_after, duration_s=duration,
             keys=keys, width=width, height=height, fps=fps, contact_threshold=contact_threshold,
             stall_abort_s=stall_abort, realtime=not no_realtime, png_level=png_level, encode_threads=encoders,

@@ -125,7 +125,7 @@ def import_frames(
     out: str | Path,
     *,
     intrinsics: str | Path,
-    object_name: str,
+    object_name: str | None,
     tags: str | Path | None = None,
     hand_csv: str | Path | None = None,
     timestamps: str | Path | None = None,
@@ -135,9 +135,11 @@ def import_frames(
     trial_id: str | None = None,
     progress: Callable[[int, int | None], None] | None = None,
     events: str | Path | None = None,
+    object_dir: str | Path | None = None,
 ) -> Trial:
     """Import frames (folder or video), an optional hand CSV and an optional events CSV
-    (``--events``: grasp events in the trial format) into the new trial ``out``."""
+    (``--events``: grasp events in the trial format) into the new trial ``out``; the object is
+    ``object_name`` in the registry or the model at ``object_dir`` (:func:`check_object`)."""
     src, out = Path(src), Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VtbenchError("refusing to overwrite an existing trial folder; choose a new --out", out)
@@ -146,7 +148,7 @@ def import_frames(
     kind = camera_kind(str(src))
     if kind not in ("folder", "video"):
         raise VtbenchError("import frames takes an image folder or a video file", src)
-    obj = check_object(object_name)
+    obj = check_object(object_name, object_dir)
     tag_list = load_tag_layout(tags)
     cam, cjson = load_calibration(intrinsics)
     times = read_timestamps(timestamps) if timestamps is not None else None

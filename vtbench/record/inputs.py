@@ -53,11 +53,20 @@ def load_tag_layout(path: str | Path | None) -> list[TagSpec]:
     return tags
 
 
-def check_object(name: str) -> ObjectRef:
-    """Check ``name`` against the object registry; unknown -> VtbenchError (from the registry)."""
-    obj = get_object(name)
-    sha = getattr(obj, "content_hash", None)
-    return ObjectRef(name=str(getattr(obj, "name", name)), model_sha256=str(sha) if sha else None)
+def check_object(name: str | None, model_dir: str | Path | None = None) -> ObjectRef:
+    """The trial's object: ``name`` in the object registry, or the model at ``model_dir`` (a
+    model folder or mesh file, ``--object-dir``: loaded and checked now, named by its YCB id or
+    folder unless ``name`` is given, stored with its absolute path so the trial evaluates from
+    anywhere). Unknown or unusable -> VtbenchError (from the registry or the loader)."""
+    if model_dir is None:
+        if not name:
+            raise VtbenchError("give the object: --object NAME (see `vtbench objects list`) or --object-dir MODEL"
+                               " (a model folder or mesh file)")
+        obj = get_object(name)
+        sha = getattr(obj, "content_hash", None)
+        return ObjectRef(name=str(getattr(obj, "name", name)), model_sha256=str(sha) if sha else None)
+    obj = get_object(name or "", model_dir=model_dir)
+    return ObjectRef(name=obj.name, model_dir=str(Path(model_dir).resolve()), model_sha256=obj.content_hash)
 
 
 def check_calibration_matches(cam: CameraInfo, width: int, height: int, where: str | Path) -> None:

@@ -58,9 +58,10 @@ class RecordOptions:
     camera: str
     hand: str
     calibration: Path
-    object_name: str
+    object_name: str  # a registry name ("" with object_dir: named by the model folder)
     out: Path
     tags: Path | None = None
+    object_dir: Path | None = None  # a model folder or mesh file instead of a registry name
     close_after_s: float | None = None
     open_after_s: float | None = None
     duration_s: float | None = None
@@ -160,7 +161,7 @@ class Recorder:
                 raise VtbenchError(f"{name} must be > 0, got {v}")
         self.protocol = GraspProtocol(opts.close_after_s, opts.open_after_s, keys=opts.keys)
         self.stop = threading.Event()
-        self.object_ref = check_object(opts.object_name)
+        self.object_ref = check_object(opts.object_name or None, opts.object_dir)
         self.calib, self.calib_json = load_calibration(opts.calibration)
         self.tags = load_tag_layout(opts.tags)
         self._replay = None

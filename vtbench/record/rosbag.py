@@ -236,7 +236,7 @@ def import_rosbag(
     bag: str | Path,
     out: str | Path,
     *,
-    object_name: str,
+    object_name: str | None,
     tags: str | Path | None = None,
     calibration: str | Path | None = None,
     image_topic: str | None = None,
@@ -249,9 +249,11 @@ def import_rosbag(
     trial_id: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     events: str | Path | None = None,
+    object_dir: str | Path | None = None,
 ) -> Trial:
     """Import a ROS 1/ROS 2 bag into the new trial folder ``out`` (see module docstring);
-    ``events``: an optional CSV of grasp events in the trial format."""
+    ``events``: an optional CSV of grasp events in the trial format; the object is
+    ``object_name`` in the registry or the model at ``object_dir`` (:func:`check_object`)."""
     from rosbags.highlevel import AnyReader, AnyReaderError
     from rosbags.typesys import Stores, get_typestore
 
@@ -261,7 +263,7 @@ def import_rosbag(
         raise VtbenchError(f"--stamp must be 'bag' or 'header', got {stamp!r}")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VtbenchError("refusing to overwrite an existing trial folder; choose a new --out", out)
-    obj = check_object(object_name)
+    obj = check_object(object_name, object_dir)
     tag_list = load_tag_layout(tags)
     user_events = load_events_file(events)
     calib = load_calibration(calibration) if calibration is not None else None
