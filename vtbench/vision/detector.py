@@ -87,6 +87,22 @@ def project(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.float64], K: NDArr
     return uv.reshape(-1, 2)
 
 
+def projection_jacobian(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.float64], K: NDArray[np.float64],
+                        dist: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Numeric Jacobian (2N, 6) of the projections (px, rows u0, v0, u1, ...) of the model points
+    ``X_obj`` (N, 3, object frame, m) with respect to the camera-frame tangent ``T [+] delta``
+    (``vtbench.pose.boxplus``: m, rad)."""
+    X = np.asarray(X_obj, float)
+    base = project(T_cam_obj, X, K, dist).ravel()
+    J = np.zeros((base.size, 6))
+    step = 1e-4
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = step
+        J[:, k] = (project(pose.boxplus(T_cam_obj, d), X, K, dist).ravel() - base) / step
+    return J
+
+
 def pnp_covariance(
     T_cam_obj: NDArray[np.float64],
     X_obj: NDArray[np.float64],
@@ -94,20 +110,17 @@ def pnp_covariance(
     dist: NDArray[np.float64],
     sigma_px: float,
     params: VisionParams,
+    max_points: int = 120,
 ) -> NDArray[np.float64]:
     """Gauss-Newton covariance (6, 6) of a PnP pose in the camera-frame tangent space
     ``T [+] delta`` (``vtbench.pose.boxplus``): ``inflation * sigma^2 (J^T J)^-1`` plus the
-    standard-deviation floors, with J the numeric Jacobian (2N, 6) of the projections."""
+    standard-deviation floors, with J the numeric Jacobian (2N, 6) of the projections of the
+    model points ``X_obj`` (N, 3, object frame, m), each an independent measurement with image
+    noise ``sigma_px`` (px); at most ``max_points`` of them, evenly subsampled."""
     X = np.asarray(X_obj, float)
-    if len(X) > 120:
-        X = X[np.linspace(0, len(X) - 1, 120).astype(int)]
-    base = project(T_cam_obj, X, K, dist).ravel()
-    J = np.zeros((base.size, 6))
-    steps = (1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4)
-    for k in range(6):
-        d = np.zeros(6)
-        d[k] = steps[k]
-        J[:, k] = (project(pose.boxplus(T_cam_obj, d), X, K, dist).ravel() - base) / steps[k]
+    if len(X) > max_points:
+        X = X[np.linspace(0, len(X) - 1, int(max_points)).astype(int)]
+    J = projection_jacobian(T_cam_obj, X, K, dist)
     floor = np.diag([params.sigma_floor_m**2] * 3 + [params.sigma_floor_rad**2] * 3)
     try:
         info = np.linalg.inv(J.T @ J)

@@ -152,6 +152,20 @@ class VisionParams:
     """Fewest visible (not hand-occluded) rendered object pixels to track at all."""
 
     # -- uncertainty reported with each pose --------------------------------------------------
+    flow_cell_px: float = 0.0
+    """Side (px of the tracker's images) of the cells within which the tracker's flow samples
+    count as one measurement in its covariance (samples inside one optical-flow patch share its
+    error). 0: the DIS patch footprint, patch size x 2**``flow_finest_scale`` (16 px with the
+    defaults)."""
+    flow_field_sigma_px: float = 0.5
+    """Standard deviation (px of the tracker's images) of a flow error shared by the whole
+    visible object: a shift in u and in v, an expansion and a rotation about the samples'
+    centroid (the last two at their RMS distance from it), added to the tracker's covariance
+    through the pose solve (``tracker.flow_field_covariance``). Independent noise averages out
+    over many samples, this does not, and it moves the pose along its weakly observed
+    directions: the distance and tilt of a small or mostly hidden object. 0.5 px: the median
+    flow measured at the true pose (true intrinsics and hand pose) on the short scan-like can
+    (0.2-0.8 px, docs/vision.md). 0 = none."""
     pixel_sigma_px: float = 1.0
     """Floor of the image-noise standard deviation used for the PnP covariance (px)."""
     cov_inflation: float = 1.0

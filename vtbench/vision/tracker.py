@@ -28,7 +28,7 @@ from vtbench.hand.reflex import LINKS, HandState, ReflexHand
 from vtbench.io.trial import CameraInfo
 from vtbench.render.mesh import TexturedMesh
 from vtbench.render.raycast import Renderer
-from vtbench.vision.detector import pnp_covariance, project
+from vtbench.vision.detector import pnp_covariance, project, projection_jacobian
 from vtbench.vision.params import VisionParams
 
 _PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}
@@ -96,6 +96,63 @@ def fit_shading(albedo: NDArray[np.uint8], normal: NDArray[np.float32], observed
         return albedo
     out = np.clip(albedo.astype(np.float64) * np.maximum(shade, 0.0) + 0.5, 0, 255).astype(np.uint8)
     return np.where(mask, out, albedo).astype(np.uint8)
+
+
+def cell_points(X_obj: NDArray[np.float64], uv_px: NDArray[np.float64], cell_px: float) -> NDArray[np.float64]:
+    """One model point per occupied image cell. The flow samples ``uv_px`` (N, 2, px) lie on a
+    dense grid, but a dense flow vector is the motion of a whole patch around it, so the samples
+    inside one patch are one measurement (they share its error), not one each. Bins the samples
+    into square cells of ``cell_px`` px and returns, per occupied cell, the model point (M, 3,
+    object frame, m; rows of ``X_obj`` (N, 3)) of the sample nearest the centroid of the cell's
+    samples. The tracker's covariance is that of M independent measurements at these points."""
+    X = np.asarray(X_obj, float)
+    uv = np.asarray(uv_px, float)
+    if len(X) == 0:
+        return X.reshape(0, 3)
+    cells = np.floor(uv / float(cell_px)).astype(np.int64)
+    _, inv = np.unique(cells, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    m = int(inv.max()) + 1
+    cnt = np.bincount(inv, minlength=m).astype(float)
+    centroid = np.stack([np.bincount(inv, uv[:, k], minlength=m) for k in range(2)], axis=1) / cnt[:, None]
+    d = np.sum((uv - centroid[inv]) ** 2, axis=1)
+    order = np.lexsort((d, inv))  # by cell, nearest first
+    first = order[np.r_[True, inv[order][1:] != inv[order][:-1]]]
+    return X[first]
+
+
+def flow_field_covariance(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.float64], K: NDArray[np.float64],
+                          dist: NDArray[np.float64], sigma_px: float) -> NDArray[np.float64]:
+    """Covariance (6, 6, camera-frame tangent ``T [+] delta``, m and rad) of the pose error that a
+    flow error shared by the whole visible object causes: a low-order image field, shift in u
+    and in v, expansion about the points' image centroid and rotation about it, each with
+    standard deviation ``sigma_px`` (px; for expansion and rotation at the points' RMS distance
+    from the centroid), mapped through the least-squares pose solve on the model points
+    ``X_obj`` (M, 3, object frame, m): ``G S G^T`` with ``G = (J^T J)^-1 J^T A``, J (2M, 6) the
+    projection Jacobian, A (2M, 4) the four fields, ``S = sigma^2 I``. Independent per-sample
+    noise averages out over many samples, this error does not: it is what a rendering / lighting
+    mismatch, a calibration error or the flow's smoothing across an occluder gives, and it moves
+    the pose most along its weakly observed directions (a small or mostly hidden object's
+    distance and tilt)."""
+    X = np.asarray(X_obj, float)
+    if len(X) < 3:
+        return np.diag([1.0] * 3 + [np.pi**2] * 3)
+    uv = project(T_cam_obj, X, K, dist)
+    c = uv - uv.mean(axis=0)
+    r = float(np.sqrt(np.mean(np.sum(c**2, axis=1))))
+    if r <= 0:
+        return np.diag([1.0] * 3 + [np.pi**2] * 3)
+    A = np.zeros((2 * len(X), 4))
+    A[0::2, 0] = 1.0
+    A[1::2, 1] = 1.0
+    A[0::2, 2], A[1::2, 2] = c[:, 0] / r, c[:, 1] / r  # expansion
+    A[0::2, 3], A[1::2, 3] = -c[:, 1] / r, c[:, 0] / r  # rotation
+    J = projection_jacobian(T_cam_obj, X, K, dist)
+    try:
+        G = np.linalg.solve(J.T @ J, J.T @ A)
+    except np.linalg.LinAlgError:
+        return np.diag([1.0] * 3 + [np.pi**2] * 3)
+    return float(sigma_px) ** 2 * (G @ G.T)
 
 
 class HandOccluder:
@@ -297,14 +354,14 @@ class Tracker:
                 return None
             n_iter = it + 1
             last = (T_new, comp, g_new, f, tx, ty, inl, n_sil, float(use.sum()) / max(float(n_sil), 1.0), rmse,
-                    X_obj)
+                    X_obj, np.stack([gx, gy], axis=1).astype(np.float64))
             T = T_new
             if med_flow < p.converged_px:
                 break
         if last is None:
             return None
         # reliability of the final iteration: forward-backward consistent inlier flow
-        T_new, comp, g_new, f, tx, ty, inl, n_sil, vis, rmse, X_obj = last
+        T_new, comp, g_new, f, tx, ty, inl, n_sil, vis, rmse, X_obj, uv_grid = last
         bwd = self.flow.calc(g_new, comp, None)
         b = cv2.remap(bwd, tx.astype(np.float32).reshape(1, -1), ty.astype(np.float32).reshape(1, -1),
                       cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(1e3, 1e3)).reshape(-1, 2)
@@ -313,9 +370,22 @@ class Tracker:
         if n_good < 6:
             return None
         rel = n_good / max(n_sil, 1)
-        cov = pnp_covariance(T_new, X_obj[good], self.K, self.dist, max(rmse, p.pixel_sigma_px), p)
+        X_cells = cell_points(X_obj[good], uv_grid[good], self.flow_cell_px())
+        cov = pnp_covariance(T_new, X_cells, self.K, self.dist, max(rmse, p.pixel_sigma_px), p, max_points=len(X_cells))
+        if p.flow_field_sigma_px > 0:
+            cov = cov + flow_field_covariance(T_new, X_cells, self.K, self.dist, p.flow_field_sigma_px)
         return TrackResult(T_cam_object=T_new, reliability=float(min(1.0, rel)), n_points=n_good, n_silhouette=n_sil,
                            visible_fraction=vis, rmse_px=rmse, iterations=n_iter, cov=cov)
+
+    def flow_cell_px(self) -> float:
+        """Side (px of the tracker's images) of the cells whose flow samples count as one
+        measurement in the covariance: ``flow_cell_px``, or by default the footprint of one DIS
+        patch at the finest level it computes, ``patch size * 2**finest scale`` (16 px with the
+        defaults): a dense flow vector is the motion of that patch, and the samples inside one
+        patch share its error."""
+        if self.params.flow_cell_px > 0:
+            return float(self.params.flow_cell_px)
+        return float(self.flow.getPatchSize() * 2 ** self.flow.getFinestScale())
 
     def _solve(self, T0: NDArray[np.float64], X_obj: NDArray[np.float64], uv: NDArray[np.float64]
                ) -> tuple[NDArray[np.float64] | None, NDArray[np.bool_], float]:
