@@ -37,7 +37,8 @@ _PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}
 @dataclass
 class TrackResult:
     """One tracked frame. ``T_cam_object`` (4, 4); ``cov`` (6, 6) camera-frame tangent
-    covariance; ``reliability`` in [0, 1]: share of the textured silhouette samples with
+    covariance (m, rad: one measurement per flow patch, :func:`cell_points`, plus the flow error
+    shared by the visible object, :func:`flow_field_covariance`); ``reliability`` in [0, 1]: share of the textured silhouette samples with
     consistent inlier flow; ``visible_fraction``: share of those samples not hidden by the
     hand (so ``reliability <= visible_fraction``); counts are samples on the flow grid."""
 
