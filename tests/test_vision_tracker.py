@@ -102,6 +102,23 @@ def test_tracker_follows_a_moving_box_without_drift(scene):
     assert errs[-1, 0] < 2.5 * np.median(errs[:, 0]) + 5e-4
 
 
+def test_per_patch_covariance_is_an_option_that_only_changes_the_covariance(scene):
+    """``per_patch_covariance`` (measured, not the default): the same pose, a wider covariance
+    along the camera ray (fewer, correlated measurements plus the shared flow error)."""
+    from dataclasses import replace
+
+    from vtbench.vision.tracker import Tracker
+
+    Ts = _path(2)
+    frames = _frames(scene.r, scene.body, Ts, scene.bg, seed=2)
+    a = Tracker(scene.obj.mesh, CAM, PARAMS).track(frames[1], Ts[0])
+    b = Tracker(scene.obj.mesh, CAM, replace(PARAMS, per_patch_covariance=True)).track(frames[1], Ts[0])
+    assert a is not None and b is not None
+    assert np.array_equal(a.T_cam_object, b.T_cam_object) and a.reliability == b.reliability
+    ray = Ts[1][:3, 3] / np.linalg.norm(Ts[1][:3, 3])
+    assert ray @ b.cov[:3, :3] @ ray > 2.0 * (ray @ a.cov[:3, :3] @ ray)
+
+
 def test_tracker_recovers_from_a_start_offset(scene):
     from vtbench.vision.tracker import Tracker
 

@@ -157,6 +157,14 @@ class VisionParams:
     """Fewest visible (not hand-occluded) rendered object pixels to track at all."""
 
     # -- uncertainty reported with each pose --------------------------------------------------
+    per_patch_covariance: bool = False
+    """The tracked pose's covariance from one measurement per flow patch (``flow_cell_px``)
+    plus the flow error shared by the visible object (``flow_field_sigma_px``), instead of 120
+    evenly picked flow samples as independent ones. Measured and not the default
+    (``docs/vision.md``, ``docs/results.md``): on the short scan-like can behind the fingers
+    vision's NEES falls from 1000-2100 to 150-370, but on paper-sim the adaptive fusion's mean
+    NEES falls from 2.7-5.0 to 1.8-4.3 (further below 6) with fewer frames inside the 95 % bound
+    on four of five trials, and the scan-like boxes' vision NEES to 0.2-0.4."""
     flow_cell_px: float = 0.0
     """Side (px of the tracker's images) of the cells within which the tracker's flow samples
     count as one measurement in its covariance (samples inside one optical-flow patch share its

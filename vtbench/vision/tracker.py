@@ -37,8 +37,9 @@ _PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}
 @dataclass
 class TrackResult:
     """One tracked frame. ``T_cam_object`` (4, 4); ``cov`` (6, 6) camera-frame tangent
-    covariance (m, rad: one measurement per flow patch, :func:`cell_points`, plus the flow error
-    shared by the visible object, :func:`flow_field_covariance`); ``reliability`` in [0, 1]: share of the textured silhouette samples with
+    covariance (m, rad; with ``per_patch_covariance`` one measurement per flow patch,
+    :func:`cell_points`, plus the flow error shared by the visible object,
+    :func:`flow_field_covariance`); ``reliability`` in [0, 1]: share of the textured silhouette samples with
     consistent inlier flow; ``visible_fraction``: share of those samples not hidden by the
     hand (so ``reliability <= visible_fraction``); counts are samples on the flow grid."""
 
@@ -371,10 +372,14 @@ class Tracker:
         if n_good < 6:
             return None
         rel = n_good / max(n_sil, 1)
-        X_cells = cell_points(X_obj[good], uv_grid[good], self.flow_cell_px())
-        cov = pnp_covariance(T_new, X_cells, self.K, self.dist, max(rmse, p.pixel_sigma_px), p, max_points=len(X_cells))
-        if p.flow_field_sigma_px > 0:
-            cov = cov + flow_field_covariance(T_new, X_cells, self.K, self.dist, p.flow_field_sigma_px)
+        if p.per_patch_covariance:
+            X_cells = cell_points(X_obj[good], uv_grid[good], self.flow_cell_px())
+            cov = pnp_covariance(T_new, X_cells, self.K, self.dist, max(rmse, p.pixel_sigma_px), p,
+                                 max_points=len(X_cells))
+            if p.flow_field_sigma_px > 0:
+                cov = cov + flow_field_covariance(T_new, X_cells, self.K, self.dist, p.flow_field_sigma_px)
+        else:  # 120 evenly picked flow samples, each an independent measurement
+            cov = pnp_covariance(T_new, X_obj[good], self.K, self.dist, max(rmse, p.pixel_sigma_px), p)
         return TrackResult(T_cam_object=T_new, reliability=float(min(1.0, rel)), n_points=n_good, n_silhouette=n_sil,
                            visible_fraction=vis, rmse_px=rmse, iterations=n_iter, cov=cov)
 
