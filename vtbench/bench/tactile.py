@@ -63,7 +63,7 @@ def _scene() -> dict[str, Any]:
     flags = np.abs(d) < 0.001
     pressure = np.where(flags, 60.0, 0.0)
     c = extract_contacts(pos, nrm, g.link, pressure, flags)
-    return {"mesh": mesh, "T_true": T_true, "boxes": g.boxes(0), "measurement": Measurement(pos[~flags], c, g.boxes(0)),
+    return {"mesh": mesh, "T_true": T_true, "boxes": g.boxes(0), "measurement": Measurement(pos[~flags], c, g.boxes(0), pos[flags]),
             "n_contacts": len(c), "n_sensors": len(pos)}
 
 

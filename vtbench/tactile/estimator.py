@@ -150,7 +150,8 @@ def run_tactile_stream(
     noise = process_noise_scale(t, p.process_interval_s)
     for k in range(k0, stop):
         c = extract_contacts(positions[k], normals[k], link, pressure[k], flags[k], interpolate=p.interpolate_contacts)
-        m = Measurement(positions[k][~flags[k]], c, boxes(k) if (boxes is not None and p.collision != "off") else None)
+        m = Measurement(positions[k][~flags[k]], c, boxes(k) if (boxes is not None and p.collision != "off") else None,
+                        positions[k][flags[k]])
         u = U[k] if p.use_input and k > k0 else None
         T_k, cov_k, ess_k = pf.step(m, u, float(power[k]), float(noise[k]))
         T_out[k], cov[k], ess[k] = T_k, cov_k, ess_k

@@ -10,6 +10,9 @@ the object (positive outside):
 - eq. 4, the angle alpha between the object's inward surface normal at the contact and the
   hand's outward sensor normal:  p_a = exp(-0.5 (alpha / sigma_a)^2);
 - eq. 5, the particle's weight is the product over all sensors: a sum of logs here.
+- a pressed sensor (``TactileParams.pressed_flags``): the complement of eq. 2,
+  p_pressed = 1 - p_nc = 0.5 erfc(d / (sqrt(2) sigma_nc)), log = log_ndtr(-d / sigma_nc): the
+  flag of every sensor is one Bernoulli observation of the same sensor model, pressed or not.
 
 The paper's second idea (object not in collision with the hand, nor floating while a sensor
 reads contact) adds two penalties: ``-0.5 (depth / sigma_collision)^2`` per hand link the
@@ -45,6 +48,14 @@ Array = NDArray[np.float64]
 def log_p_noncontact(d: ArrayLike, sigma_nc: float) -> Array:
     """Eq. 2 in log space: log(0.5 (1 + erf(d / (sqrt(2) sigma_nc)))) = log(0.5 erfc(-z/sqrt(2)))."""
     return log_ndtr(np.asarray(d, dtype=float) / sigma_nc)  # eq. 2
+
+
+def log_p_pressed(d: ArrayLike, sigma_nc: float) -> Array:
+    """The complement of eq. 2 for a pressed sensor, in log space: log(1 - p_nc) =
+    log(0.5 erfc(z / sqrt(2))) = log_ndtr(-z), z = d / sigma_nc; ``d`` (...) signed distances
+    [m] of the sensors' pad points, -> (...) log weights (0 deep inside, -z^2/2 - log(z sqrt(2 pi))
+    far outside)."""
+    return log_ndtr(-np.asarray(d, dtype=float) / sigma_nc)
 
 
 def log_p_contact(d: ArrayLike, sigma_c: float) -> Array:
@@ -139,6 +150,7 @@ class Measurement:
     free_points: Array  # (M, 3) positions of the sensors not in contact
     contacts: Contacts
     boxes: LinkBoxes | None = None
+    pressed_points: Array | None = None  # (P, 3) positions of the pressed sensors (None: none given)
 
     @property
     def any_contact(self) -> bool:
@@ -210,6 +222,11 @@ class MeasurementModel:
             else:
                 d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
                 kernels.assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), *shared)
+        pressed = m.pressed_points
+        if p.pressed_flags and pressed is not None and len(pressed):
+            # each pressed sensor: the complement of eq. 2 (its flag under the same sensor model)
+            d_p, _ = self.sdf.particle_query(R, t, np.ascontiguousarray(pressed, dtype=np.float64))  # (N, P)
+            ll += np.sum(log_p_pressed(d_p, p.sigma_nc), axis=1)
         if m.boxes is not None and len(m.boxes) and p.collision == "fcl":
             depth = self.penetration(R, t, m.boxes, ref)  # (N, B)
             ll -= 0.5 * np.sum((depth / p.sigma_collision) ** 2, axis=1)  # idea 2: no collision

@@ -64,6 +64,11 @@ class TactileParams:
     sensor's baseline, within the grasp)."""
     interpolate_contacts: bool = True
     """Eq. 9: merge neighbouring pressed sensors of one link into one force-weighted contact."""
+    pressed_flags: bool = True
+    """Each pressed sensor also enters as the complement of eq. 2, ``log Phi(-d / sigma_nc)``
+    (its flag's probability under the same sensor model that gives eq. 2 for the unpressed
+    ones), besides eq. 9's contact in eqs. 3-4. False = the paper (pressed sensors only
+    through eq. 9's contacts); see docs/tactile.md, "Pressed sensors"."""
     collision: str = "sdf"
     """Hand-object penetration penalty: "sdf" (link boxes sampled, looked up in the object's
     signed distance), "fcl" (FCL solid collision, object Convex vs link Boxes), "off"."""
