@@ -24,6 +24,10 @@ SIGMA_NC = 0.002  # the default sigma_nc [m]
 PITCH = 0.007913  # ReFlex proximal sensor pitch [m] (../shared/reference)
 
 
+def test_pressed_flags_default_is_the_paper() -> None:
+    assert TactileParams().pressed_flags is False
+
+
 def test_pressed_term_hand_values() -> None:
     s = SIGMA_NC
     # 0.5 erfc(z / sqrt 2) at z = d / s: d = 0 -> 0.5; d = -s (1 sigma inside) -> 0.8413447461
@@ -84,7 +88,7 @@ def _sphere_measurement(radius: float, depth: float) -> tuple[trimesh.Trimesh, n
 def test_measurement_adds_pressed_terms(backend: str) -> None:
     mesh, pos, m = _sphere_measurement(0.03, 0.001)
     sdf = Open3dSDF(mesh) if backend == "open3d" else GridSDF.build(mesh, 0.002, 0.01)
-    on = MeasurementModel(sdf, TactileParams(collision="off"))
+    on = MeasurementModel(sdf, TactileParams(collision="off", pressed_flags=True))
     off = MeasurementModel(sdf, TactileParams(collision="off", pressed_flags=False))
     rng = np.random.default_rng(3)
     R = Rotation.from_rotvec(rng.normal(0, 0.02, (6, 3))).as_matrix()

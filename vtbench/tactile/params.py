@@ -64,11 +64,14 @@ class TactileParams:
     sensor's baseline, within the grasp)."""
     interpolate_contacts: bool = True
     """Eq. 9: merge neighbouring pressed sensors of one link into one force-weighted contact."""
-    pressed_flags: bool = True
+    pressed_flags: bool = False
     """Each pressed sensor also enters as the complement of eq. 2, ``log Phi(-d / sigma_nc)``
     (its flag's probability under the same sensor model that gives eq. 2 for the unpressed
-    ones), besides eq. 9's contact in eqs. 3-4. False = the paper (pressed sensors only
-    through eq. 9's contacts); see docs/tactile.md, "Pressed sensors"."""
+    ones), besides eq. 9's contact in eqs. 3-4. False (default) = the paper: pressed sensors
+    only through eq. 9's contacts. On for a model that is the specimen itself (a scan of the
+    very object): it removes most of the position bias on curved faces, but with a model of
+    the product (a few % off in scale) it turns the estimate (docs/tactile.md, "Pressed
+    sensors on curved faces")."""
     collision: str = "sdf"
     """Hand-object penetration penalty: "sdf" (link boxes sampled, looked up in the object's
     signed distance), "fcl" (FCL solid collision, object Convex vs link Boxes), "off"."""
