@@ -118,3 +118,29 @@ def test_pressed_flags_hold_a_pad_on_a_sphere() -> None:
         best[flag] = shifts[int(np.argmax(ll))]
     assert best[False] > 0.001  # the paper's terms: beyond the 1 mm compression
     assert abs(best[True]) < abs(best[False]) - 0.0005
+
+
+def test_model_spread_cov_adds_the_two_models_difference() -> None:
+    """``model_spread_cov``: the estimate is the filter's own (same seed, same numbers), the
+    covariance grows by the outer product of [dt, rotvec] between the two sensor models'
+    estimates (a pad pressed into a sphere, 8 samples at 40 Hz)."""
+    from vtbench.tactile.estimator import run_tactile_stream
+
+    mesh, pos, m = _sphere_measurement(0.03, 0.001)
+    sdf = GridSDF.build(mesh, 0.002, 0.01)
+    n = 8
+    flags = np.zeros(5, bool)
+    flags[[len(pos) // 2]] = True  # the middle sensor pressed (1 mm), its neighbours not
+    args = (np.arange(n) * 25_000_000, np.repeat(pos[None], n, 0), np.repeat(np.tile([0.0, 0, 1], (5, 1))[None], n, 0),
+            np.zeros(5, np.int64), np.repeat(np.where(flags, 50.0, 0.0)[None], n, 0), np.repeat(flags[None], n, 0),
+            sdf, np.eye(4))
+    base = TactileParams(n_particles=200, collision="off")
+    plain = run_tactile_stream(*args, params=base, seed=4)
+    other = run_tactile_stream(*args, params=base.replace(pressed_flags=True), seed=4)
+    spread = run_tactile_stream(*args, params=base.replace(model_spread_cov=True), seed=4)
+    np.testing.assert_array_equal(spread.T_wrist_object, plain.T_wrist_object)
+    for k in range(n):
+        T1, T2 = plain.T_wrist_object[k], other.T_wrist_object[k]
+        d = np.r_[T2[:3, 3] - T1[:3, 3], Rotation.from_matrix(T2[:3, :3] @ T1[:3, :3].T).as_rotvec()]
+        np.testing.assert_allclose(spread.cov[k] - plain.cov[k], np.outer(d, d), atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(spread.cov[-1] - plain.cov[-1]) > -1e-12)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from vtbench.errors import VtbenchError
 from vtbench.estimates import EstimateTrack
@@ -145,6 +146,11 @@ def run_tactile_stream(
     model = MeasurementModel(sdf, p, convex)
     pf = ParticleFilter(model, p, np.random.default_rng(seed))
     pf.initialise(T_prior)
+    pf2 = None
+    if p.model_spread_cov:  # the other sensor model, same seed: the spread between the two
+        pf2 = ParticleFilter(MeasurementModel(sdf, p.replace(pressed_flags=not p.pressed_flags), convex), p,
+                             np.random.default_rng(seed))
+        pf2.initialise(T_prior)
     U = contact_displacements(positions, flags)  # U_t: mean motion of the sensors in contact at t-1 and t
     power = measurement_power(t, p.measurement_correlation_s)
     noise = process_noise_scale(t, p.process_interval_s)
@@ -154,6 +160,10 @@ def run_tactile_stream(
                         positions[k][flags[k]])
         u = U[k] if p.use_input and k > k0 else None
         T_k, cov_k, ess_k = pf.step(m, u, float(power[k]), float(noise[k]))
+        if pf2 is not None:
+            T_2, _, _ = pf2.step(m, u, float(power[k]), float(noise[k]))
+            delta = np.r_[T_2[:3, 3] - T_k[:3, 3], Rotation.from_matrix(T_2[:3, :3] @ T_k[:3, :3].T).as_rotvec()]
+            cov_k = cov_k + np.outer(delta, delta)
         T_out[k], cov[k], ess[k] = T_k, cov_k, ess_k
         valid[k] = len(c) > 0  # no contact: touch has no pose (the filter still runs)
         n_contacts[k] = len(c)

@@ -72,6 +72,11 @@ class TactileParams:
     very object): it removes most of the position bias on curved faces, but with a model of
     the product (a few % off in scale) it turns the estimate (docs/tactile.md, "Pressed
     sensors on curved faces")."""
+    model_spread_cov: bool = False
+    """Run a second filter with ``pressed_flags`` the other way (same seed) and add the outer
+    product of the two estimates' difference ``[dt, rotvec]`` to the reported covariance: the
+    posterior then includes the spread between the two sensor models (the estimate is this
+    filter's). Twice the work."""
     collision: str = "sdf"
     """Hand-object penetration penalty: "sdf" (link boxes sampled, looked up in the object's
     signed distance), "fcl" (FCL solid collision, object Convex vs link Boxes), "off"."""
