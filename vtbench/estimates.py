@@ -105,7 +105,7 @@ class EstimateTrack:
     def digest(self) -> str:
         """Digest of the content (times, validity, the poses of valid rows, covariances,
         confidence, modes, extra columns; every NaN alike, -0.0 as 0.0): the same for a track and
-        its stored copy (``DerivedStore.load_track``); diagnostics and provenance left out."""
+        its stored copy (``DerivedStore.load_stored``); diagnostics and provenance left out."""
         def floats(a: NDArray[np.float64]) -> bytes:
             x = np.ascontiguousarray(a, dtype=np.float64) + 0.0
             x[np.isnan(x)] = np.nan

@@ -19,12 +19,14 @@ sidecar ``run_<k>.json`` with its *provenance*: digests of everything the run re
 
 A later run with the same ``key`` (the digest of all of them) takes the stored track, bit for
 bit what the computation gave (the CSV's floats read back exactly, the poses from the exact
-copy beside it: :meth:`DerivedStore.load_track`); an estimator that
-``checks_repeat`` (vision) also takes a stored track whose provenance differs only in the seed
-once :meth:`Estimator.repeats` confirms it (``seedless``): the demo's noise study and its
-evaluation then track each trial once. A track without a sidecar (older versions) is computed
-again, and so is every track with ``vtbench eval --force``. ``vtbench eval --reuse-upstream`` still takes stored vision and tactile tracks without
-these checks (for iterating on the fusions' code, which changes ``code``).
+copy beside it, the content checked against the sidecar's ``digest``:
+:meth:`DerivedStore.load_stored`); an estimator that ``checks_repeat`` (vision) also takes a
+stored track whose provenance differs only in the seed once :meth:`Estimator.repeats` confirms
+it (``seedless``): the demo's noise study and its evaluation then track each trial once. A
+track without a sidecar (older versions) is computed again, and so is every track with
+``vtbench eval --force``. ``vtbench eval --reuse-upstream`` still takes stored vision and
+tactile tracks without these checks (for iterating on the fusions' code, which changes
+``code``).
 """
 
 from __future__ import annotations

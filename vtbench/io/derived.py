@@ -15,6 +15,7 @@ Every other module reaches these files through a :class:`DerivedStore`.
 
 from __future__ import annotations
 
+import io
 import json
 import re
 from dataclasses import replace
@@ -95,7 +96,9 @@ class DerivedStore:
         exact.unlink(missing_ok=True)
         track.save(self.estimate_path(estimator, run))
         if track.provenance:
-            atomic.write_with(exact, lambda tmp: np.save(tmp, np.asarray(track.T_wrist_object, np.float64)))
+            buf = io.BytesIO()
+            np.save(buf, np.asarray(track.T_wrist_object, np.float64), allow_pickle=False)
+            atomic.write_bytes(exact, buf.getvalue())
             atomic.write_text(side, json.dumps({"provenance": track.provenance, "diagnostics": track.diagnostics},
                                                indent=1, sort_keys=True, default=str) + "\n")
 
