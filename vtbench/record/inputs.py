@@ -10,6 +10,7 @@ from typing import Any
 from vtbench.config import read_toml
 from vtbench.errors import VtbenchError
 from vtbench.io.trial import (
+    GRASP_EVENTS,
     CameraInfo,
     Event,
     ObjectRef,
@@ -79,9 +80,6 @@ def check_calibration_matches(cam: CameraInfo, width: int, height: int, where: s
 
 def dumps(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True)
-
-
-GRASP_EVENTS = ("close_command", "first_contact", "open_command")
 
 
 def load_events_file(path: str | Path | None) -> list[Event]:
