@@ -21,7 +21,6 @@ import numpy as np
 
 from vtbench.groundtruth.annotate import AnnotateOptions, TagDetector, annotate_trial
 from vtbench.groundtruth.synth import make_tag_trial
-from vtbench.io.timing import median_interval_s
 from vtbench.io.trial import CameraInfo, load_trial
 
 
@@ -57,7 +56,7 @@ def bench_annotate(n_frames: int = 30, seed: int = 0, quick: bool = False, disto
                          "truth_median_mm": res.summary["truth_error"]["median_mm"],
                          "truth_median_deg": res.summary["truth_error"]["median_deg"]}
         frames = [trial.frame(i) for i in range(n)]
-        det = TagDetector(cam, trial.meta.tags, AnnotateOptions(), median_interval_s(trial.frame_t_ns, 1.0 / cam.fps))
+        det = TagDetector(cam, trial.meta.tags, AnnotateOptions(), trial.frame_interval_s)
         t0 = time.perf_counter()
         for i, f in enumerate(frames):
             det.detect(i, f)

@@ -67,7 +67,7 @@ from vtbench.groundtruth.io import (
     write_groundtruth,
 )
 from vtbench.groundtruth.wrist import ExternalWrist, load_wrist
-from vtbench.io.timing import median_interval_s, samples_in
+from vtbench.io.timing import samples_in
 from vtbench.io.trial import (
     FRAME_TIMES_FILE,
     META_FILE,
@@ -758,7 +758,7 @@ def annotate_trial(
     meta = trial.meta
     cam = meta.camera
     specs = {t.id: t for t in meta.tags}
-    detector = TagDetector(cam, meta.tags, o, median_interval_s(trial.frame_t_ns, 1.0 / float(cam.fps)))
+    detector = TagDetector(cam, meta.tags, o, trial.frame_interval_s)
     F = trial.n_frames
     dets: list[_Det] = []
     t0 = time.perf_counter()

@@ -28,6 +28,7 @@ from vtbench import pose
 from vtbench.config import read_text
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
+from vtbench.io.timing import median_interval_s
 from vtbench.objects.registry import is_known_name, list_objects
 from vtbench.render.tags import FAMILIES
 
@@ -388,6 +389,12 @@ class Trial:
     @property
     def n_frames(self) -> int:
         return len(self.frame_t_ns)
+
+    @property
+    def frame_interval_s(self) -> float:
+        """The median interval between the frames [s] (``1 / camera.fps`` with one frame): what
+        settings in seconds are counted in (``vtbench.io.timing.samples_in``)."""
+        return median_interval_s(self.frame_t_ns, 1.0 / float(self.meta.camera.fps))
 
     @property
     def derived_dir(self) -> Path:

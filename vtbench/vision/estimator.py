@@ -382,8 +382,7 @@ def repeats_with_seed(trial: Any, obj: Any, track: EstimateTrack, *, params: Vis
     tried = np.asarray(tried, dtype=float)
     joints = _frame_joints(trial, T_cam_wrist)
     occluder = HandOccluder(trial.meta.camera, params) if joints is not None else None
-    pipe = VisionPipeline(obj, trial.meta.camera, params, seed=seed,
-                          frame_interval_s=median_interval_s(trial.frame_t_ns, 1.0 / float(trial.meta.camera.fps)))
+    pipe = VisionPipeline(obj, trial.meta.camera, params, seed=seed, frame_interval_s=trial.frame_interval_s)
     for i in np.flatnonzero(np.isfinite(tried)):
         Tw = T_cam_wrist[i]
         hand_fn = None
