@@ -72,17 +72,21 @@ def _prior_at(prior: Prior, t_ns: int) -> Array | None:
     return T
 
 
+def step_intervals_s(t_ns: NDArray[np.int64], single_s: float) -> Array:
+    """(T,) time [s] since the previous sample of the hand times ``t_ns`` (T,) [ns]; for the first
+    sample the median interval (``single_s`` when there is only one)."""
+    dt = np.diff(np.asarray(t_ns, dtype=np.int64)).astype(float) / 1e9
+    return np.r_[float(np.median(dt)) if len(dt) else float(single_s), dt]
+
+
 def measurement_power(t_ns: NDArray[np.int64], correlation_s: float) -> Array:
     """(T,) exponent of each hand sample's likelihood: ``min(1, dt / correlation_s)`` with dt
     the time since the previous sample (the first sample: the median interval); all ones when
     ``correlation_s`` is 0. Measurement errors that persist for ``correlation_s`` make the
     samples within it one measurement, not many (``TactileParams.measurement_correlation_s``)."""
-    t = np.asarray(t_ns, dtype=np.int64)
-    if correlation_s <= 0 or len(t) == 0:
-        return np.ones(len(t))
-    dt = np.diff(t).astype(float) / 1e9
-    first = float(np.median(dt)) if len(dt) else correlation_s
-    return np.minimum(1.0, np.r_[first, dt] / correlation_s)
+    if correlation_s <= 0 or len(t_ns) == 0:
+        return np.ones(len(t_ns))
+    return np.minimum(1.0, step_intervals_s(t_ns, correlation_s) / correlation_s)
 
 
 def process_noise_scale(t_ns: NDArray[np.int64], interval_s: float) -> Array:
@@ -90,12 +94,9 @@ def process_noise_scale(t_ns: NDArray[np.int64], interval_s: float) -> Array:
     interval_s)`` with dt the time since the previous sample (the first sample: the median
     interval). The process noise is a random walk in time (``TactileParams.process_interval_s``):
     the same spread per second whatever the hand's rate, more across a gap in the stream."""
-    t = np.asarray(t_ns, dtype=np.int64)
-    if len(t) == 0:
+    if len(t_ns) == 0:
         return np.ones(0)
-    dt = np.diff(t).astype(float) / 1e9
-    first = float(np.median(dt)) if len(dt) else float(interval_s)
-    return np.sqrt(np.maximum(np.r_[first, dt], 0.0) / float(interval_s))
+    return np.sqrt(np.maximum(step_intervals_s(t_ns, interval_s), 0.0) / float(interval_s))
 
 
 def run_tactile_stream(
