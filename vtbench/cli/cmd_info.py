@@ -84,8 +84,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
     from rich.table import Table
 
     from vtbench.errors import VtbenchError
-    from vtbench.hand.events import grasp_events, repeated_grasp_warnings
-    from vtbench.io.timing import timing_warnings
+    from vtbench.hand.events import grasp_events, input_warnings
     from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
 
     table = Table(title=f"trials under {path}")
@@ -106,8 +105,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
                 raise
             invalid.append(str(e))  # every trial of a dataset is checked, as annotate and eval do
             continue
-        timing += [f"{t.trial_id}: warning: {w}"
-                   for w in timing_warnings(t.frame_t_ns, t.hand.t_ns) + repeated_grasp_warnings(t.events)]
+        timing += [f"{t.trial_id}: warning: {w}" for w in input_warnings(t)]
         why = unclosed_reason(t)
         if why:
             unclosed.append(f"{t.path}: {why}")

@@ -46,10 +46,9 @@ from vtbench.groundtruth.annotate import (
     stored_wrist_file,
 )
 from vtbench.groundtruth.io import GroundTruth, write_groundtruth
-from vtbench.hand.events import repeated_grasp_warnings
+from vtbench.hand.events import input_warnings
 from vtbench.io.derived import DerivedStore
 from vtbench.io.lock import locks_trials
-from vtbench.io.timing import timing_warnings
 from vtbench.io.trial import Trial, check_frames_readable, load_trial
 
 METRICS_VERSION = 1
@@ -243,8 +242,7 @@ def evaluation_from_tracks(
         "stage_cpu_seconds": stage_cpu_seconds or {},  # CPU seconds of the process that ran each unit
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
-        "warnings": (timing_warnings(ctx.trial.frame_t_ns, ctx.trial.hand.t_ns)
-                     + repeated_grasp_warnings(ctx.trial.events) + no_pose_warnings(tracks)),
+        "warnings": input_warnings(ctx.trial) + no_pose_warnings(tracks),
         "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
         "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }

@@ -26,7 +26,8 @@ from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.hand.contact import ContactDetection, ContactRule, detect_contacts
-from vtbench.io.trial import Event, HandStream
+from vtbench.io.timing import timing_warnings
+from vtbench.io.trial import Event, HandStream, Trial
 
 PHASES = ("pre-grasp", "grasp", "release")
 
@@ -180,6 +181,13 @@ def repeated_grasp_warnings(recorded: list[Event]) -> list[str]:
     return [f"events.csv holds {len(closes)} close_command and {len(opens)} open_command events: only the first"
             f" grasp ({first}) is evaluated as the grasp, and what follows its open command counts as the"
             " release; to evaluate each grasp, split the recording into one trial per grasp"]
+
+
+def input_warnings(trial: Trial) -> list[str]:
+    """What ``vtbench info`` and ``eval`` (``metrics.json`` ``warnings``) say of a trial's inputs
+    before any table: gaps and partial overlap of its streams (``vtbench.io.timing``) and a
+    second grasp in one trial (:func:`repeated_grasp_warnings`)."""
+    return timing_warnings(trial.frame_t_ns, trial.hand.t_ns) + repeated_grasp_warnings(trial.events)
 
 
 def phase_of(t_ns: NDArray[np.int64], events: GraspEvents) -> NDArray[np.str_]:
