@@ -170,13 +170,13 @@ def run_estimator(ctx: TrialContext, est: Estimator, cfg: EvalConfig, run: int, 
     s = run_seed(seed, ctx.trial_id, run)
     t0, c0 = time.perf_counter(), time.process_time()
     ups = {r: upstream[r] for r in est.requires}
-    prov = provenance.of_run(ctx, est, cfg, params, s, ups)
     if reuse_upstream and est.reusable and ctx.store.has_track(est.name, run):
         # unchecked: the stored run as computed, with the provenance it has, or else the CSV's
         # (older versions) with none, so that it is never taken unasked later
         kept = ctx.store.load_stored(est.name, run)
         tr = est.complete(ctx, kept if kept is not None else ctx.store.load_track(est.name, run))
         return tr, time.perf_counter() - t0, time.process_time() - c0
+    prov = provenance.of_run(ctx, est, cfg, params, s, ups)
     stored = ctx.store.load_stored(est.name, run) if use_stored else None
     if stored is not None and stored.provenance["key"] == prov["key"]:
         tr = est.complete(ctx, stored)
