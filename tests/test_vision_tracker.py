@@ -102,6 +102,53 @@ def test_tracker_follows_a_moving_box_without_drift(scene):
     assert errs[-1, 0] < 2.5 * np.median(errs[:, 0]) + 5e-4
 
 
+def test_fit_shading_recovers_a_known_light_gain_and_black_level():
+    from vtbench.vision.tracker import fit_shading
+
+    rng = np.random.default_rng(4)
+    h, w = 60, 80
+    albedo = rng.integers(20, 240, (h, w)).astype(np.uint8)
+    n = rng.normal(size=(h, w, 3)) + [0.0, 0.0, -2.0]  # normals toward the camera
+    n = (n / np.linalg.norm(n, axis=2, keepdims=True)).astype(np.float32)
+    mask = np.ones((h, w), bool)
+    mask[:, :10] = False  # not the object: kept as the albedo
+    amb, L, c = 0.3, np.array([0.1, -0.2, -0.5]), 25.0  # what the camera saw: own light, black level
+    observed = np.clip(albedo * np.maximum(amb + n @ L, 0.0) + c, 0, 255)
+    out = fit_shading(albedo, n, observed.round().astype(np.uint8), mask)
+    assert np.abs(out[mask].astype(float) - observed[mask]).max() <= 1.0
+    assert np.array_equal(out[~mask], albedo[~mask])
+    # without the black level the fit cannot match: it is part of the model for a reason
+    no_c = fit_shading(albedo, n, observed.round().astype(np.uint8), mask, offset=False)
+    assert np.abs(no_c[mask].astype(float) - observed[mask]).mean() > 3.0
+
+
+def test_tracker_holds_under_a_camera_gain_and_black_level_the_model_lacks(scene):
+    """A frame darker and flatter than the model's texture (gain 0.5, black level +60 grey
+    levels, as an exposure or a camera's response differs from the scanner's): the relit
+    rendering keeps the tracker on the box; the fixed-light rendering drifts."""
+    from dataclasses import replace
+
+    from vtbench.vision.tracker import Tracker
+
+    Ts = _path(12)
+    frames = [np.clip(0.5 * f.astype(float) + 60.0, 0, 255).astype(np.uint8)
+              for f in _frames(scene.r, scene.body, Ts, scene.bg)]
+
+    def mean_err(p: VisionParams) -> float:
+        tk = Tracker(scene.obj.mesh, CAM, p)
+        T, errs = Ts[0], []
+        for k in range(1, len(Ts)):
+            res = tk.track(frames[k], T)
+            assert res is not None
+            T = res.T_cam_object
+            errs.append(_err(T, Ts[k])[0])
+        return float(np.mean(errs))
+
+    relit, fixed = mean_err(PARAMS), mean_err(replace(PARAMS, fit_shading=False))
+    assert relit < 0.0012, relit
+    assert relit < 0.7 * fixed, (relit, fixed)
+
+
 def test_per_patch_covariance_is_an_option_that_only_changes_the_covariance(scene):
     """``per_patch_covariance`` (measured, not the default): the same pose, a wider covariance
     along the camera ray (fewer, correlated measurements plus the shared flow error)."""

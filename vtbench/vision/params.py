@@ -128,10 +128,15 @@ class VisionParams:
     """Flow is sampled only where the rendering has texture: smallest structure-tensor
     eigenvalue (``cv2.cornerMinEigenVal``, block 5, 8-bit image) above this. Uniform regions
     give zero flow whatever the motion and would drag the pose."""
-    fit_shading: bool = False
-    """Relight the rendered albedo to the frame (Lambertian fit of ambient + light vector on
-    the rendered normals) before the flow; without it a lighting mismatch biases the flow on
-    curved surfaces (a can's rotation about its axis)."""
+    fit_shading: bool = True
+    """Relight the rendered albedo to the frame before the flow (a Lambertian fit of ambient,
+    light vector and black level on the rendered normals, :func:`vtbench.vision.tracker.fit_shading`);
+    without it the model's fixed lighting meets the scene's light and the camera's gain and
+    exposure unmatched, which biases the flow (docs/vision.md, "The tracker's photometric
+    model"). False: the texture shaded by a fixed light (0, -0.5, -1), as before."""
+    shading_offset: bool = True
+    """With ``fit_shading``: fit the frame's black level too (an additive offset: camera
+    black level, haze, a washed-out exposure)."""
     fb_max_px: float = 1.0
     """Forward-backward consistency threshold of a flow vector (px)."""
     pnp_reproj_px: float = 2.0

@@ -70,20 +70,26 @@ def scaled_camera(camera: CameraInfo, scale: float) -> CameraInfo:
 
 
 def fit_shading(albedo: NDArray[np.uint8], normal: NDArray[np.float32], observed: NDArray[np.uint8],
-                mask: NDArray[np.bool_]) -> NDArray[np.uint8]:
-    """Relight a rendered albedo image to look like the observed one: fit the Lambertian model
-    ``observed = albedo * (a + n . L)`` (4 unknowns: ambient ``a`` and light vector ``L``,
-    camera frame, from the rendered normals ``n``) by least squares over ``mask`` (trimmed
-    once at 2.5 sigma), and return the relit image (h, w) uint8. Unknown scene lighting and
-    camera gain would otherwise bias the flow on curved surfaces. Falls back to the albedo
-    when the fit is ill-posed."""
-    a = albedo[mask].astype(np.float64)
-    o = observed[mask].astype(np.float64)
-    n = normal[mask].astype(np.float64)
+                mask: NDArray[np.bool_], offset: bool = True, max_samples: int = 4000) -> NDArray[np.uint8]:
+    """Relight a rendered albedo image (h, w) to look like the observed one (h, w): fit
+    ``observed = albedo * (a + n . L) + c`` (ambient ``a``, light vector ``L`` in the camera
+    frame from the rendered normals ``n`` (h, w, 3), and the frame's black level ``c``; 5
+    unknowns, 4 with ``offset=False``) by least squares over ``mask`` (at most ``max_samples``
+    of its pixels, evenly spaced; trimmed once at 2.5 sigma), and return the relit image (h, w) uint8. The scene's lighting, the camera's gain
+    and exposure and its black level differ from the model's texture in every real recording;
+    unmatched, they bias the flow (a darker or washed-out object, a can's rotation about its
+    axis). Falls back to the albedo when the fit is ill-posed."""
+    idx = np.flatnonzero(mask)
+    if len(idx) > max_samples:  # 5 unknowns: an even subset of the pixels fixes them as well
+        idx = idx[:: -(-len(idx) // max_samples)]
+    a = albedo.ravel()[idx].astype(np.float64)
+    o = observed.ravel()[idx].astype(np.float64)
+    n = normal.reshape(-1, 3)[idx].astype(np.float64)
     ok = a > 8.0
     if ok.sum() < 50:
         return albedo
-    A = np.column_stack([a, a[:, None] * n])  # (N, 4): a * [1, nx, ny, nz]
+    cols = [a, a[:, None] * n] + ([np.ones_like(a)] if offset else [])
+    A = np.column_stack(cols)  # (N, 4 or 5): [a, a nx, a ny, a nz, (1)]
     x: NDArray[np.floating[Any]] = np.zeros(A.shape[1])
     sel = ok
     for _ in range(2):
@@ -93,10 +99,11 @@ def fit_shading(albedo: NDArray[np.uint8], normal: NDArray[np.float32], observed
         r = o - A @ x
         s = 1.4826 * np.median(np.abs(r[sel]))
         sel = ok & (np.abs(r) < 2.5 * max(s, 1.0))
-    shade = x[0] + normal.astype(np.float64) @ x[1:]
-    if not np.all(np.isfinite(x)) or x[0] + np.linalg.norm(x[1:]) <= 0:
+    shade = x[0] + normal.astype(np.float64) @ x[1:4]
+    if not np.all(np.isfinite(x)) or x[0] + np.linalg.norm(x[1:4]) <= 0:
         return albedo
-    out = np.clip(albedo.astype(np.float64) * np.maximum(shade, 0.0) + 0.5, 0, 255).astype(np.uint8)
+    c = float(x[4]) if offset else 0.0
+    out = np.clip(albedo.astype(np.float64) * np.maximum(shade, 0.0) + c + 0.5, 0, 255).astype(np.uint8)
     return np.where(mask, out, albedo).astype(np.uint8)
 
 
@@ -324,7 +331,7 @@ class Tracker:
             g_new = gray_full[sl]
             g_ren = cv2.cvtColor(out.color, cv2.COLOR_BGR2GRAY)
             if p.fit_shading:
-                g_ren = fit_shading(g_ren, np.asarray(out.normal), g_new, visible)
+                g_ren = fit_shading(g_ren, np.asarray(out.normal), g_new, visible, p.shading_offset)
             comp = g_new.copy()
             comp[visible] = g_ren[visible]
             comp = np.ascontiguousarray(comp)
