@@ -1474,6 +1474,18 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# found by fuzzing a synthetic trial (eleventh session): trials changed after their evaluation
+# --------------------------------------------------------------------------------------------
+
+
+@case("eval: a frame truncated after the trial was evaluated (no stale metrics)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = _truncate_frame(ev, 4)
+    return ["eval", str(ev), "--runs", "1", "-e", "vision,tactile,fusion"], [str(p), "frame 4 is unreadable"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 
@@ -1524,3 +1536,4 @@ def test_bad_input(name: str, template: Path, tmp_path: Path, capfd: pytest.Capt
     for n in needles:
         assert n in line, (n, line)
     assert _snapshot(tmp_path) == before, "raw files or outputs changed"
+

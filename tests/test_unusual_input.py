@@ -197,3 +197,22 @@ def test_report_may_be_written_under_the_trials_derived_folder(tmp_path: Path) -
     ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
     assert main(["report", str(ev), "--out", str(ev / "derived" / "report"), "--no-figures"]) == 0
     assert (ev / "derived" / "report" / "table3.csv").is_file()
+
+
+def test_metrics_of_data_changed_since_are_not_up_to_date(tmp_path: Path) -> None:
+    """eval skips a trial evaluated with these settings only while its raw files and ground
+    truth are those it was evaluated from: an edited or re-imported hand.csv is evaluated again."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.config import EvalConfig
+    from vtbench.evaluation.pipeline import up_to_date
+    from vtbench.io.derived import DerivedStore
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    store = DerivedStore(ev)
+    wanted = ["vision", "tactile", "fusion"]
+    assert up_to_date(store, EvalConfig(), wanted, 1, 0) is not None
+    p = ev / HAND_FILE
+    lines = p.read_text().splitlines(keepends=True)
+    p.write_text("".join(lines[:-1]))  # one sample fewer
+    assert up_to_date(store, EvalConfig(), wanted, 1, 0) is None

@@ -9,8 +9,8 @@ vision and tactile), each with a seed derived from the base seed, the trial id a
 :class:`~vtbench.io.derived.DerivedStore` writes estimates to
 ``derived/estimates/<estimator>/run_<k>.csv``, per-frame errors to ``derived/errors.csv`` and
 the summary to ``derived/metrics.json`` (all atomic). Raw data is only read. A trial whose
-metrics were computed with the same configuration, seed, runs and estimators is skipped unless
-``force``; otherwise a stored run with this run's provenance is taken instead of computed
+metrics were computed with the same configuration, seed, runs and estimators from the same raw
+files and ground truth is skipped unless ``force``; otherwise a stored run with this run's provenance is taken instead of computed
 (:mod:`vtbench.evaluation.provenance`; not with ``force``).
 """
 
@@ -85,22 +85,30 @@ class TrialEvaluation:
     metrics: dict[str, Any]
 
 
-def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int) -> dict[str, Any]:
+def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int,
+           trial_dir: str | Path | None = None) -> dict[str, Any]:
     # the contact and motion rules in full (threshold 0: the trial's own): the report reads the
-    # trial's events with the rules its metrics were computed with
-    return {"config": cfg.digest(), "seed": int(seed), "runs": int(runs), "estimators": wanted,
-            "version": METRICS_VERSION, "contact": dict(cfg.contact), "events": dict(cfg.events)}
+    # trial's events with the rules its metrics were computed with; ``inputs``: the trial's raw
+    # files and ground truth (provenance.trial_files_digest), so that metrics of data since
+    # edited, re-imported or re-annotated are not taken as up to date
+    stamp = {"config": cfg.digest(), "seed": int(seed), "runs": int(runs), "estimators": wanted,
+             "version": METRICS_VERSION, "contact": dict(cfg.contact), "events": dict(cfg.events)}
+    if trial_dir is not None:
+        stamp["inputs"] = provenance.trial_files_digest(trial_dir)
+    return stamp
 
 
 def up_to_date(store: DerivedStore, cfg: EvalConfig, estimators: list[str], runs: int, seed: int) -> dict[str, Any] | None:
-    """The stored metrics if they were computed with exactly this configuration, else None."""
+    """The stored metrics if they were computed with exactly this configuration from the
+    trial's files as they are now (raw files and ground truth), else None."""
     if not store.has_metrics():
         return None
     try:
         old = store.read_metrics()
     except VtbenchError:  # damaged (a truncated copy): derived data, so it is computed again
         return None
-    return old if old.get("stamp") == _stamp(cfg, needed_estimators(estimators), runs, seed) else None
+    stamp = _stamp(cfg, needed_estimators(estimators), runs, seed, store.trial_dir)
+    return old if old.get("stamp") == stamp else None
 
 
 def compute_trial(trial_dir: str | Path, **kw: Any) -> TrialEvaluation:
@@ -232,7 +240,7 @@ def evaluation_from_tracks(
     metrics = {
         "trial_id": ctx.trial_id,
         "object": ctx.trial.meta.object.name,
-        "stamp": _stamp(cfg, wanted, runs, seed),
+        "stamp": _stamp(cfg, wanted, runs, seed, ctx.trial.path),
         "runs": runs,
         "first_contact_ns": ctx.first_contact_ns,
         "open_command_ns": ctx.open_command_ns,
@@ -368,7 +376,14 @@ def evaluate_many(
     units: list[Unit] = []
     trials: dict[Path, Trial] = {}
     for p in trial_dirs:
-        old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
+        try:
+            old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
+            if old is not None:  # its frames are still checked: one unreadable frame fails every command
+                check_frames_readable(load_trial(p), crc=True)
+        except VtbenchError as e:
+            if on_done:
+                on_done(p, None, str(e))
+            continue
         if old is not None:
             log.info("%s: evaluated with these settings already; skipped (--force re-evaluates)", p)
             results[p] = old

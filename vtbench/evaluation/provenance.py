@@ -79,19 +79,30 @@ def code_digest() -> str:
 
 def inputs_digest(ctx: TrialContext) -> str:
     """Digest of what an evaluation reads of the trial of ``ctx`` (see the module docstring)."""
-    root = ctx.trial.path
-    h = hashlib.sha256()
+    h = _hash_trial_files(hashlib.sha256(), ctx.trial.path)
+    h.update(ctx.obj.content_hash.encode())
+    return h.hexdigest()[:24]
+
+
+def trial_files_digest(root: str | Path) -> str:
+    """Digest of the files of the trial at ``root`` an evaluation reads (``meta.json``,
+    ``camera/timestamps.csv``, ``hand/hand.csv``, ``events.csv``, every file of its ground truth):
+    :func:`inputs_digest` without the object model, for which no model is loaded (the metrics
+    stamp: a trial whose raw data or ground truth changed is evaluated again)."""
+    return _hash_trial_files(hashlib.sha256(), Path(root)).hexdigest()[:24]
+
+
+def _hash_trial_files(h: Any, root: Path) -> Any:
     for rel in (META_FILE, FRAME_TIMES_FILE, HAND_FILE, EVENTS_FILE):
         p = root / rel
         h.update(rel.encode() + b"\0")
         h.update(p.read_bytes() if p.is_file() else b"<none>")
-    g = gt_dir(ctx.trial)
+    g = gt_dir(root)
     for p in sorted(g.iterdir()) if g.is_dir() else []:
         if p.is_file():
             h.update(b"groundtruth/" + p.name.encode() + b"\0")
             h.update(p.read_bytes())
-    h.update(ctx.obj.content_hash.encode())
-    return h.hexdigest()[:24]
+    return h
 
 
 def _jsonable(x: Any) -> Any:
