@@ -1485,6 +1485,45 @@ def _(tmp, t):
     return ["eval", str(ev), "--runs", "1", "-e", "vision,tactile,fusion"], [str(p), "frame 4 is unreadable"]
 
 
+@case("info: meta.json hand.contact_threshold misspelt (was ignored: threshold 20)")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(contact_treshold=50))
+    return ["info", str(t)], ["meta.json", "hand", "'contact_treshold'", "did you mean 'contact_threshold'"]
+
+
+@case("info: meta.json camera with a ROS D (was ignored)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(D=[0.1, 0, 0, 0, 0]))
+    return ["info", str(t)], ["meta.json", "camera", "'D'", "did you mean 'dist'"]
+
+
+@case("info: meta.json an unknown top-level field")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(notes="left hand"))
+    return ["info", str(t)], ["meta.json", "'notes'", "extra"]
+
+
+@case("annotate: meta.json camera.distortion_model equidistant (read as OpenCV's)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(distortion_model="equidistant", dist=[0.1, 0.01, 0.0, 0.0]))
+    return ["annotate", str(t)], ["meta.json", "distortion_model 'equidistant'", "plumb_bob"]
+
+
+@case("import frames: intrinsics with a fisheye distortion_model")
+def _(tmp, t):
+    K = _intrinsics(tmp / "K.json", dist=[0.1, 0.01, 0.0, 0.0], distortion_model="fisheye")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=K), ["K.json", "'fisheye'", "not supported"]
+
+
+@case("import frames --tags: a tag's field misspelt")
+def _(tmp, t):
+    tags = tmp / "tags.json"
+    tags.write_text(json.dumps({"tags": [{"id": 0, "size_m": 0.03, "mount": "hand", "T_mount_tag": np.eye(4).tolist(),
+                                          "mount_sigma": 0.001}]}))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), [
+        "tags.json", "tag 0", "'mount_sigma'", "mount_sigma_m"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

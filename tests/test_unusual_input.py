@@ -216,3 +216,12 @@ def test_metrics_of_data_changed_since_are_not_up_to_date(tmp_path: Path) -> Non
     lines = p.read_text().splitlines(keepends=True)
     p.write_text("".join(lines[:-1]))  # one sample fewer
     assert up_to_date(store, EvalConfig(), wanted, 1, 0) is None
+
+
+@pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "radtan"])
+def test_an_opencv_distortion_model_named_as_ros_or_kalibr_does_is_accepted(trial: Path, model: str) -> None:
+    p = trial / "meta.json"
+    d = json.loads(p.read_text())
+    d["camera"]["distortion_model"] = model
+    p.write_text(json.dumps(d))
+    assert load_trial(trial).meta.camera.dist.shape == (5,)

@@ -61,6 +61,15 @@ KNOWN_EVENTS = ("close_command", "first_contact", "open_command", "start", "stop
 VALID_SOURCES = ("sim", "record", "import")
 VALID_MOUNTS = ("hand", "object")
 VALID_STATUSES = ("complete", "recording")
+#: the names a camera's ``distortion_model`` may have (ROS's and Kalibr's for OpenCV's model):
+#: optional, any other (``equidistant``, ``fisheye``) is refused
+DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "radtan")
+META_FIELDS = ("schema_version", "trial_id", "source", "status", "created_utc", "object", "camera", "hand", "tags",
+               "extra")
+CAMERA_FIELDS = ("width", "height", "fps", "K", "dist", "distortion_model")
+HAND_FIELDS = ("model", "contact_threshold", "rate_hz")
+OBJECT_FIELDS = ("name", "model_dir", "model_sha256")
+TAG_FIELDS = ("id", "family", "size_m", "mount", "T_mount_tag", "mount_sigma_m", "mount_sigma_deg")
 HAND_MODELS = ("reflex_takktile",)
 POSE_SUFFIXES = ("qx", "qy", "qz", "qw", "tx", "ty", "tz")
 
@@ -98,6 +107,12 @@ class CameraInfo:
     def from_json(d: dict[str, Any], where: str | Path = "camera") -> CameraInfo:
         if not isinstance(d, dict):
             raise VtbenchError(f"camera must be an object with width, height, fps, K, dist; got {d!r}", where)
+        model = d.get("distortion_model", "plumb_bob")
+        if model not in DISTORTION_MODELS:
+            raise VtbenchError(f"camera.distortion_model {model!r} is not supported: vtbench takes OpenCV's pinhole"
+                               f" model ({' or '.join(DISTORTION_MODELS)}: dist = [k1, k2, p1, p2, k3, ...]), and would"
+                               " read other coefficients (a fisheye's) as its own; calibrate with `vtbench calibrate`",
+                               where)
         K = _matrix(_req(d, "K", where), "camera.K", (3, 3), where)
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:
@@ -166,6 +181,7 @@ class TagSpec:
         tag_id = _req(d, "id", where)
         if not isinstance(tag_id, int) or isinstance(tag_id, bool) or tag_id < 0:
             raise VtbenchError(f"tag id must be a non-negative integer, got {tag_id!r}", where)
+        _known_keys(d, TAG_FIELDS, f"tag {tag_id}", where, free_form="remove it")
         family = d.get("family", "tag36h11")
         if not isinstance(family, str) or family not in FAMILIES:
             raise VtbenchError(f"tag {tag_id}: family {family!r} is not supported; use one of {', '.join(FAMILIES)}",
@@ -255,6 +271,7 @@ class TrialMeta:
     def from_json(d: dict[str, Any], where: str | Path) -> TrialMeta:
         if not isinstance(d, dict):
             raise VtbenchError("metadata must be a JSON object", where)
+        _known_keys(d, META_FIELDS, "the metadata", where)
         version = d.get("schema_version")
         if version != SCHEMA_VERSION or isinstance(version, bool):
             raise VtbenchError(
@@ -266,6 +283,7 @@ class TrialMeta:
         o = _req(d, "object", where)
         if not isinstance(o, dict) or not o.get("name"):
             raise VtbenchError("object.name is missing", where)
+        _known_keys(o, OBJECT_FIELDS, "object", where)
         for key in ("name", "model_dir", "model_sha256"):
             if not isinstance(o.get(key), str) and (key == "name" or o.get(key) is not None):
                 raise VtbenchError(f"object.{key} must be a string{'' if key == 'name' else ' or null'},"
@@ -287,6 +305,7 @@ class TrialMeta:
         h = d.get("hand", {})
         if not isinstance(h, dict):
             raise VtbenchError(f"hand must be an object (model, contact_threshold, rate_hz), got {h!r}", where)
+        _known_keys(h, HAND_FIELDS, "hand", where)
         model = h.get("model", "reflex_takktile")
         if model not in HAND_MODELS:
             raise VtbenchError(f"hand.model {model!r} is not supported; vtbench models {', '.join(HAND_MODELS)}",
@@ -312,7 +331,7 @@ class TrialMeta:
             trial_id=trial_id,
             source=source,
             object=ObjectRef(name=o["name"], model_dir=o.get("model_dir"), model_sha256=o.get("model_sha256")),
-            camera=CameraInfo.from_json(_req(d, "camera", where), where),
+            camera=_meta_camera(_req(d, "camera", where), where),
             hand=hand,
             tags=tags,
             created_utc=_created_utc(d.get("created_utc", ""), where),
@@ -320,6 +339,14 @@ class TrialMeta:
             schema_version=version,
             extra=extra or {},
         )
+
+
+def _meta_camera(d: Any, where: str | Path) -> CameraInfo:
+    """The metadata's ``camera``: :meth:`CameraInfo.from_json` with no fields but its own (a
+    calibration file given to ``record`` or ``import`` may carry more: ``rms_px``, ...)."""
+    if isinstance(d, dict):
+        _known_keys(d, CAMERA_FIELDS, "camera", where)
+    return CameraInfo.from_json(d, where)
 
 
 def _created_utc(value: object, where: str | Path) -> str:
@@ -468,6 +495,27 @@ def _req(d: dict[str, Any], key: str, where: str | Path) -> Any:
     if not isinstance(d, dict) or key not in d:
         raise VtbenchError(f"required field {key!r} is missing", where)
     return d[key]
+
+
+#: other tools' names of vtbench's fields (ROS CameraInfo, OpenCV's calibration files)
+_FIELD_ALIASES = {"D": "dist", "d": "dist", "distortion": "dist", "distortion_coefficients": "dist", "k": "K",
+                  "camera_matrix": "K", "intrinsics": "K", "size": "size_m", "tag_size": "size_m"}
+
+
+def _known_keys(d: dict[str, Any], known: Sequence[str], what: str, where: str | Path,
+                free_form: str = "free-form information goes in meta.json's extra") -> None:
+    """Every key of ``d`` (the object ``what`` of a metadata or tag file) is one of ``known``: a
+    misspelt optional field (``contact_treshold``) or one vtbench does not model (a camera's
+    ``distortion_model: equidistant``) would be ignored without a word; VtbenchError naming it."""
+    unknown = [k for k in d if k not in known]
+    if unknown:
+        import difflib
+
+        k = unknown[0]
+        close = [_FIELD_ALIASES[k]] if _FIELD_ALIASES.get(k) in known else difflib.get_close_matches(str(k), known, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise VtbenchError(f"{what} has an unknown field {k!r} ({hint}its fields: {', '.join(known)}); {free_form}",
+                           where)
 
 
 def _number(v: Any, what: str, where: str | Path, *, integer: bool = False) -> float:
