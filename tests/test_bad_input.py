@@ -1524,6 +1524,27 @@ def _(tmp, t):
         "tags.json", "tag 0", "'mount_sigma'", "mount_sigma_m"]
 
 
+@case("info: meta.json T_mount_tag a reflection (was called not orthonormal)")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0]["T_mount_tag"][0].__setitem__(0, -1.0))
+    return ["info", str(t)], ["meta.json", "tag 0: T_mount_tag", "determinant -1", "reflection", "negate one axis"]
+
+
+@case("info: meta.json T_mount_tag rotation written to 3 digits")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(T_mount_tag=[[1, 0, 0, 0], [0, 0.707, -0.707, 0], [0, 0.707, 0.707, 0],
+                                                        [0, 0, 0, 1]]))
+    return ["info", str(t)], ["meta.json", "tag 0: T_mount_tag", "0.707", "not orthonormal", "by up to 0.0003",
+                              "6 digits"]
+
+
+@case("annotate --wrist: a fixed T_cam_wrist that is a reflection")
+def _(tmp, t):
+    w = tmp / "hand_eye.toml"
+    w.write_text("T_cam_wrist = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 0.5], [0, 0, 0, 1]]\n")
+    return ["annotate", str(t), "--wrist", str(w)], ["hand_eye.toml", "T_cam_wrist", "reflection"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

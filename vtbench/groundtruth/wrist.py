@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from vtbench import pose
 from vtbench.config import read_toml
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import int_column, pose_columns, read_csv_table, read_json
+from vtbench.io.trial import int_column, pose_columns, read_csv_table, read_json, rigid_problem
 
 WRIST_COLUMNS = tuple(pose_columns("T_cam_wrist"))
 # no AprilTag on an in-hand object resolves from further away (a 5 cm tag is ~4 px at 10 m
@@ -81,9 +81,9 @@ def load_wrist(path: str | Path) -> ExternalWrist:
             raise VtbenchError(f"T_cam_wrist must be a 4x4 array of numbers, got {d['T_cam_wrist']!r}", path) from None
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise VtbenchError(f"T_cam_wrist must be a finite 4x4 matrix, got shape {T.shape}", path)
-        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6) or np.linalg.det(T[:3, :3]) < 0 \
-                or not np.allclose(T[3], [0, 0, 0, 1]):
-            raise VtbenchError("T_cam_wrist is not a rigid transform (rotation not orthonormal or last row not 0 0 0 1)", path)
+        why = rigid_problem(T, atol=1e-6)
+        if why:
+            raise VtbenchError(f"T_cam_wrist is not a rigid transform: {why}", path)
         _check_distance(T[None], path)
         return ExternalWrist(path, digest, None, T[None])
     if suffix != ".csv":

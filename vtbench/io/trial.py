@@ -553,11 +553,28 @@ def _all_numbers(v: Any) -> bool:
 def _check_rigid(T: NDArray[np.float64], what: str, where: str | Path) -> None:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise VtbenchError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}", where)
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or not np.isclose(np.linalg.det(R), 1.0, atol=1e-5):
-        raise VtbenchError(f"{what} is not a rigid transform (rotation part not orthonormal)", where)
+    why = rigid_problem(T)
+    if why:
+        raise VtbenchError(f"{what} is not a rigid transform: {why}", where)
+
+
+def rigid_problem(T: NDArray[np.float64], atol: float = 1e-5) -> str | None:
+    """Why the finite 4x4 ``T`` is not a rigid transform (its rotation part orthonormal within
+    ``atol`` with determinant +1, its last row 0 0 0 1), quoting the numbers; None if it is."""
+    R = np.asarray(T, dtype=float)[:3, :3]
+    orthonormal = bool(np.allclose(R @ R.T, np.eye(3), atol=atol))
+    det = float(np.linalg.det(R))
+    if orthonormal and det < 0:
+        return (f"its rotation part has determinant {det:.3g}, a reflection (one axis flipped: a left-handed frame);"
+                " negate one axis (column) so that the axes follow the right-hand rule")
+    if not orthonormal or not np.isclose(det, 1.0, atol=atol):
+        dev = float(np.max(np.abs(R @ R.T - np.eye(3))))
+        rows = [[round(x, 6) for x in r] for r in R.tolist()]
+        return (f"its rotation part {rows} is not orthonormal (R R^T differs from the identity by up to {dev:.2g}):"
+                " write each entry to 6 digits or more, with unit-length, mutually perpendicular rows")
     if not np.allclose(T[3], [0, 0, 0, 1]):
-        raise VtbenchError(f"{what} last row must be [0, 0, 0, 1], got {T[3].tolist()}", where)
+        return f"its last row must be [0, 0, 0, 1], got {np.asarray(T)[3].tolist()}"
+    return None
 
 
 def read_json(path: Path, *, damaged: str = "") -> Any:
