@@ -1545,6 +1545,39 @@ def _(tmp, t):
     return ["annotate", str(t), "--wrist", str(w)], ["hand_eye.toml", "T_cam_wrist", "reflection"]
 
 
+def _frames_as(t: Path, ext: str, *, list_them: bool) -> None:
+    """Every frame of ``t`` re-encoded (or only renamed, for an uppercase ``.PNG``) as ``ext``."""
+    fdir = t / "camera" / "frames"
+    for f in sorted(fdir.glob("*.png")):
+        if ext.lower() == ".png":
+            f.rename(f.with_suffix(ext))
+        else:
+            cv2.imwrite(str(f.with_suffix(ext)), cv2.imread(str(f)))
+            f.unlink()
+    if list_them:
+        ts = t / "camera" / "timestamps.csv"
+        ts.write_text(ts.read_text().replace(".png", ext))
+
+
+@case("info: every frame a JPEG (not 'restore them from the recording')")
+def _(tmp, t):
+    _frames_as(t, ".jpg", list_them=True)
+    return ["info", str(t)], ["000000.jpg", "a JPEG file, not a PNG", "5 of 5", "vtbench import frames"]
+
+
+@case("annotate: every frame of another size than meta.json says")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(width=2 * W, height=2 * H,
+                                          K=[[100.0, 0, 64.0], [0, 100.0, 48.0], [0, 0, 1]]))
+    return ["annotate", str(t)], ["000000.png", f"{W}x{H} pixels", f"every frame is {W}x{H}", "meta.json's camera"]
+
+
+@case("info: frames renamed to .PNG, listed as .png")
+def _(tmp, t):
+    _frames_as(t, ".PNG", list_them=False)
+    return ["info", str(t)], ["frames", "frame count mismatch", "on disk as '000000.PNG'", "case-sensitive"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -225,3 +225,13 @@ def test_an_opencv_distortion_model_named_as_ros_or_kalibr_does_is_accepted(tria
     d["camera"]["distortion_model"] = model
     p.write_text(json.dumps(d))
     assert load_trial(trial).meta.camera.dist.shape == (5,)
+
+
+def test_frames_named_with_an_uppercase_png_suffix_load(trial: Path) -> None:
+    """Frames saved as ``000000.PNG`` (a Windows tool) and listed so are a valid trial."""
+    for f in sorted((trial / "camera" / "frames").glob("*.png")):
+        f.rename(f.with_suffix(".PNG"))
+    ts = trial / FRAME_TIMES_FILE
+    ts.write_text(ts.read_text().replace(".png", ".PNG"))
+    t = load_trial(trial)
+    assert t.frame_files[0].endswith(".PNG") and t.frame(0).shape[2] == 3

@@ -740,6 +740,10 @@ def decode_image(data: bytes, what: str = "image", path: Path | None = None, *,
     return img
 
 
+#: the first bytes of the image files a frame may be instead of a PNG (named in the message)
+_IMAGE_MAGIC = ((b"\xff\xd8\xff", "JPEG"), (b"BM", "BMP"), (b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"),
+                (b"GIF8", "GIF"), (b"RIFF", "RIFF (WebP?)"))
+
 PngChunk = tuple[bytes, int, int]  # (type, start, end) of a chunk's data in the file's bytes
 
 
@@ -751,7 +755,8 @@ def png_chunks(data: bytes, *, crc: bool = True) -> tuple[list[PngChunk], str | 
     import zlib
 
     if not data.startswith(PNG_SIGNATURE):
-        return [], "not a PNG file"
+        kind = next((name for magic, name in _IMAGE_MAGIC if data.startswith(magic)), None)
+        return [], f"a {kind} file, not a PNG" if kind else "not a PNG file"
     view = memoryview(data)  # CRCs over slices without copying them
     out: list[PngChunk] = []
     i, n = len(PNG_SIGNATURE), len(data)
@@ -837,6 +842,22 @@ def _scan_frames(trial: Trial, crc: bool) -> tuple[list[tuple[int, str]], list[t
     return bad, moved
 
 
+def _unreadable_fix(trial: Trial, bad: list[tuple[int, str]]) -> str:
+    """What to do about the unreadable frames ``bad`` ((index, why), from :func:`_scan_frames`):
+    restore them, unless every frame is another image format (convert them) or every frame has
+    the same other size (the metadata's camera is for another resolution)."""
+    whys = {why for _, why in bad}
+    if len(bad) == trial.n_frames and len(whys) == 1:
+        why = next(iter(whys))
+        if why.endswith(", not a PNG"):
+            return ("frames are lossless PNG files: make the trial from these images with `vtbench import frames"
+                    " FOLDER`, which converts them")
+        if ", metadata says " in why:
+            return (f"every frame is {why.split(' ')[0]}: {META_FILE}'s camera width, height and K are for another"
+                    " resolution; give the calibration of this one")
+    return "restore them from the recording"
+
+
 def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
     """(index, why) of every frame of ``trial`` that is not a readable PNG of the metadata's
     size (:func:`png_problem`; without ``crc`` only the structure)."""
@@ -853,7 +874,7 @@ def check_frames_readable(trial: Trial, *, crc: bool = False) -> Trial:
     if bad:
         i, why = bad[0]
         raise VtbenchError(f"frame {i} is unreadable ({why}); {len(bad)} of {trial.n_frames} frames unreadable"
-                           " (restore them from the recording, see docs/trial-format.md)", trial.frame_path(i))
+                           f" ({_unreadable_fix(trial, bad)}, see docs/trial-format.md)", trial.frame_path(i))
     if moved:
         i, t = moved[0]
         raise VtbenchError(f"frame {i} was taken at t_ns={t} (its vtbench.t_ns chunk) but {FRAME_TIMES_FILE} lists it at"
@@ -1014,9 +1035,13 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
             t_frames = t_frames[: len(files)]
             missing = [f for f in files if f not in present]
         if missing:
+            folded = {f.lower(): f for f in present}
+            other = folded.get(missing[0].lower())
+            hint = (f"; on disk as {other!r}: file names are case-sensitive, list them as they are named"
+                    if other else "")
             raise VtbenchError(
                 f"frame count mismatch: {len(files)} frames listed, {len(missing)} missing on disk"
-                f" (first: {missing[0]})",
+                f" (first: {missing[0]}){hint}",
                 fdir,
             )
         unlisted = sorted(f for f in present - seen.keys() if f.lower().endswith(".png") and not f.startswith("."))
