@@ -1578,6 +1578,23 @@ def _(tmp, t):
     return ["info", str(t)], ["frames", "frame count mismatch", "on disk as '000000.PNG'", "case-sensitive"]
 
 
+@case("info: events.csv event names in upper case")
+def _(tmp, t):
+    ev = t / "events.csv"
+    ev.write_text(ev.read_text().replace("close_command", "CLOSE_COMMAND"))
+    return ["info", str(t)], ["events.csv", "'CLOSE_COMMAND'", "did you mean 'close_command'"]
+
+
+@case("info: hand.csv t_ns in floating-point notation (a pandas float column)")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines(keepends=True)
+    first, rest = lines[-1].split(",", 1)  # a time over 1e7 ns (one under could be seconds)
+    lines[-1] = f"{int(first):.6e},{rest}"
+    p.write_text("".join(lines))
+    return ["info", str(t)], ["hand.csv", "'t_ns'", "plain integer", "floating-point notation"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

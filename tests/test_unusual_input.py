@@ -235,3 +235,9 @@ def test_frames_named_with_an_uppercase_png_suffix_load(trial: Path) -> None:
     ts.write_text(ts.read_text().replace(".png", ".PNG"))
     t = load_trial(trial)
     assert t.frame_files[0].endswith(".PNG") and t.frame(0).shape[2] == 3
+
+
+def test_event_names_with_trailing_spaces_are_accepted(trial: Path) -> None:
+    ev = trial / "events.csv"
+    ev.write_text(ev.read_text().replace("close_command", "close_command  "))
+    assert "close_command" in [e.name for e in load_trial(trial).events]

@@ -684,6 +684,9 @@ def int_column(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
             hint = ""
             if col.startswith("t_") and _is_float(v) and any(ch in v for ch in ".eE") and abs(float(v)) < 1e7:
                 hint = f"; {v.strip()!r} looks like seconds: write integer nanoseconds (seconds x 1e9)"
+            elif _is_float(v) and math.isfinite(float(v)) and any(ch in v for ch in ".eE"):
+                hint = (f"; write it as a plain integer ({int(float(v))}?), not in floating-point notation, which"
+                        " rounds nanoseconds (a spreadsheet's or pandas' float column?)")
             raise VtbenchError(f"column {col!r} must hold integers{unit}, got {v!r} at data row {i + 1}{hint}", path)
         x = int(v)
         if not -(2**63) <= x < 2**63:
@@ -954,10 +957,16 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
         names = list(tab["event"])
         raise VtbenchError(f"events are not in time order: data row {i + 2} ({names[i + 1]}, t_ns={t[i + 1]}) comes"
                            f" after row {i + 1} ({names[i]}, t_ns={t[i]}); sort the rows by t_ns", path)
-    for name in tab["event"]:
+    names = [n.strip() for n in tab["event"]]  # "close_command " as a spreadsheet may save it
+    for i, name in enumerate(names):
         if name not in KNOWN_EVENTS:
-            raise VtbenchError(f"unknown event {name!r}; known events: {', '.join(KNOWN_EVENTS)}", path)
-    events = [Event(int(a), b) for a, b in zip(t, tab["event"])]
+            import difflib
+
+            close = difflib.get_close_matches(name.lower(), KNOWN_EVENTS, n=1, cutoff=0.5)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise VtbenchError(f"unknown event {tab['event'][i]!r} at data row {i + 1} ({hint}known events, lower case:"
+                               f" {', '.join(KNOWN_EVENTS)})", path)
+    events = [Event(int(a), b) for a, b in zip(t, names)]
     first = {e.name: e.t_ns for e in reversed(events)}
     if "open_command" in first and "close_command" in first and first["open_command"] < first["close_command"]:
         raise VtbenchError(f"open_command at t_ns={first['open_command']} comes before close_command at"
