@@ -398,3 +398,15 @@ def test_convert_a_model_in_millimetres(tmp_path, capsys):
     assert main(["objects", "convert", str(ply), str(tmp_path / "other"), "--scale", "-1"]) == 2
     assert "--scale must be a positive number" in capsys.readouterr().err
     assert not (tmp_path / "other").exists()
+
+
+def test_a_texture_named_by_the_exporting_machines_path_is_found_in_the_folder(tmp_path):
+    """Scans exported on Windows name their texture ``C:\\Users\\...\\texture_map.png`` (map_Kd):
+    the file of that name beside the MTL is the texture (it was refused as missing, and
+    trimesh alone left the model without it)."""
+    folder = of.write_cube_folder(tmp_path / "scan")
+    mtl = folder / "textured.mtl"
+    mtl.write_text(mtl.read_text().replace("map_Kd texture_map.png", "map_Kd C:\\Users\\lab\\scans\\texture_map.png"))
+    m = load_model_dir(folder)
+    ref = load_model_dir(of.write_cube_folder(tmp_path / "ref"))
+    assert m.texture_size == ref.texture_size and np.array_equal(m.mesh.texture, ref.mesh.texture)

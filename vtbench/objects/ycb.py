@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -123,10 +124,39 @@ def _texture_bgr(visual, where: Path) -> np.ndarray:
 def _referenced_file(line: str, base: Path) -> Path:
     """The file a ``mtllib`` / ``map_Kd`` statement names, relative to ``base``: the whole
     argument if that exists (names with spaces), else its last word (after options such as
-    ``-s 1 1 1``)."""
+    ``-s 1 1 1``), else the file of that name in ``base`` (a path of the machine that exported
+    the model, ``C:\\Users\\...\\texture.png``, as :class:`_ModelFolderResolver` finds it)."""
     arg = line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else ""
     whole = base / arg
-    return whole if whole.is_file() or not arg else base / arg.split()[-1]
+    if whole.is_file() or not arg:
+        return whole
+    last = base / arg.split()[-1]
+    if last.is_file():
+        return last
+    named = base / _file_name(arg)
+    return named if named.is_file() else last
+
+
+def _file_name(path: str) -> str:
+    """The last component of ``path``, whichever separator it was written with (``\\`` or ``/``)."""
+    return re.split(r"[\\/]", path.strip())[-1]
+
+
+def _model_folder_resolver(mesh_file: Path) -> Any:
+    """A trimesh resolver for the files a mesh names (MTL, textures) relative to its folder,
+    which also finds one named by a path of another machine (``C:\\scans\\tex.png``, an
+    absolute path from the exporting computer) by its file name in the folder, as the
+    material check (:func:`check_obj_materials`) does."""
+    from trimesh.resolvers import FilePathResolver
+
+    class _ModelFolderResolver(FilePathResolver):
+        def get(self, name: str) -> bytes:
+            try:
+                return bytes(super().get(name))
+            except (OSError, ValueError):
+                return bytes(super().get(_file_name(name)))
+
+    return _ModelFolderResolver(mesh_file)
 
 
 def check_obj_materials(obj_file: Path) -> None:
@@ -173,7 +203,8 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     # per-corner UVs. Do NOT pass maintain_order=True: with it, trimesh 4.x keeps one UV per
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
     try:
-        tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh")
+        resolver = _model_folder_resolver(mesh_file) if kind in ("obj", "gltf") else None
+        tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh", resolver=resolver)
     except Exception as e:  # trimesh raises many types on malformed files
         detail = " ".join(str(e).split())[:160]  # one line
         raise VtbenchError(f"cannot parse {what}: {type(e).__name__}: {detail}", mesh_file) from None
