@@ -410,3 +410,15 @@ def test_a_texture_named_by_the_exporting_machines_path_is_found_in_the_folder(t
     m = load_model_dir(folder)
     ref = load_model_dir(of.write_cube_folder(tmp_path / "ref"))
     assert m.texture_size == ref.texture_size and np.array_equal(m.mesh.texture, ref.mesh.texture)
+
+
+def test_a_nan_vertex_is_quoted(tmp_path):
+    folder = of.write_cube_folder(tmp_path / "nan")
+    obj = folder / "textured.obj"
+    lines = obj.read_text().splitlines()
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("v "))
+    lines[i] = "v nan 0.025 0.025"
+    obj.write_text("\n".join(lines) + "\n")
+    with pytest.raises(VtbenchError, match=r"non-finite values: a vertex is \[nan, 0.025, 0.025\]") as e:
+        load_model_dir(folder)
+    assert "textured.obj" in str(e.value)

@@ -232,8 +232,12 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     else:
         raise VtbenchError("untextured: the mesh has neither texture coordinates with an image (vt lines and "
                            "a material for OBJ) nor colours per vertex or face; give a textured model", mesh_file)
-    if not np.all(np.isfinite(verts)) or not np.all(np.isfinite(corner_uv)):
-        raise VtbenchError("mesh has non-finite vertex or UV values", mesh_file)
+    for what_, a in (("vertex", verts), ("texture coordinate (face corner)", corner_uv.reshape(-1, 2))):
+        bad = ~np.all(np.isfinite(a), axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise VtbenchError(f"mesh has non-finite values: a {what_} is {a[i].tolist()} ({int(bad.sum())} of"
+                               f" {len(a)} non-finite); repair or re-export the model", mesh_file)
     v, f = weld_vertices(verts, faces)
     return TexturedMesh(v, f, np.asarray(corner_uv, np.float32), texture)
 
