@@ -93,3 +93,24 @@ def _trials(dataset):
     from vtbench.io.trial import find_trials
 
     return find_trials(dataset)
+
+
+def test_a_trial_id_with_url_and_latex_syntax_keeps_its_links_and_tables(tmp_path):
+    """A trial id may hold '#', '%', '&', "'" or '|' (a file name): the page's links to its
+    Fig. 5 are percent-encoded (a '#' began a fragment: the image was missing) and the LaTeX and
+    Markdown tables escape them (an '&' added a column, a '%' commented out the rest of the row)."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.report.check import missing_links
+
+    tid = "box #3 & 50%'s | {a}"
+    ev = make_evaluated_trial(tmp_path / "ds" / "t", tid, n_frames=10, runs=1)
+    out = tmp_path / "rep"
+    assert main(["report", str(ev), "--out", str(out)]) == 0
+    assert (out / "figures" / f"fig5_{tid}.png").is_file()
+    assert missing_links(out / "index.html") == []
+    tex = (out / "table3.tex").read_text().splitlines()
+    row = next(ln for ln in tex if "box" in ln)
+    columns = next(ln for ln in tex if r"$\mu$" in ln).count("&")  # the cells of a row
+    assert r"box \#3 \& 50\%'s | \{a\} & " in row and row.count("&") - row.count(r"\&") == columns
+    assert r"| box #3 & 50%'s \| {a} |" in (out / "table3.md").read_text()

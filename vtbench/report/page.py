@@ -9,6 +9,7 @@ from __future__ import annotations
 import html
 import time
 from pathlib import Path
+from urllib.parse import quote
 from typing import Any
 
 import numpy as np
@@ -207,7 +208,8 @@ def render_page(rep: Any, title: str) -> str:  # rep: vtbench.report.build.Repor
     figs = {p.stem.removeprefix("fig5_"): p for p in rep.figures}
     fig_links = {t: f"#{fig_anchor(t)}" for t in figs} if figs else None
     n_trials = rep.table2.shape[0]
-    rel = lambda p: html.escape(Path(p).relative_to(out).as_posix())  # noqa: E731
+    # a file's link: percent-encoded (a trial id may hold '#', '%' or '?', which a URL reads as syntax)
+    rel = lambda p: html.escape(quote(Path(p).relative_to(out).as_posix()))  # noqa: E731
     parts = [
         f"<!doctype html><html lang='en'><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
         f"<style>{CSS}</style></head><body>",

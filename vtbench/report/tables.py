@@ -161,6 +161,11 @@ def _fmt(v: float | np.floating | None, nd: int = 2) -> str:
     return "-" if v is None or not np.isfinite(v) else f"{v:.{nd}f}"
 
 
+def _md(s: object) -> str:
+    """``s`` as a Markdown table cell: a ``|`` in it (a trial id may hold one) escaped."""
+    return str(s).replace("|", "\\|")
+
+
 def table3_markdown(t3: pd.DataFrame) -> str:
     """Laid out like the paper's Table 3: one row per object/trial and quantity, mu and sigma
     per estimator."""
@@ -172,7 +177,7 @@ def table3_markdown(t3: pd.DataFrame) -> str:
         by = {r.estimator: r for r in g.itertuples()}
         pos = [f"{_fmt(by[e].pos_mean_cm)} cm | {_fmt(by[e].pos_std_cm)}" if e in by else "- | -" for e in ests]
         rot = [f"{_fmt(by[e].rot_mean_deg)}° | {_fmt(by[e].rot_std_deg)}" if e in by else "- | -" for e in ests]
-        lines.append(f"| {obj} | {trial} | position | " + " | ".join(pos) + " |")
+        lines.append(f"| {_md(obj)} | {_md(trial)} | position | " + " | ".join(pos) + " |")
         lines.append("| | | orientation | " + " | ".join(rot) + " |")
     return "\n".join(lines) + "\n"
 
@@ -188,8 +193,7 @@ def table3_latex(t3: pd.DataFrame) -> str:
         by = {r.estimator: r for r in g.itertuples()}
         pos = [f"{_fmt(by[e].pos_mean_cm)}cm & {_fmt(by[e].pos_std_cm)}" if e in by else "- & -" for e in ests]
         rot = [rf"{_fmt(by[e].rot_mean_deg)}$^\circ$ & {_fmt(by[e].rot_std_deg)}" if e in by else "- & -" for e in ests]
-        esc = lambda s: str(s).replace("_", r"\_")  # noqa: E731
-        out.append(f"{esc(obj)} & {esc(trial)} & " + " & ".join(pos) + r" \\")
+        out.append(f"{latex_escape(obj)} & {latex_escape(trial)} & " + " & ".join(pos) + r" \\")
         out.append(" & & " + " & ".join(rot) + r" \\")
     out += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(out) + "\n"
@@ -198,13 +202,25 @@ def table3_latex(t3: pd.DataFrame) -> str:
 def simple_markdown(df: pd.DataFrame, nd: int = 2) -> str:
     head = "| " + " | ".join(df.columns) + " |"
     sep = "|" + "---|" * len(df.columns)
-    rows = ["| " + " | ".join(_fmt(v, nd) if isinstance(v, (float, np.floating)) else str(v) for v in r) + " |"
+    rows = ["| " + " | ".join(_fmt(v, nd) if isinstance(v, (float, np.floating)) else _md(v) for v in r) + " |"
             for r in df.itertuples(index=False)]
     return "\n".join([head, sep, *rows]) + "\n"
 
 
+#: LaTeX's special characters and what typesets each as itself (a trial id may hold any of them)
+_LATEX_SPECIAL = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+                  "<": r"\textless{}", ">": r"\textgreater{}"}
+
+
+def latex_escape(s: object) -> str:
+    """``s`` as LaTeX text: its special characters (``& % $ # _ { } ~ ^ \\``) typeset as themselves
+    (a trial id ``box #3 & 50%`` would end a table cell and comment out the rest of the row)."""
+    return "".join(_LATEX_SPECIAL.get(c, c) for c in str(s))
+
+
 def simple_latex(df: pd.DataFrame, nd: int = 2) -> str:
-    esc = lambda s: str(s).replace("_", r"\_")  # noqa: E731
+    esc = latex_escape
     out = [r"\begin{tabular}{" + "l" * 2 + "r" * (len(df.columns) - 2) + "}", r"\toprule",
            " & ".join(esc(c) for c in df.columns) + r" \\", r"\midrule"]
     for r in df.itertuples(index=False):
