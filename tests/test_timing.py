@@ -56,3 +56,9 @@ def test_a_second_grasp_in_one_trial_is_named():
     (w,) = repeated_grasp_warnings(two)
     assert w.startswith("events.csv holds 2 close_command and 2 open_command events")
     assert "close_command at t_ns=2000, open_command at t_ns=5000" in w and "one trial per grasp" in w
+
+
+def test_a_hand_stream_without_samples_is_reported() -> None:
+    frames = np.arange(30, dtype=np.int64) * 33_000_000
+    (w,) = timing_warnings(frames, np.zeros(0, np.int64))
+    assert w.startswith("hand/hand.csv: no hand samples") and "tactile" in w

@@ -106,7 +106,11 @@ def timing_warnings(frame_t_ns: NDArray[np.int64], hand_t_ns: NDArray[np.int64],
         if len(g):
             out.append(_describe(name, g, t0))
     c0, c1 = int(f[0]), int(f[-1])
-    if len(h) and c1 > c0:
+    if not len(h):
+        out.append(f"{hand}: no hand samples (the file holds its header only): there is no touch, so the tactile"
+                   " estimator does not run and the fusions are vision alone (a hand log that was not recorded or"
+                   " not exported?)")
+    elif c1 > c0:
         covered = max(min(int(h[-1]), c1) - max(int(h[0]), c0), 0) / (c1 - c0)
         if covered < min_coverage:
             out.append(f"{hand}: the hand samples cover {100 * covered:.0f} % of the camera's time range"
