@@ -1595,6 +1595,15 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "'t_ns'", "plain integer", "floating-point notation"]
 
 
+@case("info: hand.csv with a duplicated row")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines(keepends=True)
+    lines.insert(4, lines[3])
+    p.write_text("".join(lines))
+    return ["info", str(t)], ["hand.csv", "data row 4", "the same time twice", "duplicated row"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

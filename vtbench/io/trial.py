@@ -709,9 +709,11 @@ def _check_increasing(t: NDArray[np.int64], path: Path, what: str = "t_ns") -> N
         d = np.diff(t)
         if np.any(d <= 0):
             i = int(np.flatnonzero(d <= 0)[0])
+            why = ("the same time twice: a duplicated row? remove it" if t[i + 1] == t[i]
+                   else "an earlier time: rows out of order? sort them by time")
             raise VtbenchError(
-                f"{what} is not strictly increasing: data row {i + 2} has {t[i + 1]} after {t[i]}"
-                " (timestamps must be integer nanoseconds on one clock)",
+                f"{what} is not strictly increasing: data row {i + 2} has {t[i + 1]} after {t[i]} ({why};"
+                " timestamps must be integer nanoseconds on one clock)",
                 path,
             )
 
