@@ -1604,6 +1604,19 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "data row 4", "the same time twice", "duplicated row"]
 
 
+@case("import frames: intrinsics K as ROS's flat list of 9")
+def _(tmp, t):
+    K = _intrinsics(tmp / "K.json", K=[50.0, 0, 32, 0, 50.0, 24, 0, 0, 1])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=K), [
+        "K.json", "list of 9 numbers", "row by row", "[[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]"]
+
+
+@case("info: meta.json K transposed")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(K=np.array(d["camera"]["K"]).T.tolist()))
+    return ["info", str(t)], ["meta.json", "camera.K", "transposed", "write [["]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -113,12 +113,19 @@ class CameraInfo:
                                f" model ({' or '.join(DISTORTION_MODELS)}: dist = [k1, k2, p1, p2, k3, ...]), and would"
                                " read other coefficients (a fisheye's) as its own; calibrate with `vtbench calibrate`",
                                where)
-        K = _matrix(_req(d, "K", where), "camera.K", (3, 3), where)
+        raw_K = _req(d, "K", where)
+        if isinstance(raw_K, list) and len(raw_K) == 9 and _all_numbers(raw_K):
+            rows = [raw_K[i : i + 3] for i in (0, 3, 6)]
+            raise VtbenchError(f"camera.K must be a 3x3 matrix, got a list of 9 numbers {raw_K}: write it row by row,"
+                               f" {rows} (ROS's CameraInfo K is row-major)", where)
+        K = _matrix(raw_K, "camera.K", (3, 3), where)
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise VtbenchError(f"camera.K must be a 3x3 matrix with fx, fy > 0, got {K.tolist()}", where)
         if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-            raise VtbenchError(f"camera.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (OpenCV), got {K.tolist()}",
+            transposed = K[2, 2] == 1 and K[0, 1] == 0 and K[0, 2] == 0 and K[1, 2] == 0
+            raise VtbenchError(f"camera.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (OpenCV), got {K.tolist()}"
+                               + (f": it is transposed (column by column); write {K.T.tolist()}" if transposed else ""),
                                where)
         if dist.shape not in ((4,), (5,), (8,), (12,), (14,)):
             raise VtbenchError(f"camera.dist must have 4, 5, 8, 12 or 14 finite values (OpenCV's models),"
