@@ -1617,6 +1617,34 @@ def _(tmp, t):
     return ["info", str(t)], ["meta.json", "camera.K", "transposed", "write [["]
 
 
+def _hand_cell(t: Path, row: int, col: str, value: str) -> None:
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines()
+    head = lines[0].split(",")
+    cells = lines[row].split(",")
+    cells[head.index(col)] = value
+    lines[row] = ",".join(cells)
+    p.write_text("\n".join(lines) + "\n")
+
+
+@case("info: hand.csv with an empty pressure field")
+def _(tmp, t):
+    _hand_cell(t, 3, "p_f1_3", "")
+    return ["info", str(t)], ["hand.csv", "'p_f1_3'", "an empty field at data row 3"]
+
+
+@case("info: hand.csv contact flag 'true'")
+def _(tmp, t):
+    _hand_cell(t, 2, "c_f2_0", "true")
+    return ["info", str(t)], ["hand.csv", "'c_f2_0'", "'true' at data row 2", "0 or 1"]
+
+
+@case("info: hand.csv contact flag 2 (named, with its row)")
+def _(tmp, t):
+    _hand_cell(t, 2, "c_palm_3", "2")
+    return ["info", str(t)], ["hand.csv", "'c_palm_3' has '2' at data row 2"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -670,8 +670,10 @@ def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
     try:
         a = np.array(values, dtype=float)
     except ValueError:
-        bad = next(v for v in values if not _is_float(v))
-        raise VtbenchError(f"column {col!r} has a non-number {bad!r}", path) from None
+        i, bad = next((i, v) for i, v in enumerate(values) if not _is_float(v))
+        what = "an empty field" if not bad.strip() else f"a non-number {bad!r}"
+        hint = "; contact flags are 0 or 1" if bad.strip().lower() in ("true", "false") and "c_" in col else ""
+        raise VtbenchError(f"column {col!r} has {what} at data row {i + 1}{hint}", path) from None
     if not np.all(np.isfinite(a)):
         i = int(np.flatnonzero(~np.isfinite(a))[0])
         raise VtbenchError(f"column {col!r} has {values[i]!r} (NaN or infinite) at data row {i + 1}", path)
@@ -929,7 +931,9 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
     check_joint_angles(joints, path)
     contact = block(CONTACT_COLUMNS)
     if n and not np.all(np.isin(contact, (0.0, 1.0))):
-        raise VtbenchError("contact columns c_* must hold 0 or 1", path)
+        r, c = (int(x[0]) for x in np.nonzero(~np.isin(contact, (0.0, 1.0))))
+        raise VtbenchError(f"contact columns c_* must hold 0 or 1: {CONTACT_COLUMNS[c]!r} has"
+                           f" {tab[CONTACT_COLUMNS[c]][r]!r} at data row {r + 1}", path)
     return HandStream(
         t_ns=t,
         preshape=joints[:, 0],
