@@ -422,3 +422,20 @@ def test_a_nan_vertex_is_quoted(tmp_path):
     with pytest.raises(VtbenchError, match=r"non-finite values: a vertex is \[nan, 0.025, 0.025\]") as e:
         load_model_dir(folder)
     assert "textured.obj" in str(e.value)
+
+
+def test_a_gltf_with_one_colour_and_no_texture_is_refused_as_gltf(tmp_path):
+    """The message spoke of map_Kd and the .mtl, which a glTF has not."""
+    import trimesh
+
+    cube = load_model_dir(of.write_cube_folder(tmp_path / "cube"))
+    mat = trimesh.visual.material.PBRMaterial(baseColorFactor=[200, 30, 30, 255])
+    tm = trimesh.Trimesh(cube.mesh.vertices[cube.mesh.faces].reshape(-1, 3), np.arange(36).reshape(-1, 3),
+                         visual=trimesh.visual.TextureVisuals(uv=cube.mesh.uv.reshape(-1, 2), material=mat),
+                         process=False)
+    (tmp_path / "red").mkdir()
+    tm.export(tmp_path / "red" / "cube.glb")
+    with pytest.raises(VtbenchError, match=r"glTF material has no baseColorTexture image \(only a baseColorFactor"
+                                           r" \[200, 30, 30, 255\]\)") as e:
+        load_model_dir(tmp_path / "red")
+    assert "cube.glb" in str(e.value) and "map_Kd" not in str(e.value)

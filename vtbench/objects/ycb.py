@@ -112,6 +112,11 @@ def _texture_bgr(visual, where: Path) -> np.ndarray:
             img = getattr(mat, "baseColorTexture", None)
             factor = getattr(mat, "baseColorFactor", None)
     if img is None:
+        if where.suffix.lower() in (".glb", ".gltf"):
+            factor = getattr(mat, "baseColorFactor", None) if mat is not None else None
+            colour = f" (only a baseColorFactor {np.asarray(factor).ravel().tolist()})" if factor is not None else ""
+            raise VtbenchError(f"untextured: the glTF material has no baseColorTexture image{colour}, and one colour"
+                               " gives vision nothing to detect; export the model with its texture", where)
         raise VtbenchError("untextured: the material has no texture image (check map_Kd in the .mtl and that the image file exists)", where)
     arr = np.asarray(img.convert("RGB"), dtype=np.uint8)
     if factor is not None:
