@@ -241,3 +241,24 @@ def test_event_names_with_trailing_spaces_are_accepted(trial: Path) -> None:
     ev = trial / "events.csv"
     ev.write_text(ev.read_text().replace("close_command", "close_command  "))
     assert "close_command" in [e.name for e in load_trial(trial).events]
+
+
+def test_an_object_model_changed_since_the_recording_is_reported(tmp_path: Path) -> None:
+    """meta.json's object.model_sha256 is the model the trial was recorded with: evaluated with
+    another (a model folder edited or replaced since), eval says so in metrics.json's warnings."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.context import load_context
+    from vtbench.evaluation.pipeline import model_warnings
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    ctx = load_context(ev)
+    assert model_warnings(ctx) == []  # no hash recorded
+    p = ev / "meta.json"
+    for sha, n in ((ctx.obj.content_hash, 0), ("0" * 64, 1)):
+        d = json.loads(p.read_text())
+        d["object"]["model_sha256"] = sha
+        p.write_text(json.dumps(d))
+        w = model_warnings(load_context(ev))
+        assert len(w) == n
+    assert "not the one the trial was recorded with" in w[0] and "000000000000..." in w[0]

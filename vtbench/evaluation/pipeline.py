@@ -250,11 +250,25 @@ def evaluation_from_tracks(
         "stage_cpu_seconds": stage_cpu_seconds or {},  # CPU seconds of the process that ran each unit
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
-        "warnings": input_warnings(ctx.trial) + no_pose_warnings(tracks),
+        "warnings": input_warnings(ctx.trial) + model_warnings(ctx) + no_pose_warnings(tracks),
         "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
         "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }
     return TrialEvaluation(ctx.trial.path, tracks, frames, _finite(metrics))
+
+
+def model_warnings(ctx: TrialContext) -> list[str]:
+    """A line if the object model the trial is evaluated with is not the one it was recorded
+    with (``object.model_sha256`` of ``meta.json``, written by ``sim``, ``record`` and ``import``):
+    the model was edited, converted or replaced since, and the object tags' mounts (in its frame)
+    and what the estimators match against may no longer be the object in the frames."""
+    o = ctx.trial.meta.object
+    if not o.model_sha256 or o.model_sha256 == ctx.obj.content_hash:
+        return []
+    where = o.model_dir if o.model_dir is not None else f"the registry's {o.name!r}"
+    return [f"meta.json: the object model ({where}) is not the one the trial was recorded with: its content hash is"
+            f" {ctx.obj.content_hash[:12]}..., object.model_sha256 says {o.model_sha256[:12]}... (the model was edited,"
+            " converted or replaced since; restore it, or import the trial again with this model)"]
 
 
 def no_pose_warnings(tracks: dict[str, list[EstimateTrack]]) -> list[str]:
