@@ -1645,6 +1645,13 @@ def _(tmp, t):
     return ["info", str(t)], ["hand.csv", "'c_palm_3' has '2' at data row 2"]
 
 
+@case("calibrate: no view shows the board (the folder is named)")
+def _(tmp, t):
+    views = _image_folder(tmp / "views")
+    return ["calibrate", str(views), "--pattern", "checkerboard", "--rows", "7", "--cols", "10", "--square-m", "0.025",
+            "--out", str(tmp / "cam.json")], [str(views), "found in only 0 of 4 views"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from vtbench.cli.console import make_console, progress_bar
+from vtbench.errors import VtbenchError
 
 
 def register(app: typer.Typer) -> None:
@@ -45,8 +46,14 @@ def register(app: typer.Typer) -> None:
         with progress_bar(SpinnerColumn(), TextColumn("{task.description}"), console=make_console(stderr=True),
                       transient=True) as prog:
             task = prog.add_task("detecting the board", total=None)
-            res = calibrate(read_views(src, every=every, max_views=max_views or None), pat, fps=rate, fix_k3=fix_k3,
-                            progress=lambda k: prog.update(task, description=f"detecting the board: view {k}"))
+            try:
+                res = calibrate(read_views(src, every=every, max_views=max_views or None), pat, fps=rate,
+                                fix_k3=fix_k3,
+                                progress=lambda k: prog.update(task, description=f"detecting the board: view {k}"))
+            except VtbenchError as e:  # about the views as a whole (too few with the board): name them
+                if e.path is None:
+                    raise VtbenchError(e.message, src) from None
+                raise
         save_calibration(res, out)
         if as_json:
             typer.echo(json.dumps(res.to_json(), indent=2))
