@@ -262,3 +262,18 @@ def test_an_object_model_changed_since_the_recording_is_reported(tmp_path: Path)
         w = model_warnings(load_context(ev))
         assert len(w) == n
     assert "not the one the trial was recorded with" in w[0] and "000000000000..." in w[0]
+
+
+def test_an_unclosed_recording_is_evaluated_with_a_warning(tmp_path: Path) -> None:
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.pipeline import recording_warnings
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    assert recording_warnings(load_trial(ev)) == []
+    p = ev / "meta.json"
+    d = json.loads(p.read_text())
+    d["status"] = "recording"
+    p.write_text(json.dumps(d))
+    (w,) = recording_warnings(load_trial(ev))
+    assert "unclosed recording" in w and "record --repair" in w

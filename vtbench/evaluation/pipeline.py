@@ -250,11 +250,22 @@ def evaluation_from_tracks(
         "stage_cpu_seconds": stage_cpu_seconds or {},  # CPU seconds of the process that ran each unit
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
-        "warnings": input_warnings(ctx.trial) + model_warnings(ctx) + no_pose_warnings(tracks),
+        "warnings": (recording_warnings(ctx.trial) + input_warnings(ctx.trial) + model_warnings(ctx)
+                     + no_pose_warnings(tracks)),
         "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
         "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }
     return TrialEvaluation(ctx.trial.path, tracks, frames, _finite(metrics))
+
+
+def recording_warnings(trial: Trial) -> list[str]:
+    """A line for a trial still marked ``recording`` (its recorder was killed): it is read up to
+    the last complete line of each stream, and ``vtbench record --repair`` closes it (``vtbench
+    info`` lists such trials itself)."""
+    if trial.meta.status != "recording":
+        return []
+    return ["meta.json: status 'recording': an unclosed recording (the recorder was killed?), evaluated up to the"
+            " last complete line of each stream; close it with `vtbench record --repair`"]
 
 
 def model_warnings(ctx: TrialContext) -> list[str]:
