@@ -1652,6 +1652,12 @@ def _(tmp, t):
             "--out", str(tmp / "cam.json")], [str(views), "found in only 0 of 4 views"]
 
 
+@case("info: meta.json empty (a copy cut at 0 bytes)")
+def _(tmp, t):
+    (t / "meta.json").write_text("")
+    return ["info", str(t)], ["meta.json", "file is empty"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -588,9 +588,12 @@ def read_json(path: Path, *, damaged: str = "") -> Any:
     """The JSON value in ``path``. ``damaged``: for a derived file, the command that writes it
     again, named when the file is there but cannot be read ("...: the file is damaged; <it>")."""
     if not path.is_file():
-        raise VtbenchError("file is missing", path)
+        raise VtbenchError("is a folder, not a file" if path.is_dir() else "file is missing", path)
     try:
-        return json.loads(read_text(path))
+        text = read_text(path)
+        if not text.strip():
+            raise VtbenchError("file is empty (JSON expected)")
+        return json.loads(text)
     except VtbenchError as e:
         why = e.message
     except json.JSONDecodeError as e:
