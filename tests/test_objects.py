@@ -439,3 +439,12 @@ def test_a_gltf_with_one_colour_and_no_texture_is_refused_as_gltf(tmp_path):
                                            r" \[200, 30, 30, 255\]\)") as e:
         load_model_dir(tmp_path / "red")
     assert "cube.glb" in str(e.value) and "map_Kd" not in str(e.value)
+
+
+def test_a_model_in_centimetres_is_told_both_scales(tmp_path):
+    """A 21-unit model is 2.1 cm in millimetres or 21 cm in centimetres: the message gave only
+    --scale 0.001, which made an in-hand object two centimetres long."""
+    folder = of.write_cube_folder(tmp_path / "cm", size=21.0)
+    with pytest.raises(VtbenchError, match=r"in millimetres it is 2.1 cm long\); in centimetres it is 21 cm long:"
+                                           r" --scale 0.01"):
+        load_model_dir(folder)

@@ -253,10 +253,15 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh
     Returns the (repaired) mesh; raises VtbenchError for what no repair makes usable."""
     ext = mesh.extents
     if float(ext.max()) > MAX_EXTENT_M:
+        longest = float(ext.max())
+        # in millimetres (BOP, most CAD) or centimetres (some scanners' exports): say how long either makes it
+        unit = "probably in millimetres" if longest > 30 else "in millimetres or centimetres"
+        cm = "" if longest > 30 else f"; in centimetres it is {longest:.3g} cm long: --scale 0.01"
         raise VtbenchError(
             f"model extents {np.round(ext, 3).tolist()} exceed {MAX_EXTENT_M} m: the file is "
-            "probably in millimetres (vtbench works in metres); convert it with "
-            "'vtbench objects convert MODEL OUT_FOLDER --scale 0.001'",
+            f"{unit} (vtbench works in metres); convert it with "
+            f"'vtbench objects convert MODEL OUT_FOLDER --scale 0.001' (in millimetres it is {longest / 10:.3g} cm"
+            f" long){cm}",
             where,
         )
     if not float(ext.min()) > 0:
