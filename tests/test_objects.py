@@ -448,3 +448,17 @@ def test_a_model_in_centimetres_is_told_both_scales(tmp_path):
     with pytest.raises(VtbenchError, match=r"in millimetres it is 2.1 cm long\); in centimetres it is 21 cm long:"
                                            r" --scale 0.01"):
         load_model_dir(folder)
+
+
+def test_a_ply_without_its_texture_image_is_refused(tmp_path):
+    """A BOP PLY copied without its PNG loaded with trimesh's 2 x 2 placeholder texture (and a
+    traceback in the log); a TextureFile with another machine's path is found in the folder."""
+    missing = of.write_ply_bop(tmp_path / "missing")
+    (missing.parent / "obj_000001.png").unlink()
+    with pytest.raises(VtbenchError, match="texture image 'obj_000001.png' it names .comment TextureFile. does not"
+                                           " exist") as e:
+        load_model_dir(missing)
+    assert "obj_000001.ply" in str(e.value)
+    win = of.write_ply_bop(tmp_path / "win")
+    win.write_text(win.read_text().replace("TextureFile obj_000001.png", "TextureFile D:\\bop\\models\\obj_000001.png"))
+    _check_cube(load_model_dir(win))

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +149,19 @@ def _file_name(path: str) -> str:
     return re.split(r"[\\/]", path.strip())[-1]
 
 
+@contextmanager
+def _quiet_trimesh() -> Iterator[None]:
+    """trimesh's own log records (an image it could not load, with its traceback) off while it
+    parses: with no handler of their own they reach stderr through logging's last resort."""
+    logger = logging.getLogger("trimesh")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def _model_folder_resolver(mesh_file: Path) -> Any:
     """A trimesh resolver for the files a mesh names (MTL, textures) relative to its folder,
     which also finds one named by a path of another machine (``C:\\scans\\tex.png``, an
@@ -193,6 +208,35 @@ def check_obj_materials(obj_file: Path) -> None:
                                    mtl) from None
 
 
+def check_ply_texture(ply_file: Path) -> None:
+    """The texture image a PLY names in its header (``comment TextureFile NAME``, as BOP's models
+    do) exists and is a readable image: trimesh puts a 2 x 2 placeholder texture in its place
+    (and logs a traceback), and the model then loads with nothing for SIFT to find; VtbenchError
+    naming the file instead. A name with a path of another machine is looked up in the folder."""
+    from PIL import Image, UnidentifiedImageError
+
+    names = []
+    with open(ply_file, "rb") as f:
+        for _ in range(200):  # the header: ASCII lines up to end_header, even in a binary PLY
+            line = f.readline()
+            if not line or line.strip() == b"end_header":
+                break
+            if line.startswith(b"comment TextureFile"):
+                names.append(line.decode("utf-8", errors="replace"))
+    for ln in names:
+        img = _referenced_file(ln.replace("comment ", "", 1), ply_file.parent)
+        if not img.is_file():
+            raise VtbenchError(f"the texture image {img.name!r} it names (comment TextureFile) does not exist next to"
+                               " it; copy the image into the model folder", ply_file)
+        try:
+            with Image.open(img) as im:
+                im.load()
+        except (OSError, UnidentifiedImageError, ValueError) as e:
+            detail = " ".join(str(e).split())[:120]
+            raise VtbenchError(f"the texture image {img.name!r} it names (comment TextureFile) cannot be read: {detail}",
+                               ply_file) from None
+
+
 def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     """Parse one mesh file (OBJ with its MTL and image, glTF/GLB, PLY) into a
     :class:`TexturedMesh` with per-corner UVs and vertices merged by position (so the mesh can
@@ -204,12 +248,15 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     what = kind.upper()
     if kind == "obj":
         check_obj_materials(mesh_file)
+    elif kind == "ply":
+        check_ply_texture(mesh_file)
     # process=False keeps the per-(v, vt) vertex split trimesh makes, so visual.uv[faces] are the
     # per-corner UVs. Do NOT pass maintain_order=True: with it, trimesh 4.x keeps one UV per
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
     try:
-        resolver = _model_folder_resolver(mesh_file) if kind in ("obj", "gltf") else None
-        tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh", resolver=resolver)
+        resolver = _model_folder_resolver(mesh_file) if kind in ("obj", "gltf", "ply") else None
+        with _quiet_trimesh():  # vtbench reports what is wrong, in one line; trimesh would log tracebacks
+            tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh", resolver=resolver)
     except Exception as e:  # trimesh raises many types on malformed files
         detail = " ".join(str(e).split())[:160]  # one line
         raise VtbenchError(f"cannot parse {what}: {type(e).__name__}: {detail}", mesh_file) from None
