@@ -1658,6 +1658,15 @@ def _(tmp, t):
     return ["info", str(t)], ["meta.json", "file is empty"]
 
 
+@case("import frames --tags: T_mount_tag a flat list of 16")
+def _(tmp, t):
+    tags = tmp / "tags.toml"
+    tags.write_text("[[tags]]\nid = 0\nsize_m = 0.03\nmount = 'hand'\n"
+                    "T_mount_tag = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), [
+        "tags.toml", "tag 0: T_mount_tag", "list of 16 numbers", "row by row"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

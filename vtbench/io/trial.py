@@ -113,12 +113,7 @@ class CameraInfo:
                                f" model ({' or '.join(DISTORTION_MODELS)}: dist = [k1, k2, p1, p2, k3, ...]), and would"
                                " read other coefficients (a fisheye's) as its own; calibrate with `vtbench calibrate`",
                                where)
-        raw_K = _req(d, "K", where)
-        if isinstance(raw_K, list) and len(raw_K) == 9 and _all_numbers(raw_K):
-            rows = [raw_K[i : i + 3] for i in (0, 3, 6)]
-            raise VtbenchError(f"camera.K must be a 3x3 matrix, got a list of 9 numbers {raw_K}: write it row by row,"
-                               f" {rows} (ROS's CameraInfo K is row-major)", where)
-        K = _matrix(raw_K, "camera.K", (3, 3), where)
+        K = _matrix(_req(d, "K", where), "camera.K", (3, 3), where)
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise VtbenchError(f"camera.K must be a 3x3 matrix with fx, fy > 0, got {K.tolist()}", where)
@@ -541,6 +536,11 @@ def _matrix(v: Any, what: str, shape: tuple[int, ...] | None, where: str | Path)
         a = np.asarray(v, dtype=float) if _all_numbers(v) else None
     except (TypeError, ValueError, RecursionError):
         a = None
+    if a is not None and shape is not None and len(shape) == 2 and a.shape == (shape[0] * shape[1],) \
+            and np.all(np.isfinite(a)):
+        rows = [v[i : i + shape[1]] for i in range(0, len(v), shape[1])]
+        raise VtbenchError(f"{what} must be a {shape[0]}x{shape[1]} matrix, got a list of {a.size} numbers {v}: write"
+                           f" it row by row, {rows} (a flat list is row-major, as ROS's CameraInfo K)"[:400], where)
     if a is None or a.ndim == 0 or (shape is None and sum(n > 1 for n in a.shape) > 1) \
             or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
         want = "x".join(map(str, shape)) + " matrix" if shape else "list"
