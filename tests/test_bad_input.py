@@ -1667,6 +1667,22 @@ def _(tmp, t):
         "tags.toml", "tag 0: T_mount_tag", "list of 16 numbers", "row by row"]
 
 
+@case("report: two trials of the dataset with one trial_id (a copied folder; was an internal error)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    shutil.copytree(ev, tmp / "ds" / "a")
+    shutil.move(ev, tmp / "ds" / "b")
+    return ["report", str(tmp / "ds"), "--out", str(tmp / "rep")], [
+        "b/meta.json", "trial_id 'ev' is also that of", "unique within a dataset"]
+
+
+@case("eval: two trials of the dataset with one trial_id")
+def _(tmp, t):
+    shutil.copytree(t, tmp / "ds" / "a")
+    shutil.copytree(t, tmp / "ds" / "b")
+    return ["eval", str(tmp / "ds"), "--runs", "1"], ["b/meta.json", "trial_id 't0' is also that of", "unique within"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

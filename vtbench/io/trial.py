@@ -1152,7 +1152,28 @@ def find_trials(root: str | Path) -> list[Path]:
     out = sorted({p.parent for p in root.rglob(META_FILE) if DERIVED_DIR not in p.parts})
     if not out:
         raise VtbenchError("no trial folders (with meta.json) found here", root)
+    check_unique_trial_ids(out)
     return out
+
+
+def check_unique_trial_ids(trial_dirs: Sequence[Path]) -> None:
+    """The trials of one dataset have distinct ``trial_id`` s (reports, figures and exports are
+    keyed and named by them: a folder copied without editing its meta.json would merge two trials'
+    rows); VtbenchError naming the second one's meta.json. A meta.json that does not read is
+    left to the command, which names its problem with that trial's."""
+    seen: dict[str, Path] = {}
+    for t in trial_dirs:
+        try:
+            tid = json.loads(read_text(t / META_FILE)).get("trial_id")
+        except (VtbenchError, OSError, ValueError, AttributeError, RecursionError):
+            continue
+        if not isinstance(tid, str):
+            continue
+        if tid in seen:
+            raise VtbenchError(f"trial_id {tid!r} is also that of {seen[tid]}: trial ids are unique within a dataset"
+                               " (rows, figures and exports are named after them; a copied folder?); set each"
+                               " trial_id to its folder's name", t / META_FILE)
+        seen[tid] = t
 
 
 # --------------------------------------------------------------------------------------------
