@@ -1683,6 +1683,21 @@ def _(tmp, t):
     return ["eval", str(tmp / "ds"), "--runs", "1"], ["b/meta.json", "trial_id 't0' is also that of", "unique within"]
 
 
+@case("import frames --timestamps: t_ns beyond 64 bits (was wrapped to a negative time)")
+def _(tmp, t):
+    ts = _file(tmp / "ts.csv", "t_ns\n9223372036854775000\n9223372036887775000\n9223372036920775000\n"
+                               "9223372036953775000\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--timestamps", str(ts)]), [
+        "ts.csv", "'9223372036887775000' at data row 2", "64-bit"]
+
+
+@case("import frames --timestamps: t_s beyond the nanosecond range (no numpy warning)")
+def _(tmp, t):
+    ts = _file(tmp / "ts.csv", "t_s\n1e12\n1.00000000001e12\n1.00000000002e12\n1.00000000003e12\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--timestamps", str(ts)]), [
+        "ts.csv", "'t_s' has 1000000000000.0 at data row 1", "64-bit nanosecond range"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -34,6 +34,7 @@ from vtbench.io.trial import (
     TrialWriter,
     check_joint_angles,
     check_same_clock,
+    int_column,
 )
 from vtbench.record.camera import camera_kind, open_camera
 from vtbench.record.inputs import (
@@ -47,19 +48,25 @@ from vtbench.record.inputs import (
 )
 
 
+#: the largest time in seconds whose nanoseconds fit in 64 bits (2**63 ns is 292 years)
+MAX_T_S = 9.2e9
+
+
 def _time_column(df: object, path: Path) -> NDArray[np.int64]:
     import pandas as pd
 
     assert isinstance(df, pd.DataFrame)
     if "t_ns" in df.columns:
-        col = df["t_ns"]
-        if not pd.api.types.is_integer_dtype(col):
-            raise VtbenchError("column 't_ns' must hold integer nanoseconds", path)
-        t = col.to_numpy(dtype=np.int64)
+        # read as text (_read_csv), checked as a trial's: beyond 64 bits it was wrapped to a negative time
+        t = int_column(["" if isinstance(v, float) else str(v) for v in df["t_ns"]], "t_ns", path)
     elif "t_s" in df.columns:
         v = pd.to_numeric(df["t_s"], errors="coerce").to_numpy(dtype=float)
         if not np.all(np.isfinite(v)):
             raise VtbenchError(f"column 't_s' has a non-number at data row {int(np.flatnonzero(~np.isfinite(v))[0]) + 1}", path)
+        big = np.flatnonzero(np.abs(v) >= MAX_T_S)
+        if len(big):
+            raise VtbenchError(f"column 't_s' has {float(v[big[0]])!r} at data row {int(big[0]) + 1}: beyond the 64-bit"
+                               f" nanosecond range (|t| < {MAX_T_S:.3g} s); seconds on the recording's clock", path)
         t = np.round(v * 1e9).astype(np.int64)
     else:
         raise VtbenchError("needs a 't_ns' (integer nanoseconds) or 't_s' (seconds) column", path)
@@ -76,7 +83,7 @@ def _read_csv(path: Path):  # -> pandas.DataFrame
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return pd.read_csv(path)
+        return pd.read_csv(path, dtype={"t_ns": str})  # integer nanoseconds as text: checked by int_column
     except Exception as e:
         raise VtbenchError(f"cannot read CSV: {e}", path) from None
 
