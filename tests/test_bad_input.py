@@ -1698,6 +1698,17 @@ def _(tmp, t):
         "ts.csv", "'t_s' has 1000000000000.0 at data row 1", "64-bit nanosecond range"]
 
 
+@case("import frames --hand: some of the c_* columns (the others were silently thresholded)")
+def _(tmp, t):
+    src = (t / "hand" / "hand.csv").read_text().splitlines()
+    head = src[0].split(",")
+    keep = [i for i, c in enumerate(head) if not c.startswith("c_") or c in ("c_f1_0", "c_f1_1")]
+    rows = [",".join(r.split(",")[i] for i in keep) for r in src]
+    hand = _file(tmp / "hand_in.csv", "\n".join(rows) + "\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand_in.csv", "2 of the 38 contact columns", "all of them, or none"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -117,10 +117,18 @@ def read_hand_csv(path: str | Path, contact_threshold: float = 20.0) -> dict[str
 
     joints, pressure = block(JOINT_COLUMNS), block(PRESSURE_COLUMNS)
     check_joint_angles(joints, path)
-    if all(c in df.columns for c in CONTACT_COLUMNS):
+    given = [c for c in CONTACT_COLUMNS if c in df.columns]
+    if given and len(given) < len(CONTACT_COLUMNS):  # the others would be replaced by thresholded pressures unsaid
+        lacking = [c for c in CONTACT_COLUMNS if c not in df.columns]
+        raise VtbenchError(f"hand CSV has {len(given)} of the {len(CONTACT_COLUMNS)} contact columns c_* (lacks"
+                           f" {lacking[:4]}{'...' if len(lacking) > 4 else ''}): give all of them, or none (contact is"
+                           " then pressure > --contact-threshold)", path)
+    if given:
         contact = block(CONTACT_COLUMNS)
         if not np.all(np.isin(contact, (0.0, 1.0))):
-            raise VtbenchError("contact columns c_* must hold 0 or 1", path)
+            r, c = (int(x[0]) for x in np.nonzero(~np.isin(contact, (0.0, 1.0))))
+            raise VtbenchError(f"contact columns c_* must hold 0 or 1: {CONTACT_COLUMNS[c]!r} has {contact[r, c]:g} at"
+                               f" data row {r + 1}", path)
         flags = contact.astype(bool)
     else:
         flags = pressure > contact_threshold
