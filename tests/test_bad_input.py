@@ -1709,6 +1709,13 @@ def _(tmp, t):
         "hand_in.csv", "2 of the 38 contact columns", "all of them, or none"]
 
 
+@case("import frames --hand: separated by semicolons")
+def _(tmp, t):
+    hand = _file(tmp / "hand_in.csv", (t / "hand" / "hand.csv").read_text().replace(",", ";"))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand_in.csv", "separated by semicolons"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -83,9 +83,15 @@ def _read_csv(path: Path):  # -> pandas.DataFrame
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return pd.read_csv(path, dtype={"t_ns": str})  # integer nanoseconds as text: checked by int_column
+        df = pd.read_csv(path, dtype={"t_ns": str})  # integer nanoseconds as text: checked by int_column
     except Exception as e:
         raise VtbenchError(f"cannot read CSV: {e}", path) from None
+    if len(df.columns) == 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if sep in str(df.columns[0]):
+                raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV"
+                                   " with ',' between fields and '.' as the decimal point", path)
+    return df
 
 
 def read_timestamps(path: str | Path) -> NDArray[np.int64]:
