@@ -1716,6 +1716,20 @@ def _(tmp, t):
         "hand_in.csv", "separated by semicolons"]
 
 
+@case("import frames --intrinsics: a ROS camera_info YAML (was 'bad JSON at line 1 column 1')")
+def _(tmp, t):
+    y = _file(tmp / "camera_info.yaml", "image_width: 64\nimage_height: 48\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+                                        "  data: [50, 0, 32, 0, 50, 24, 0, 0, 1]\ndistortion_model: plumb_bob\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=y), ["camera_info.yaml", "is YAML", '"K": [[fx']
+
+
+@case("record --calibration: JSON with ROS's camera_matrix instead of K")
+def _(tmp, t):
+    c = _file(tmp / "cam.json", json.dumps({"width": W, "height": H, "camera_matrix": [[50, 0, 32], [0, 50, 24],
+                                                                                        [0, 0, 1]]}))
+    return _record_args(tmp, calibration=c), ["cam.json", "'K' is missing", "'camera_matrix'"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

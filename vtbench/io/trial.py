@@ -113,6 +113,12 @@ class CameraInfo:
                                f" model ({' or '.join(DISTORTION_MODELS)}: dist = [k1, k2, p1, p2, k3, ...]), and would"
                                " read other coefficients (a fisheye's) as its own; calibrate with `vtbench calibrate`",
                                where)
+        if "K" not in d:
+            other = next((k for k in ("camera_matrix", "k", "intrinsics", "cameraMatrix") if k in d), None)
+            if other is not None:
+                raise VtbenchError(f"required field 'K' is missing; it has {other!r}: vtbench's camera has width,"
+                                   " height, fps, K (3x3, row by row) and dist (OpenCV's order), see"
+                                   " docs/trial-format.md", where)
         K = _matrix(_req(d, "K", where), "camera.K", (3, 3), where)
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:

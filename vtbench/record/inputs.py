@@ -28,10 +28,28 @@ def load_calibration(path: str | Path) -> tuple[CameraInfo, dict[str, Any]]:
     """The intrinsics file of ``vtbench calibrate`` (``CameraInfo.to_json()`` plus extras such
     as ``rms_px``) -> (CameraInfo, the whole JSON for the trial's metadata)."""
     path = Path(path)
+    _refuse_yaml(path)
     d = read_json(path)
     if not isinstance(d, dict):
         raise VtbenchError("calibration must be a JSON object with width, height, K, dist", path)
     return CameraInfo.from_json(d, path), d
+
+
+def _refuse_yaml(path: Path) -> None:
+    """A calibration in YAML (OpenCV's FileStorage, a ROS camera_info file, Kalibr's camchain) is
+    refused with what to write instead (it read as 'bad JSON at line 1 column 1')."""
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as f:
+            head = f.read(4096)
+    except OSError:
+        return  # read_json names the problem
+    first = next((ln.strip() for ln in head.splitlines() if ln.strip() and not ln.lstrip().startswith("#")), "")
+    if path.suffix.lower() in (".yaml", ".yml") or first.startswith("%YAML") or first == "---" \
+            or (first[:1].isalpha() and ":" in first and not first.startswith("{")):
+        raise VtbenchError("is YAML (OpenCV's FileStorage, a ROS camera_info or Kalibr file?); the calibration is"
+                           " vtbench's JSON: {\"width\": W, \"height\": H, \"K\": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]],"
+                           " \"dist\": [k1, k2, p1, p2, k3]} (what `vtbench calibrate` writes; docs/trial-format.md)",
+                           path)
 
 
 def load_tag_layout(path: str | Path | None) -> list[TagSpec]:
