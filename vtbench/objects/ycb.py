@@ -176,7 +176,7 @@ def _model_folder_resolver(mesh_file: Path) -> Any:
             except (OSError, ValueError):
                 return bytes(super().get(_file_name(name)))
 
-    return _ModelFolderResolver(mesh_file)
+    return _ModelFolderResolver(str(mesh_file))
 
 
 def check_obj_materials(obj_file: Path) -> None:

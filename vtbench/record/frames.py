@@ -47,7 +47,6 @@ from vtbench.record.inputs import (
     write_events,
 )
 
-
 #: the largest time in seconds whose nanoseconds fit in 64 bits (2**63 ns is 292 years)
 MAX_T_S = 9.2e9
 
