@@ -1730,6 +1730,25 @@ def _(tmp, t):
     return _record_args(tmp, calibration=c), ["cam.json", "'K' is missing", "'camera_matrix'"]
 
 
+@case("report --compare: a table3.csv of another tool (was an internal KeyError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (tmp / "earlier").mkdir()
+    _file(tmp / "earlier" / "table3.csv", "object,trial,error\nbox,1,2.0\n")
+    return ["report", str(ev), "--out", str(tmp / "rep"), "--compare", str(tmp / "earlier")], [
+        "earlier/table3.csv", "lacks the columns ['estimator'"]
+
+
+@case("report --compare: a table3.csv with a word for a number (was an internal TypeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (tmp / "earlier").mkdir()
+    _file(tmp / "earlier" / "table3.csv", "object,trial,estimator,pos_mean_cm,pos_std_cm,rot_mean_deg,rot_std_deg,"
+                                          "n_frames,n_runs\ncracker_box,ev,vision,abc,0,0,0,1,1\n")
+    return ["report", str(ev), "--out", str(tmp / "rep"), "--compare", str(tmp / "earlier")], [
+        "earlier/table3.csv", "'pos_mean_cm' has 'abc' at data row 1"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -24,10 +24,12 @@ def register(app: typer.Typer) -> None:
         from vtbench.errors import VtbenchError
         from vtbench.io.atomic import check_writable_dir
         from vtbench.io.trial import check_out_not_raw, find_trials
-        from vtbench.report.build import build_report, compare_reports
+        from vtbench.report.build import build_report, compare_reports, read_table3
 
-        if compare is not None and not (compare / "table3.csv").is_file():  # checked before writing anything
-            raise VtbenchError("no table3.csv here: --compare takes an earlier report folder", compare)
+        if compare is not None:  # checked before writing anything
+            if not (compare / "table3.csv").is_file():
+                raise VtbenchError("no table3.csv here: --compare takes an earlier report folder", compare)
+            read_table3(compare)
         trials = find_trials(dataset)
         check_out_not_raw(out, trials)
         check_writable_dir(out, "--out")

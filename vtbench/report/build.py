@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from vtbench.errors import VtbenchError
@@ -111,8 +112,29 @@ def _write_report(trials: list, out_dir: Path, *, figures: bool, title: str) -> 
     return rep
 
 
+def read_table3(report_dir: Path) -> pd.DataFrame:
+    """The ``table3.csv`` of the report folder ``report_dir`` (an earlier report, for
+    ``--compare``), checked: every column of :data:`~vtbench.report.tables.TABLE3_COLUMNS` there,
+    numbers where numbers belong; a VtbenchError naming the file otherwise."""
+    path = report_dir / "table3.csv"
+    if not path.is_file():
+        raise VtbenchError("no table3.csv in this report folder", report_dir)
+    try:
+        df = pd.read_csv(path)
+    except (ValueError, UnicodeDecodeError) as e:  # pandas' ParserError and EmptyDataError are ValueErrors
+        raise VtbenchError(f"not a report's table: {' '.join(str(e).split())[:120]}", path) from None
+    missing = [c for c in tb.TABLE3_COLUMNS if c not in df.columns]
+    if missing:
+        raise VtbenchError(f"lacks the columns {missing[:5]} of a vtbench report's Table 3: give a folder written by"
+                           " `vtbench report`", path)
+    for c in tb.TABLE3_COLUMNS[3:]:
+        bad = pd.to_numeric(df[c], errors="coerce").isna() & df[c].notna()
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise VtbenchError(f"column {c!r} has {str(df[c].iloc[i])[:40]!r} at data row {i + 1}, not a number", path)
+        df[c] = pd.to_numeric(df[c], errors="coerce")
+    return df
+
+
 def compare_reports(new_dir: Path, old_dir: Path) -> pd.DataFrame:
-    for d in (new_dir, old_dir):
-        if not (d / "table3.csv").is_file():
-            raise VtbenchError("no table3.csv in this report folder", d)
-    return tb.compare_table3(pd.read_csv(new_dir / "table3.csv"), pd.read_csv(old_dir / "table3.csv"))
+    return tb.compare_table3(read_table3(new_dir), read_table3(old_dir))
