@@ -277,3 +277,16 @@ def test_an_unclosed_recording_is_evaluated_with_a_warning(tmp_path: Path) -> No
     p.write_text(json.dumps(d))
     (w,) = recording_warnings(load_trial(ev))
     assert "unclosed recording" in w and "record --repair" in w
+
+
+def test_a_dataset_of_links_to_trials_is_found(trial: Path, tmp_path: Path) -> None:
+    """A dataset assembled from symbolic links to the recordings: its trials are found (it had
+    'no trial folders'), and a link back up the tree is not followed round."""
+    from vtbench.io.trial import find_trials
+
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "box-1").symlink_to(trial, target_is_directory=True)
+    (ds / "loop").symlink_to(ds, target_is_directory=True)
+    assert find_trials(ds) == [ds / "box-1"]
+    assert load_trial(find_trials(ds)[0]).n_frames > 0

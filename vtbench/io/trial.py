@@ -1155,10 +1155,28 @@ def find_trials(root: str | Path) -> list[Path]:
         raise VtbenchError("path does not exist", root)
     if is_trial_dir(root):
         return [root]
-    out = sorted({p.parent for p in root.rglob(META_FILE) if DERIVED_DIR not in p.parts})
+    out = sorted(_meta_folders(root))
     if not out:
         raise VtbenchError("no trial folders (with meta.json) found here", root)
     check_unique_trial_ids(out)
+    return out
+
+
+def _meta_folders(root: Path) -> set[Path]:
+    """The folders at or below ``root`` holding a ``meta.json``, outside ``derived/``, through
+    symbolic links too (a dataset assembled from links to the recordings), each real folder once
+    (a link back up is not followed round)."""
+    out: set[Path] = set()
+    seen: set[str] = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
+        dirnames[:] = sorted(d for d in dirnames if d != DERIVED_DIR)
+        if META_FILE in filenames:
+            out.add(Path(dirpath))
     return out
 
 
