@@ -1474,6 +1474,282 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# found by fuzzing a synthetic trial (eleventh session): trials changed after their evaluation
+# --------------------------------------------------------------------------------------------
+
+
+@case("eval: a frame truncated after the trial was evaluated (no stale metrics)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    p = _truncate_frame(ev, 4)
+    return ["eval", str(ev), "--runs", "1", "-e", "vision,tactile,fusion"], [str(p), "frame 4 is unreadable"]
+
+
+@case("info: meta.json hand.contact_threshold misspelt (was ignored: threshold 20)")
+def _(tmp, t):
+    _meta(t, lambda d: d["hand"].update(contact_treshold=50))
+    return ["info", str(t)], ["meta.json", "hand", "'contact_treshold'", "did you mean 'contact_threshold'"]
+
+
+@case("info: meta.json camera with a ROS D (was ignored)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(D=[0.1, 0, 0, 0, 0]))
+    return ["info", str(t)], ["meta.json", "camera", "'D'", "did you mean 'dist'"]
+
+
+@case("info: meta.json an unknown top-level field")
+def _(tmp, t):
+    _meta(t, lambda d: d.update(notes="left hand"))
+    return ["info", str(t)], ["meta.json", "'notes'", "extra"]
+
+
+@case("annotate: meta.json camera.distortion_model equidistant (read as OpenCV's)")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(distortion_model="equidistant", dist=[0.1, 0.01, 0.0, 0.0]))
+    return ["annotate", str(t)], ["meta.json", "distortion_model 'equidistant'", "plumb_bob"]
+
+
+@case("import frames: intrinsics with a fisheye distortion_model")
+def _(tmp, t):
+    K = _intrinsics(tmp / "K.json", dist=[0.1, 0.01, 0.0, 0.0], distortion_model="fisheye")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=K), ["K.json", "'fisheye'", "not supported"]
+
+
+@case("import frames --tags: a tag's field misspelt")
+def _(tmp, t):
+    tags = tmp / "tags.json"
+    tags.write_text(json.dumps({"tags": [{"id": 0, "size_m": 0.03, "mount": "hand", "T_mount_tag": np.eye(4).tolist(),
+                                          "mount_sigma": 0.001}]}))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), [
+        "tags.json", "tag 0", "'mount_sigma'", "mount_sigma_m"]
+
+
+@case("info: meta.json T_mount_tag a reflection (was called not orthonormal)")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0]["T_mount_tag"][0].__setitem__(0, -1.0))
+    return ["info", str(t)], ["meta.json", "tag 0: T_mount_tag", "determinant -1", "reflection", "negate one axis"]
+
+
+@case("info: meta.json T_mount_tag rotation written to 3 digits")
+def _(tmp, t):
+    _meta(t, lambda d: d["tags"][0].update(T_mount_tag=[[1, 0, 0, 0], [0, 0.707, -0.707, 0], [0, 0.707, 0.707, 0],
+                                                        [0, 0, 0, 1]]))
+    return ["info", str(t)], ["meta.json", "tag 0: T_mount_tag", "0.707", "not orthonormal", "by up to 0.0003",
+                              "6 digits"]
+
+
+@case("annotate --wrist: a fixed T_cam_wrist that is a reflection")
+def _(tmp, t):
+    w = tmp / "hand_eye.toml"
+    w.write_text("T_cam_wrist = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 0.5], [0, 0, 0, 1]]\n")
+    return ["annotate", str(t), "--wrist", str(w)], ["hand_eye.toml", "T_cam_wrist", "reflection"]
+
+
+def _frames_as(t: Path, ext: str, *, list_them: bool) -> None:
+    """Every frame of ``t`` re-encoded (or only renamed, for an uppercase ``.PNG``) as ``ext``."""
+    fdir = t / "camera" / "frames"
+    for f in sorted(fdir.glob("*.png")):
+        if ext.lower() == ".png":
+            f.rename(f.with_suffix(ext))
+        else:
+            cv2.imwrite(str(f.with_suffix(ext)), cv2.imread(str(f)))
+            f.unlink()
+    if list_them:
+        ts = t / "camera" / "timestamps.csv"
+        ts.write_text(ts.read_text().replace(".png", ext))
+
+
+@case("info: every frame a JPEG (not 'restore them from the recording')")
+def _(tmp, t):
+    _frames_as(t, ".jpg", list_them=True)
+    return ["info", str(t)], ["000000.jpg", "a JPEG file, not a PNG", "5 of 5", "vtbench import frames"]
+
+
+@case("annotate: every frame of another size than meta.json says")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(width=2 * W, height=2 * H,
+                                          K=[[100.0, 0, 64.0], [0, 100.0, 48.0], [0, 0, 1]]))
+    return ["annotate", str(t)], ["000000.png", f"{W}x{H} pixels", f"every frame is {W}x{H}", "meta.json's camera"]
+
+
+@case("info: frames renamed to .PNG, listed as .png")
+def _(tmp, t):
+    _frames_as(t, ".PNG", list_them=False)
+    return ["info", str(t)], ["frames", "frame count mismatch", "on disk as '000000.PNG'", "case-sensitive"]
+
+
+@case("info: events.csv event names in upper case")
+def _(tmp, t):
+    ev = t / "events.csv"
+    ev.write_text(ev.read_text().replace("close_command", "CLOSE_COMMAND"))
+    return ["info", str(t)], ["events.csv", "'CLOSE_COMMAND'", "did you mean 'close_command'"]
+
+
+@case("info: hand.csv t_ns in floating-point notation (a pandas float column)")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines(keepends=True)
+    first, rest = lines[-1].split(",", 1)  # a time over 1e7 ns (one under could be seconds)
+    lines[-1] = f"{int(first):.6e},{rest}"
+    p.write_text("".join(lines))
+    return ["info", str(t)], ["hand.csv", "'t_ns'", "plain integer", "floating-point notation"]
+
+
+@case("info: hand.csv with a duplicated row")
+def _(tmp, t):
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines(keepends=True)
+    lines.insert(4, lines[3])
+    p.write_text("".join(lines))
+    return ["info", str(t)], ["hand.csv", "data row 4", "the same time twice", "duplicated row"]
+
+
+@case("import frames: intrinsics K as ROS's flat list of 9")
+def _(tmp, t):
+    K = _intrinsics(tmp / "K.json", K=[50.0, 0, 32, 0, 50.0, 24, 0, 0, 1])
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=K), [
+        "K.json", "list of 9 numbers", "row by row", "[[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]]"]
+
+
+@case("info: meta.json K transposed")
+def _(tmp, t):
+    _meta(t, lambda d: d["camera"].update(K=np.array(d["camera"]["K"]).T.tolist()))
+    return ["info", str(t)], ["meta.json", "camera.K", "transposed", "write [["]
+
+
+def _hand_cell(t: Path, row: int, col: str, value: str) -> None:
+    p = t / "hand" / "hand.csv"
+    lines = p.read_text().splitlines()
+    head = lines[0].split(",")
+    cells = lines[row].split(",")
+    cells[head.index(col)] = value
+    lines[row] = ",".join(cells)
+    p.write_text("\n".join(lines) + "\n")
+
+
+@case("info: hand.csv with an empty pressure field")
+def _(tmp, t):
+    _hand_cell(t, 3, "p_f1_3", "")
+    return ["info", str(t)], ["hand.csv", "'p_f1_3'", "an empty field at data row 3"]
+
+
+@case("info: hand.csv contact flag 'true'")
+def _(tmp, t):
+    _hand_cell(t, 2, "c_f2_0", "true")
+    return ["info", str(t)], ["hand.csv", "'c_f2_0'", "'true' at data row 2", "0 or 1"]
+
+
+@case("info: hand.csv contact flag 2 (named, with its row)")
+def _(tmp, t):
+    _hand_cell(t, 2, "c_palm_3", "2")
+    return ["info", str(t)], ["hand.csv", "'c_palm_3' has '2' at data row 2"]
+
+
+@case("calibrate: no view shows the board (the folder is named)")
+def _(tmp, t):
+    views = _image_folder(tmp / "views")
+    return ["calibrate", str(views), "--pattern", "checkerboard", "--rows", "7", "--cols", "10", "--square-m", "0.025",
+            "--out", str(tmp / "cam.json")], [str(views), "found in only 0 of 4 views"]
+
+
+@case("info: meta.json empty (a copy cut at 0 bytes)")
+def _(tmp, t):
+    (t / "meta.json").write_text("")
+    return ["info", str(t)], ["meta.json", "file is empty"]
+
+
+@case("import frames --tags: T_mount_tag a flat list of 16")
+def _(tmp, t):
+    tags = tmp / "tags.toml"
+    tags.write_text("[[tags]]\nid = 0\nsize_m = 0.03\nmount = 'hand'\n"
+                    "T_mount_tag = [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--tags", str(tags)]), [
+        "tags.toml", "tag 0: T_mount_tag", "list of 16 numbers", "row by row"]
+
+
+@case("report: two trials of the dataset with one trial_id (a copied folder; was an internal error)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    shutil.copytree(ev, tmp / "ds" / "a")
+    shutil.move(ev, tmp / "ds" / "b")
+    return ["report", str(tmp / "ds"), "--out", str(tmp / "rep")], [
+        "b/meta.json", "trial_id 'ev' is also that of", "unique within a dataset"]
+
+
+@case("eval: two trials of the dataset with one trial_id")
+def _(tmp, t):
+    shutil.copytree(t, tmp / "ds" / "a")
+    shutil.copytree(t, tmp / "ds" / "b")
+    return ["eval", str(tmp / "ds"), "--runs", "1"], ["b/meta.json", "trial_id 't0' is also that of", "unique within"]
+
+
+@case("import frames --timestamps: t_ns beyond 64 bits (was wrapped to a negative time)")
+def _(tmp, t):
+    ts = _file(tmp / "ts.csv", "t_ns\n9223372036854775000\n9223372036887775000\n9223372036920775000\n"
+                               "9223372036953775000\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--timestamps", str(ts)]), [
+        "ts.csv", "'9223372036887775000' at data row 2", "64-bit"]
+
+
+@case("import frames --timestamps: t_s beyond the nanosecond range (no numpy warning)")
+def _(tmp, t):
+    ts = _file(tmp / "ts.csv", "t_s\n1e12\n1.00000000001e12\n1.00000000002e12\n1.00000000003e12\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--timestamps", str(ts)]), [
+        "ts.csv", "'t_s' has 1000000000000.0 at data row 1", "64-bit nanosecond range"]
+
+
+@case("import frames --hand: some of the c_* columns (the others were silently thresholded)")
+def _(tmp, t):
+    src = (t / "hand" / "hand.csv").read_text().splitlines()
+    head = src[0].split(",")
+    keep = [i for i, c in enumerate(head) if not c.startswith("c_") or c in ("c_f1_0", "c_f1_1")]
+    rows = [",".join(r.split(",")[i] for i in keep) for r in src]
+    hand = _file(tmp / "hand_in.csv", "\n".join(rows) + "\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand_in.csv", "2 of the 38 contact columns", "all of them, or none"]
+
+
+@case("import frames --hand: separated by semicolons")
+def _(tmp, t):
+    hand = _file(tmp / "hand_in.csv", (t / "hand" / "hand.csv").read_text().replace(",", ";"))
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--hand", str(hand)]), [
+        "hand_in.csv", "separated by semicolons"]
+
+
+@case("import frames --intrinsics: a ROS camera_info YAML (was 'bad JSON at line 1 column 1')")
+def _(tmp, t):
+    y = _file(tmp / "camera_info.yaml", "image_width: 64\nimage_height: 48\ncamera_matrix:\n  rows: 3\n  cols: 3\n"
+                                        "  data: [50, 0, 32, 0, 50, 24, 0, 0, 1]\ndistortion_model: plumb_bob\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), intrinsics=y), ["camera_info.yaml", "is YAML", '"K": [[fx']
+
+
+@case("record --calibration: JSON with ROS's camera_matrix instead of K")
+def _(tmp, t):
+    c = _file(tmp / "cam.json", json.dumps({"width": W, "height": H, "camera_matrix": [[50, 0, 32], [0, 50, 24],
+                                                                                        [0, 0, 1]]}))
+    return _record_args(tmp, calibration=c), ["cam.json", "'K' is missing", "'camera_matrix'"]
+
+
+@case("report --compare: a table3.csv of another tool (was an internal KeyError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (tmp / "earlier").mkdir()
+    _file(tmp / "earlier" / "table3.csv", "object,trial,error\nbox,1,2.0\n")
+    return ["report", str(ev), "--out", str(tmp / "rep"), "--compare", str(tmp / "earlier")], [
+        "earlier/table3.csv", "lacks the columns ['estimator'"]
+
+
+@case("report --compare: a table3.csv with a word for a number (was an internal TypeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (tmp / "earlier").mkdir()
+    _file(tmp / "earlier" / "table3.csv", "object,trial,estimator,pos_mean_cm,pos_std_cm,rot_mean_deg,rot_std_deg,"
+                                          "n_frames,n_runs\ncracker_box,ev,vision,abc,0,0,0,1,1\n")
+    return ["report", str(ev), "--out", str(tmp / "rep"), "--compare", str(tmp / "earlier")], [
+        "earlier/table3.csv", "'pos_mean_cm' has 'abc' at data row 1"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 
@@ -1524,3 +1800,4 @@ def test_bad_input(name: str, template: Path, tmp_path: Path, capfd: pytest.Capt
     for n in needles:
         assert n in line, (n, line)
     assert _snapshot(tmp_path) == before, "raw files or outputs changed"
+

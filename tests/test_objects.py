@@ -398,3 +398,67 @@ def test_convert_a_model_in_millimetres(tmp_path, capsys):
     assert main(["objects", "convert", str(ply), str(tmp_path / "other"), "--scale", "-1"]) == 2
     assert "--scale must be a positive number" in capsys.readouterr().err
     assert not (tmp_path / "other").exists()
+
+
+def test_a_texture_named_by_the_exporting_machines_path_is_found_in_the_folder(tmp_path):
+    """Scans exported on Windows name their texture ``C:\\Users\\...\\texture_map.png`` (map_Kd):
+    the file of that name beside the MTL is the texture (it was refused as missing, and
+    trimesh alone left the model without it)."""
+    folder = of.write_cube_folder(tmp_path / "scan")
+    mtl = folder / "textured.mtl"
+    mtl.write_text(mtl.read_text().replace("map_Kd texture_map.png", "map_Kd C:\\Users\\lab\\scans\\texture_map.png"))
+    m = load_model_dir(folder)
+    ref = load_model_dir(of.write_cube_folder(tmp_path / "ref"))
+    assert m.texture_size == ref.texture_size and np.array_equal(m.mesh.texture, ref.mesh.texture)
+
+
+def test_a_nan_vertex_is_quoted(tmp_path):
+    folder = of.write_cube_folder(tmp_path / "nan")
+    obj = folder / "textured.obj"
+    lines = obj.read_text().splitlines()
+    i = next(k for k, ln in enumerate(lines) if ln.startswith("v "))
+    lines[i] = "v nan 0.025 0.025"
+    obj.write_text("\n".join(lines) + "\n")
+    with pytest.raises(VtbenchError, match=r"non-finite values: a vertex is \[nan, 0.025, 0.025\]") as e:
+        load_model_dir(folder)
+    assert "textured.obj" in str(e.value)
+
+
+def test_a_gltf_with_one_colour_and_no_texture_is_refused_as_gltf(tmp_path):
+    """The message spoke of map_Kd and the .mtl, which a glTF has not."""
+    import trimesh
+
+    cube = load_model_dir(of.write_cube_folder(tmp_path / "cube"))
+    mat = trimesh.visual.material.PBRMaterial(baseColorFactor=[200, 30, 30, 255])
+    tm = trimesh.Trimesh(cube.mesh.vertices[cube.mesh.faces].reshape(-1, 3), np.arange(36).reshape(-1, 3),
+                         visual=trimesh.visual.TextureVisuals(uv=cube.mesh.uv.reshape(-1, 2), material=mat),
+                         process=False)
+    (tmp_path / "red").mkdir()
+    tm.export(tmp_path / "red" / "cube.glb")
+    with pytest.raises(VtbenchError, match=r"glTF material has no baseColorTexture image \(only a baseColorFactor"
+                                           r" \[200, 30, 30, 255\]\)") as e:
+        load_model_dir(tmp_path / "red")
+    assert "cube.glb" in str(e.value) and "map_Kd" not in str(e.value)
+
+
+def test_a_model_in_centimetres_is_told_both_scales(tmp_path):
+    """A 21-unit model is 2.1 cm in millimetres or 21 cm in centimetres: the message gave only
+    --scale 0.001, which made an in-hand object two centimetres long."""
+    folder = of.write_cube_folder(tmp_path / "cm", size=21.0)
+    with pytest.raises(VtbenchError, match=r"in millimetres it is 2.1 cm long\); in centimetres it is 21 cm long:"
+                                           r" --scale 0.01"):
+        load_model_dir(folder)
+
+
+def test_a_ply_without_its_texture_image_is_refused(tmp_path):
+    """A BOP PLY copied without its PNG loaded with trimesh's 2 x 2 placeholder texture (and a
+    traceback in the log); a TextureFile with another machine's path is found in the folder."""
+    missing = of.write_ply_bop(tmp_path / "missing")
+    (missing.parent / "obj_000001.png").unlink()
+    with pytest.raises(VtbenchError, match="texture image 'obj_000001.png' it names .comment TextureFile. does not"
+                                           " exist") as e:
+        load_model_dir(missing)
+    assert "obj_000001.ply" in str(e.value)
+    win = of.write_ply_bop(tmp_path / "win")
+    win.write_text(win.read_text().replace("TextureFile obj_000001.png", "TextureFile D:\\bop\\models\\obj_000001.png"))
+    _check_cube(load_model_dir(win))

@@ -197,3 +197,96 @@ def test_report_may_be_written_under_the_trials_derived_folder(tmp_path: Path) -
     ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
     assert main(["report", str(ev), "--out", str(ev / "derived" / "report"), "--no-figures"]) == 0
     assert (ev / "derived" / "report" / "table3.csv").is_file()
+
+
+def test_metrics_of_data_changed_since_are_not_up_to_date(tmp_path: Path) -> None:
+    """eval skips a trial evaluated with these settings only while its raw files and ground
+    truth are those it was evaluated from: an edited or re-imported hand.csv is evaluated again."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.config import EvalConfig
+    from vtbench.evaluation.pipeline import up_to_date
+    from vtbench.io.derived import DerivedStore
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    store = DerivedStore(ev)
+    wanted = ["vision", "tactile", "fusion"]
+    assert up_to_date(store, EvalConfig(), wanted, 1, 0) is not None
+    p = ev / HAND_FILE
+    lines = p.read_text().splitlines(keepends=True)
+    p.write_text("".join(lines[:-1]))  # one sample fewer
+    assert up_to_date(store, EvalConfig(), wanted, 1, 0) is None
+
+
+@pytest.mark.parametrize("model", ["plumb_bob", "rational_polynomial", "radtan"])
+def test_an_opencv_distortion_model_named_as_ros_or_kalibr_does_is_accepted(trial: Path, model: str) -> None:
+    p = trial / "meta.json"
+    d = json.loads(p.read_text())
+    d["camera"]["distortion_model"] = model
+    p.write_text(json.dumps(d))
+    assert load_trial(trial).meta.camera.dist.shape == (5,)
+
+
+def test_frames_named_with_an_uppercase_png_suffix_load(trial: Path) -> None:
+    """Frames saved as ``000000.PNG`` (a Windows tool) and listed so are a valid trial."""
+    for f in sorted((trial / "camera" / "frames").glob("*.png")):
+        f.rename(f.with_suffix(".PNG"))
+    ts = trial / FRAME_TIMES_FILE
+    ts.write_text(ts.read_text().replace(".png", ".PNG"))
+    t = load_trial(trial)
+    assert t.frame_files[0].endswith(".PNG") and t.frame(0).shape[2] == 3
+
+
+def test_event_names_with_trailing_spaces_are_accepted(trial: Path) -> None:
+    ev = trial / "events.csv"
+    ev.write_text(ev.read_text().replace("close_command", "close_command  "))
+    assert "close_command" in [e.name for e in load_trial(trial).events]
+
+
+def test_an_object_model_changed_since_the_recording_is_reported(tmp_path: Path) -> None:
+    """meta.json's object.model_sha256 is the model the trial was recorded with: evaluated with
+    another (a model folder edited or replaced since), eval says so in metrics.json's warnings."""
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.context import load_context
+    from vtbench.evaluation.pipeline import model_warnings
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    ctx = load_context(ev)
+    assert model_warnings(ctx) == []  # no hash recorded
+    p = ev / "meta.json"
+    for sha, n in ((ctx.obj.content_hash, 0), ("0" * 64, 1)):
+        d = json.loads(p.read_text())
+        d["object"]["model_sha256"] = sha
+        p.write_text(json.dumps(d))
+        w = model_warnings(load_context(ev))
+        assert len(w) == n
+    assert "not the one the trial was recorded with" in w[0] and "000000000000..." in w[0]
+
+
+def test_an_unclosed_recording_is_evaluated_with_a_warning(tmp_path: Path) -> None:
+    from evalfactory import make_evaluated_trial
+
+    from vtbench.evaluation.pipeline import recording_warnings
+
+    ev = make_evaluated_trial(tmp_path / "ev", "ev", n_frames=10, runs=1)
+    assert recording_warnings(load_trial(ev)) == []
+    p = ev / "meta.json"
+    d = json.loads(p.read_text())
+    d["status"] = "recording"
+    p.write_text(json.dumps(d))
+    (w,) = recording_warnings(load_trial(ev))
+    assert "unclosed recording" in w and "record --repair" in w
+
+
+def test_a_dataset_of_links_to_trials_is_found(trial: Path, tmp_path: Path) -> None:
+    """A dataset assembled from symbolic links to the recordings: its trials are found (it had
+    'no trial folders'), and a link back up the tree is not followed round."""
+    from vtbench.io.trial import find_trials
+
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "box-1").symlink_to(trial, target_is_directory=True)
+    (ds / "loop").symlink_to(ds, target_is_directory=True)
+    assert find_trials(ds) == [ds / "box-1"]
+    assert load_trial(find_trials(ds)[0]).n_frames > 0

@@ -9,8 +9,8 @@ vision and tactile), each with a seed derived from the base seed, the trial id a
 :class:`~vtbench.io.derived.DerivedStore` writes estimates to
 ``derived/estimates/<estimator>/run_<k>.csv``, per-frame errors to ``derived/errors.csv`` and
 the summary to ``derived/metrics.json`` (all atomic). Raw data is only read. A trial whose
-metrics were computed with the same configuration, seed, runs and estimators is skipped unless
-``force``; otherwise a stored run with this run's provenance is taken instead of computed
+metrics were computed with the same configuration, seed, runs and estimators from the same raw
+files and ground truth is skipped unless ``force``; otherwise a stored run with this run's provenance is taken instead of computed
 (:mod:`vtbench.evaluation.provenance`; not with ``force``).
 """
 
@@ -85,22 +85,30 @@ class TrialEvaluation:
     metrics: dict[str, Any]
 
 
-def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int) -> dict[str, Any]:
+def _stamp(cfg: EvalConfig, wanted: list[str], runs: int, seed: int,
+           trial_dir: str | Path | None = None) -> dict[str, Any]:
     # the contact and motion rules in full (threshold 0: the trial's own): the report reads the
-    # trial's events with the rules its metrics were computed with
-    return {"config": cfg.digest(), "seed": int(seed), "runs": int(runs), "estimators": wanted,
-            "version": METRICS_VERSION, "contact": dict(cfg.contact), "events": dict(cfg.events)}
+    # trial's events with the rules its metrics were computed with; ``inputs``: the trial's raw
+    # files and ground truth (provenance.trial_files_digest), so that metrics of data since
+    # edited, re-imported or re-annotated are not taken as up to date
+    stamp = {"config": cfg.digest(), "seed": int(seed), "runs": int(runs), "estimators": wanted,
+             "version": METRICS_VERSION, "contact": dict(cfg.contact), "events": dict(cfg.events)}
+    if trial_dir is not None:
+        stamp["inputs"] = provenance.trial_files_digest(trial_dir)
+    return stamp
 
 
 def up_to_date(store: DerivedStore, cfg: EvalConfig, estimators: list[str], runs: int, seed: int) -> dict[str, Any] | None:
-    """The stored metrics if they were computed with exactly this configuration, else None."""
+    """The stored metrics if they were computed with exactly this configuration from the
+    trial's files as they are now (raw files and ground truth), else None."""
     if not store.has_metrics():
         return None
     try:
         old = store.read_metrics()
     except VtbenchError:  # damaged (a truncated copy): derived data, so it is computed again
         return None
-    return old if old.get("stamp") == _stamp(cfg, needed_estimators(estimators), runs, seed) else None
+    stamp = _stamp(cfg, needed_estimators(estimators), runs, seed, store.trial_dir)
+    return old if old.get("stamp") == stamp else None
 
 
 def compute_trial(trial_dir: str | Path, **kw: Any) -> TrialEvaluation:
@@ -232,7 +240,7 @@ def evaluation_from_tracks(
     metrics = {
         "trial_id": ctx.trial_id,
         "object": ctx.trial.meta.object.name,
-        "stamp": _stamp(cfg, wanted, runs, seed),
+        "stamp": _stamp(cfg, wanted, runs, seed, ctx.trial.path),
         "runs": runs,
         "first_contact_ns": ctx.first_contact_ns,
         "open_command_ns": ctx.open_command_ns,
@@ -242,11 +250,36 @@ def evaluation_from_tracks(
         "stage_cpu_seconds": stage_cpu_seconds or {},  # CPU seconds of the process that ran each unit
         "realtime_factor": {k: v / runs / duration_s for k, v in times.items()} if duration_s > 0 else {},
         "initial_detection": initial or [],
-        "warnings": input_warnings(ctx.trial) + no_pose_warnings(tracks),
+        "warnings": (recording_warnings(ctx.trial) + input_warnings(ctx.trial) + model_warnings(ctx)
+                     + no_pose_warnings(tracks)),
         "diagnostics": {name: [tr.diagnostics for tr in runs_] for name, runs_ in tracks.items()},
         "estimators": {n: estimator_summary(frames, n, runs) for n in wanted},
     }
     return TrialEvaluation(ctx.trial.path, tracks, frames, _finite(metrics))
+
+
+def recording_warnings(trial: Trial) -> list[str]:
+    """A line for a trial still marked ``recording`` (its recorder was killed): it is read up to
+    the last complete line of each stream, and ``vtbench record --repair`` closes it (``vtbench
+    info`` lists such trials itself)."""
+    if trial.meta.status != "recording":
+        return []
+    return ["meta.json: status 'recording': an unclosed recording (the recorder was killed?), evaluated up to the"
+            " last complete line of each stream; close it with `vtbench record --repair`"]
+
+
+def model_warnings(ctx: TrialContext) -> list[str]:
+    """A line if the object model the trial is evaluated with is not the one it was recorded
+    with (``object.model_sha256`` of ``meta.json``, written by ``sim``, ``record`` and ``import``):
+    the model was edited, converted or replaced since, and the object tags' mounts (in its frame)
+    and what the estimators match against may no longer be the object in the frames."""
+    o = ctx.trial.meta.object
+    if not o.model_sha256 or o.model_sha256 == ctx.obj.content_hash:
+        return []
+    where = o.model_dir if o.model_dir is not None else f"the registry's {o.name!r}"
+    return [f"meta.json: the object model ({where}) is not the one the trial was recorded with: its content hash is"
+            f" {ctx.obj.content_hash[:12]}..., object.model_sha256 says {o.model_sha256[:12]}... (the model was edited,"
+            " converted or replaced since; restore it, or import the trial again with this model)"]
 
 
 def no_pose_warnings(tracks: dict[str, list[EstimateTrack]]) -> list[str]:
@@ -368,7 +401,14 @@ def evaluate_many(
     units: list[Unit] = []
     trials: dict[Path, Trial] = {}
     for p in trial_dirs:
-        old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
+        try:
+            old = None if force else up_to_date(DerivedStore(p), cfg, estimators, runs, seed)
+            if old is not None:  # its frames are still checked: one unreadable frame fails every command
+                check_frames_readable(load_trial(p), crc=True)
+        except VtbenchError as e:
+            if on_done:
+                on_done(p, None, str(e))
+            continue
         if old is not None:
             log.info("%s: evaluated with these settings already; skipped (--force re-evaluates)", p)
             results[p] = old

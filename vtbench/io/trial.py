@@ -61,6 +61,15 @@ KNOWN_EVENTS = ("close_command", "first_contact", "open_command", "start", "stop
 VALID_SOURCES = ("sim", "record", "import")
 VALID_MOUNTS = ("hand", "object")
 VALID_STATUSES = ("complete", "recording")
+#: the names a camera's ``distortion_model`` may have (ROS's and Kalibr's for OpenCV's model):
+#: optional, any other (``equidistant``, ``fisheye``) is refused
+DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "radtan")
+META_FIELDS = ("schema_version", "trial_id", "source", "status", "created_utc", "object", "camera", "hand", "tags",
+               "extra")
+CAMERA_FIELDS = ("width", "height", "fps", "K", "dist", "distortion_model")
+HAND_FIELDS = ("model", "contact_threshold", "rate_hz")
+OBJECT_FIELDS = ("name", "model_dir", "model_sha256")
+TAG_FIELDS = ("id", "family", "size_m", "mount", "T_mount_tag", "mount_sigma_m", "mount_sigma_deg")
 HAND_MODELS = ("reflex_takktile",)
 POSE_SUFFIXES = ("qx", "qy", "qz", "qw", "tx", "ty", "tz")
 
@@ -98,12 +107,26 @@ class CameraInfo:
     def from_json(d: dict[str, Any], where: str | Path = "camera") -> CameraInfo:
         if not isinstance(d, dict):
             raise VtbenchError(f"camera must be an object with width, height, fps, K, dist; got {d!r}", where)
+        model = d.get("distortion_model", "plumb_bob")
+        if model not in DISTORTION_MODELS:
+            raise VtbenchError(f"camera.distortion_model {model!r} is not supported: vtbench takes OpenCV's pinhole"
+                               f" model ({' or '.join(DISTORTION_MODELS)}: dist = [k1, k2, p1, p2, k3, ...]), and would"
+                               " read other coefficients (a fisheye's) as its own; calibrate with `vtbench calibrate`",
+                               where)
+        if "K" not in d:
+            other = next((k for k in ("camera_matrix", "k", "intrinsics", "cameraMatrix") if k in d), None)
+            if other is not None:
+                raise VtbenchError(f"required field 'K' is missing; it has {other!r}: vtbench's camera has width,"
+                                   " height, fps, K (3x3, row by row) and dist (OpenCV's order), see"
+                                   " docs/trial-format.md", where)
         K = _matrix(_req(d, "K", where), "camera.K", (3, 3), where)
         dist = _matrix(d.get("dist", [0, 0, 0, 0, 0]), "camera.dist", None, where).ravel()
         if K[0, 0] <= 0 or K[1, 1] <= 0:
             raise VtbenchError(f"camera.K must be a 3x3 matrix with fx, fy > 0, got {K.tolist()}", where)
         if K[1, 0] != 0 or K[2, 0] != 0 or K[2, 1] != 0 or K[2, 2] != 1:
-            raise VtbenchError(f"camera.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (OpenCV), got {K.tolist()}",
+            transposed = K[2, 2] == 1 and K[0, 1] == 0 and K[0, 2] == 0 and K[1, 2] == 0
+            raise VtbenchError(f"camera.K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] (OpenCV), got {K.tolist()}"
+                               + (f": it is transposed (column by column); write {K.T.tolist()}" if transposed else ""),
                                where)
         if dist.shape not in ((4,), (5,), (8,), (12,), (14,)):
             raise VtbenchError(f"camera.dist must have 4, 5, 8, 12 or 14 finite values (OpenCV's models),"
@@ -166,6 +189,7 @@ class TagSpec:
         tag_id = _req(d, "id", where)
         if not isinstance(tag_id, int) or isinstance(tag_id, bool) or tag_id < 0:
             raise VtbenchError(f"tag id must be a non-negative integer, got {tag_id!r}", where)
+        _known_keys(d, TAG_FIELDS, f"tag {tag_id}", where, free_form="remove it")
         family = d.get("family", "tag36h11")
         if not isinstance(family, str) or family not in FAMILIES:
             raise VtbenchError(f"tag {tag_id}: family {family!r} is not supported; use one of {', '.join(FAMILIES)}",
@@ -255,6 +279,7 @@ class TrialMeta:
     def from_json(d: dict[str, Any], where: str | Path) -> TrialMeta:
         if not isinstance(d, dict):
             raise VtbenchError("metadata must be a JSON object", where)
+        _known_keys(d, META_FIELDS, "the metadata", where)
         version = d.get("schema_version")
         if version != SCHEMA_VERSION or isinstance(version, bool):
             raise VtbenchError(
@@ -266,6 +291,7 @@ class TrialMeta:
         o = _req(d, "object", where)
         if not isinstance(o, dict) or not o.get("name"):
             raise VtbenchError("object.name is missing", where)
+        _known_keys(o, OBJECT_FIELDS, "object", where)
         for key in ("name", "model_dir", "model_sha256"):
             if not isinstance(o.get(key), str) and (key == "name" or o.get(key) is not None):
                 raise VtbenchError(f"object.{key} must be a string{'' if key == 'name' else ' or null'},"
@@ -287,6 +313,7 @@ class TrialMeta:
         h = d.get("hand", {})
         if not isinstance(h, dict):
             raise VtbenchError(f"hand must be an object (model, contact_threshold, rate_hz), got {h!r}", where)
+        _known_keys(h, HAND_FIELDS, "hand", where)
         model = h.get("model", "reflex_takktile")
         if model not in HAND_MODELS:
             raise VtbenchError(f"hand.model {model!r} is not supported; vtbench models {', '.join(HAND_MODELS)}",
@@ -312,7 +339,7 @@ class TrialMeta:
             trial_id=trial_id,
             source=source,
             object=ObjectRef(name=o["name"], model_dir=o.get("model_dir"), model_sha256=o.get("model_sha256")),
-            camera=CameraInfo.from_json(_req(d, "camera", where), where),
+            camera=_meta_camera(_req(d, "camera", where), where),
             hand=hand,
             tags=tags,
             created_utc=_created_utc(d.get("created_utc", ""), where),
@@ -320,6 +347,14 @@ class TrialMeta:
             schema_version=version,
             extra=extra or {},
         )
+
+
+def _meta_camera(d: Any, where: str | Path) -> CameraInfo:
+    """The metadata's ``camera``: :meth:`CameraInfo.from_json` with no fields but its own (a
+    calibration file given to ``record`` or ``import`` may carry more: ``rms_px``, ...)."""
+    if isinstance(d, dict):
+        _known_keys(d, CAMERA_FIELDS, "camera", where)
+    return CameraInfo.from_json(d, where)
 
 
 def _created_utc(value: object, where: str | Path) -> str:
@@ -470,6 +505,27 @@ def _req(d: dict[str, Any], key: str, where: str | Path) -> Any:
     return d[key]
 
 
+#: other tools' names of vtbench's fields (ROS CameraInfo, OpenCV's calibration files)
+_FIELD_ALIASES = {"D": "dist", "d": "dist", "distortion": "dist", "distortion_coefficients": "dist", "k": "K",
+                  "camera_matrix": "K", "intrinsics": "K", "size": "size_m", "tag_size": "size_m"}
+
+
+def _known_keys(d: dict[str, Any], known: Sequence[str], what: str, where: str | Path,
+                free_form: str = "free-form information goes in meta.json's extra") -> None:
+    """Every key of ``d`` (the object ``what`` of a metadata or tag file) is one of ``known``: a
+    misspelt optional field (``contact_treshold``) or one vtbench does not model (a camera's
+    ``distortion_model: equidistant``) would be ignored without a word; VtbenchError naming it."""
+    unknown = [k for k in d if k not in known]
+    if unknown:
+        import difflib
+
+        k = unknown[0]
+        close = [_FIELD_ALIASES[k]] if _FIELD_ALIASES.get(k) in known else difflib.get_close_matches(str(k), known, n=1)
+        hint = f"did you mean {close[0]!r}? " if close else ""
+        raise VtbenchError(f"{what} has an unknown field {k!r} ({hint}its fields: {', '.join(known)}); {free_form}",
+                           where)
+
+
 def _number(v: Any, what: str, where: str | Path, *, integer: bool = False) -> float:
     """``v`` as a finite number (an integer if ``integer``); else a VtbenchError quoting it."""
     ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
@@ -486,6 +542,11 @@ def _matrix(v: Any, what: str, shape: tuple[int, ...] | None, where: str | Path)
         a = np.asarray(v, dtype=float) if _all_numbers(v) else None
     except (TypeError, ValueError, RecursionError):
         a = None
+    if a is not None and shape is not None and len(shape) == 2 and a.shape == (shape[0] * shape[1],) \
+            and np.all(np.isfinite(a)):
+        rows = [v[i : i + shape[1]] for i in range(0, len(v), shape[1])]
+        raise VtbenchError(f"{what} must be a {shape[0]}x{shape[1]} matrix, got a list of {a.size} numbers {v}: write"
+                           f" it row by row, {rows} (a flat list is row-major, as ROS's CameraInfo K)"[:400], where)
     if a is None or a.ndim == 0 or (shape is None and sum(n > 1 for n in a.shape) > 1) \
             or (shape is not None and a.shape != shape) or not np.all(np.isfinite(a)):
         want = "x".join(map(str, shape)) + " matrix" if shape else "list"
@@ -505,20 +566,40 @@ def _all_numbers(v: Any) -> bool:
 def _check_rigid(T: NDArray[np.float64], what: str, where: str | Path) -> None:
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise VtbenchError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}", where)
-    R = T[:3, :3]
-    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or not np.isclose(np.linalg.det(R), 1.0, atol=1e-5):
-        raise VtbenchError(f"{what} is not a rigid transform (rotation part not orthonormal)", where)
+    why = rigid_problem(T)
+    if why:
+        raise VtbenchError(f"{what} is not a rigid transform: {why}", where)
+
+
+def rigid_problem(T: NDArray[np.float64], atol: float = 1e-5) -> str | None:
+    """Why the finite 4x4 ``T`` is not a rigid transform (its rotation part orthonormal within
+    ``atol`` with determinant +1, its last row 0 0 0 1), quoting the numbers; None if it is."""
+    R = np.asarray(T, dtype=float)[:3, :3]
+    orthonormal = bool(np.allclose(R @ R.T, np.eye(3), atol=atol))
+    det = float(np.linalg.det(R))
+    if orthonormal and det < 0:
+        return (f"its rotation part has determinant {det:.3g}, a reflection (one axis flipped: a left-handed frame);"
+                " negate one axis (column) so that the axes follow the right-hand rule")
+    if not orthonormal or not np.isclose(det, 1.0, atol=atol):
+        dev = float(np.max(np.abs(R @ R.T - np.eye(3))))
+        rows = [[round(x, 6) for x in r] for r in R.tolist()]
+        return (f"its rotation part {rows} is not orthonormal (R R^T differs from the identity by up to {dev:.2g}):"
+                " write each entry to 6 digits or more, with unit-length, mutually perpendicular rows")
     if not np.allclose(T[3], [0, 0, 0, 1]):
-        raise VtbenchError(f"{what} last row must be [0, 0, 0, 1], got {T[3].tolist()}", where)
+        return f"its last row must be [0, 0, 0, 1], got {np.asarray(T)[3].tolist()}"
+    return None
 
 
 def read_json(path: Path, *, damaged: str = "") -> Any:
     """The JSON value in ``path``. ``damaged``: for a derived file, the command that writes it
     again, named when the file is there but cannot be read ("...: the file is damaged; <it>")."""
     if not path.is_file():
-        raise VtbenchError("file is missing", path)
+        raise VtbenchError("is a folder, not a file" if path.is_dir() else "file is missing", path)
     try:
-        return json.loads(read_text(path))
+        text = read_text(path)
+        if not text.strip():
+            raise VtbenchError("file is empty (JSON expected)")
+        return json.loads(text)
     except VtbenchError as e:
         why = e.message
     except json.JSONDecodeError as e:
@@ -598,8 +679,10 @@ def _floats(values: list[str], col: str, path: Path) -> NDArray[np.float64]:
     try:
         a = np.array(values, dtype=float)
     except ValueError:
-        bad = next(v for v in values if not _is_float(v))
-        raise VtbenchError(f"column {col!r} has a non-number {bad!r}", path) from None
+        i, bad = next((i, v) for i, v in enumerate(values) if not _is_float(v))
+        what = "an empty field" if not bad.strip() else f"a non-number {bad!r}"
+        hint = "; contact flags are 0 or 1" if bad.strip().lower() in ("true", "false") and "c_" in col else ""
+        raise VtbenchError(f"column {col!r} has {what} at data row {i + 1}{hint}", path) from None
     if not np.all(np.isfinite(a)):
         i = int(np.flatnonzero(~np.isfinite(a))[0])
         raise VtbenchError(f"column {col!r} has {values[i]!r} (NaN or infinite) at data row {i + 1}", path)
@@ -619,6 +702,9 @@ def int_column(values: list[str], col: str, path: Path) -> NDArray[np.int64]:
             hint = ""
             if col.startswith("t_") and _is_float(v) and any(ch in v for ch in ".eE") and abs(float(v)) < 1e7:
                 hint = f"; {v.strip()!r} looks like seconds: write integer nanoseconds (seconds x 1e9)"
+            elif _is_float(v) and math.isfinite(float(v)) and any(ch in v for ch in ".eE"):
+                hint = (f"; write it as a plain integer ({int(float(v))}?), not in floating-point notation, which"
+                        " rounds nanoseconds (a spreadsheet's or pandas' float column?)")
             raise VtbenchError(f"column {col!r} must hold integers{unit}, got {v!r} at data row {i + 1}{hint}", path)
         x = int(v)
         if not -(2**63) <= x < 2**63:
@@ -641,9 +727,11 @@ def _check_increasing(t: NDArray[np.int64], path: Path, what: str = "t_ns") -> N
         d = np.diff(t)
         if np.any(d <= 0):
             i = int(np.flatnonzero(d <= 0)[0])
+            why = ("the same time twice: a duplicated row? remove it" if t[i + 1] == t[i]
+                   else "an earlier time: rows out of order? sort them by time")
             raise VtbenchError(
-                f"{what} is not strictly increasing: data row {i + 2} has {t[i + 1]} after {t[i]}"
-                " (timestamps must be integer nanoseconds on one clock)",
+                f"{what} is not strictly increasing: data row {i + 2} has {t[i + 1]} after {t[i]} ({why};"
+                " timestamps must be integer nanoseconds on one clock)",
                 path,
             )
 
@@ -675,6 +763,10 @@ def decode_image(data: bytes, what: str = "image", path: Path | None = None, *,
     return img
 
 
+#: the first bytes of the image files a frame may be instead of a PNG (named in the message)
+_IMAGE_MAGIC = ((b"\xff\xd8\xff", "JPEG"), (b"BM", "BMP"), (b"II*\x00", "TIFF"), (b"MM\x00*", "TIFF"),
+                (b"GIF8", "GIF"), (b"RIFF", "RIFF (WebP?)"))
+
 PngChunk = tuple[bytes, int, int]  # (type, start, end) of a chunk's data in the file's bytes
 
 
@@ -686,7 +778,8 @@ def png_chunks(data: bytes, *, crc: bool = True) -> tuple[list[PngChunk], str | 
     import zlib
 
     if not data.startswith(PNG_SIGNATURE):
-        return [], "not a PNG file"
+        kind = next((name for magic, name in _IMAGE_MAGIC if data.startswith(magic)), None)
+        return [], f"a {kind} file, not a PNG" if kind else "not a PNG file"
     view = memoryview(data)  # CRCs over slices without copying them
     out: list[PngChunk] = []
     i, n = len(PNG_SIGNATURE), len(data)
@@ -772,6 +865,22 @@ def _scan_frames(trial: Trial, crc: bool) -> tuple[list[tuple[int, str]], list[t
     return bad, moved
 
 
+def _unreadable_fix(trial: Trial, bad: list[tuple[int, str]]) -> str:
+    """What to do about the unreadable frames ``bad`` ((index, why), from :func:`_scan_frames`):
+    restore them, unless every frame is another image format (convert them) or every frame has
+    the same other size (the metadata's camera is for another resolution)."""
+    whys = {why for _, why in bad}
+    if len(bad) == trial.n_frames and len(whys) == 1:
+        why = next(iter(whys))
+        if why.endswith(", not a PNG"):
+            return ("frames are lossless PNG files: make the trial from these images with `vtbench import frames"
+                    " FOLDER`, which converts them")
+        if ", metadata says " in why:
+            return (f"every frame is {why.split(' ')[0]}: {META_FILE}'s camera width, height and K are for another"
+                    " resolution; give the calibration of this one")
+    return "restore them from the recording"
+
+
 def frame_problems(trial: Trial, *, crc: bool = False) -> list[tuple[int, str]]:
     """(index, why) of every frame of ``trial`` that is not a readable PNG of the metadata's
     size (:func:`png_problem`; without ``crc`` only the structure)."""
@@ -788,7 +897,7 @@ def check_frames_readable(trial: Trial, *, crc: bool = False) -> Trial:
     if bad:
         i, why = bad[0]
         raise VtbenchError(f"frame {i} is unreadable ({why}); {len(bad)} of {trial.n_frames} frames unreadable"
-                           " (restore them from the recording, see docs/trial-format.md)", trial.frame_path(i))
+                           f" ({_unreadable_fix(trial, bad)}, see docs/trial-format.md)", trial.frame_path(i))
     if moved:
         i, t = moved[0]
         raise VtbenchError(f"frame {i} was taken at t_ns={t} (its vtbench.t_ns chunk) but {FRAME_TIMES_FILE} lists it at"
@@ -831,7 +940,9 @@ def load_hand(path: Path, *, allow_partial_tail: bool = False) -> HandStream:
     check_joint_angles(joints, path)
     contact = block(CONTACT_COLUMNS)
     if n and not np.all(np.isin(contact, (0.0, 1.0))):
-        raise VtbenchError("contact columns c_* must hold 0 or 1", path)
+        r, c = (int(x[0]) for x in np.nonzero(~np.isin(contact, (0.0, 1.0))))
+        raise VtbenchError(f"contact columns c_* must hold 0 or 1: {CONTACT_COLUMNS[c]!r} has"
+                           f" {tab[CONTACT_COLUMNS[c]][r]!r} at data row {r + 1}", path)
     return HandStream(
         t_ns=t,
         preshape=joints[:, 0],
@@ -868,10 +979,16 @@ def load_events(path: Path, *, allow_partial_tail: bool = False) -> list[Event]:
         names = list(tab["event"])
         raise VtbenchError(f"events are not in time order: data row {i + 2} ({names[i + 1]}, t_ns={t[i + 1]}) comes"
                            f" after row {i + 1} ({names[i]}, t_ns={t[i]}); sort the rows by t_ns", path)
-    for name in tab["event"]:
+    names = [n.strip() for n in tab["event"]]  # "close_command " as a spreadsheet may save it
+    for i, name in enumerate(names):
         if name not in KNOWN_EVENTS:
-            raise VtbenchError(f"unknown event {name!r}; known events: {', '.join(KNOWN_EVENTS)}", path)
-    events = [Event(int(a), b) for a, b in zip(t, tab["event"])]
+            import difflib
+
+            close = difflib.get_close_matches(name.lower(), KNOWN_EVENTS, n=1, cutoff=0.5)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            raise VtbenchError(f"unknown event {tab['event'][i]!r} at data row {i + 1} ({hint}known events, lower case:"
+                               f" {', '.join(KNOWN_EVENTS)})", path)
+    events = [Event(int(a), b) for a, b in zip(t, names)]
     first = {e.name: e.t_ns for e in reversed(events)}
     if "open_command" in first and "close_command" in first and first["open_command"] < first["close_command"]:
         raise VtbenchError(f"open_command at t_ns={first['open_command']} comes before close_command at"
@@ -949,9 +1066,13 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
             t_frames = t_frames[: len(files)]
             missing = [f for f in files if f not in present]
         if missing:
+            folded = {f.lower(): f for f in present}
+            other = folded.get(missing[0].lower())
+            hint = (f"; on disk as {other!r}: file names are case-sensitive, list them as they are named"
+                    if other else "")
             raise VtbenchError(
                 f"frame count mismatch: {len(files)} frames listed, {len(missing)} missing on disk"
-                f" (first: {missing[0]})",
+                f" (first: {missing[0]}){hint}",
                 fdir,
             )
         unlisted = sorted(f for f in present - seen.keys() if f.lower().endswith(".png") and not f.startswith("."))
@@ -1034,10 +1155,49 @@ def find_trials(root: str | Path) -> list[Path]:
         raise VtbenchError("path does not exist", root)
     if is_trial_dir(root):
         return [root]
-    out = sorted({p.parent for p in root.rglob(META_FILE) if DERIVED_DIR not in p.parts})
+    out = sorted(_meta_folders(root))
     if not out:
         raise VtbenchError("no trial folders (with meta.json) found here", root)
+    check_unique_trial_ids(out)
     return out
+
+
+def _meta_folders(root: Path) -> set[Path]:
+    """The folders at or below ``root`` holding a ``meta.json``, outside ``derived/``, through
+    symbolic links too (a dataset assembled from links to the recordings), each real folder once
+    (a link back up is not followed round)."""
+    out: set[Path] = set()
+    seen: set[str] = set()
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        real = os.path.realpath(dirpath)
+        if real in seen:
+            dirnames[:] = []
+            continue
+        seen.add(real)
+        dirnames[:] = sorted(d for d in dirnames if d != DERIVED_DIR)
+        if META_FILE in filenames:
+            out.add(Path(dirpath))
+    return out
+
+
+def check_unique_trial_ids(trial_dirs: Sequence[Path]) -> None:
+    """The trials of one dataset have distinct ``trial_id`` s (reports, figures and exports are
+    keyed and named by them: a folder copied without editing its meta.json would merge two trials'
+    rows); VtbenchError naming the second one's meta.json. A meta.json that does not read is
+    left to the command, which names its problem with that trial's."""
+    seen: dict[str, Path] = {}
+    for t in trial_dirs:
+        try:
+            tid = json.loads(read_text(t / META_FILE)).get("trial_id")
+        except (VtbenchError, OSError, ValueError, AttributeError, RecursionError):
+            continue
+        if not isinstance(tid, str):
+            continue
+        if tid in seen:
+            raise VtbenchError(f"trial_id {tid!r} is also that of {seen[tid]}: trial ids are unique within a dataset"
+                               " (rows, figures and exports are named after them; a copied folder?); set each"
+                               " trial_id to its folder's name", t / META_FILE)
+        seen[tid] = t
 
 
 # --------------------------------------------------------------------------------------------

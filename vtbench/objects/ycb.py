@@ -20,7 +20,10 @@ from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -111,6 +114,11 @@ def _texture_bgr(visual, where: Path) -> np.ndarray:
             img = getattr(mat, "baseColorTexture", None)
             factor = getattr(mat, "baseColorFactor", None)
     if img is None:
+        if where.suffix.lower() in (".glb", ".gltf"):
+            factor = getattr(mat, "baseColorFactor", None) if mat is not None else None
+            colour = f" (only a baseColorFactor {np.asarray(factor).ravel().tolist()})" if factor is not None else ""
+            raise VtbenchError(f"untextured: the glTF material has no baseColorTexture image{colour}, and one colour"
+                               " gives vision nothing to detect; export the model with its texture", where)
         raise VtbenchError("untextured: the material has no texture image (check map_Kd in the .mtl and that the image file exists)", where)
     arr = np.asarray(img.convert("RGB"), dtype=np.uint8)
     if factor is not None:
@@ -123,10 +131,52 @@ def _texture_bgr(visual, where: Path) -> np.ndarray:
 def _referenced_file(line: str, base: Path) -> Path:
     """The file a ``mtllib`` / ``map_Kd`` statement names, relative to ``base``: the whole
     argument if that exists (names with spaces), else its last word (after options such as
-    ``-s 1 1 1``)."""
+    ``-s 1 1 1``), else the file of that name in ``base`` (a path of the machine that exported
+    the model, ``C:\\Users\\...\\texture.png``, as :class:`_ModelFolderResolver` finds it)."""
     arg = line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else ""
     whole = base / arg
-    return whole if whole.is_file() or not arg else base / arg.split()[-1]
+    if whole.is_file() or not arg:
+        return whole
+    last = base / arg.split()[-1]
+    if last.is_file():
+        return last
+    named = base / _file_name(arg)
+    return named if named.is_file() else last
+
+
+def _file_name(path: str) -> str:
+    """The last component of ``path``, whichever separator it was written with (``\\`` or ``/``)."""
+    return re.split(r"[\\/]", path.strip())[-1]
+
+
+@contextmanager
+def _quiet_trimesh() -> Iterator[None]:
+    """trimesh's own log records (an image it could not load, with its traceback) off while it
+    parses: with no handler of their own they reach stderr through logging's last resort."""
+    logger = logging.getLogger("trimesh")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
+def _model_folder_resolver(mesh_file: Path) -> Any:
+    """A trimesh resolver for the files a mesh names (MTL, textures) relative to its folder,
+    which also finds one named by a path of another machine (``C:\\scans\\tex.png``, an
+    absolute path from the exporting computer) by its file name in the folder, as the
+    material check (:func:`check_obj_materials`) does."""
+    from trimesh.resolvers import FilePathResolver
+
+    class _ModelFolderResolver(FilePathResolver):
+        def get(self, name: str) -> bytes:
+            try:
+                return bytes(super().get(name))
+            except (OSError, ValueError):
+                return bytes(super().get(_file_name(name)))
+
+    return _ModelFolderResolver(str(mesh_file))
 
 
 def check_obj_materials(obj_file: Path) -> None:
@@ -158,6 +208,35 @@ def check_obj_materials(obj_file: Path) -> None:
                                    mtl) from None
 
 
+def check_ply_texture(ply_file: Path) -> None:
+    """The texture image a PLY names in its header (``comment TextureFile NAME``, as BOP's models
+    do) exists and is a readable image: trimesh puts a 2 x 2 placeholder texture in its place
+    (and logs a traceback), and the model then loads with nothing for SIFT to find; VtbenchError
+    naming the file instead. A name with a path of another machine is looked up in the folder."""
+    from PIL import Image, UnidentifiedImageError
+
+    names = []
+    with open(ply_file, "rb") as f:
+        for _ in range(200):  # the header: ASCII lines up to end_header, even in a binary PLY
+            line = f.readline()
+            if not line or line.strip() == b"end_header":
+                break
+            if line.startswith(b"comment TextureFile"):
+                names.append(line.decode("utf-8", errors="replace"))
+    for ln in names:
+        img = _referenced_file(ln.replace("comment ", "", 1), ply_file.parent)
+        if not img.is_file():
+            raise VtbenchError(f"the texture image {img.name!r} it names (comment TextureFile) does not exist next to"
+                               " it; copy the image into the model folder", ply_file)
+        try:
+            with Image.open(img) as im:
+                im.load()
+        except (OSError, UnidentifiedImageError, ValueError) as e:
+            detail = " ".join(str(e).split())[:120]
+            raise VtbenchError(f"the texture image {img.name!r} it names (comment TextureFile) cannot be read: {detail}",
+                               ply_file) from None
+
+
 def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     """Parse one mesh file (OBJ with its MTL and image, glTF/GLB, PLY) into a
     :class:`TexturedMesh` with per-corner UVs and vertices merged by position (so the mesh can
@@ -169,11 +248,15 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     what = kind.upper()
     if kind == "obj":
         check_obj_materials(mesh_file)
+    elif kind == "ply":
+        check_ply_texture(mesh_file)
     # process=False keeps the per-(v, vt) vertex split trimesh makes, so visual.uv[faces] are the
     # per-corner UVs. Do NOT pass maintain_order=True: with it, trimesh 4.x keeps one UV per
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
     try:
-        tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh")
+        resolver = _model_folder_resolver(mesh_file) if kind in ("obj", "gltf", "ply") else None
+        with _quiet_trimesh():  # vtbench reports what is wrong, in one line; trimesh would log tracebacks
+            tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh", resolver=resolver)
     except Exception as e:  # trimesh raises many types on malformed files
         detail = " ".join(str(e).split())[:160]  # one line
         raise VtbenchError(f"cannot parse {what}: {type(e).__name__}: {detail}", mesh_file) from None
@@ -201,8 +284,12 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     else:
         raise VtbenchError("untextured: the mesh has neither texture coordinates with an image (vt lines and "
                            "a material for OBJ) nor colours per vertex or face; give a textured model", mesh_file)
-    if not np.all(np.isfinite(verts)) or not np.all(np.isfinite(corner_uv)):
-        raise VtbenchError("mesh has non-finite vertex or UV values", mesh_file)
+    for what_, a in (("vertex", verts), ("texture coordinate (face corner)", corner_uv.reshape(-1, 2))):
+        bad = ~np.all(np.isfinite(a), axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise VtbenchError(f"mesh has non-finite values: a {what_} is {a[i].tolist()} ({int(bad.sum())} of"
+                               f" {len(a)} non-finite); repair or re-export the model", mesh_file)
     v, f = weld_vertices(verts, faces)
     return TexturedMesh(v, f, np.asarray(corner_uv, np.float32), texture)
 
@@ -213,10 +300,15 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh
     Returns the (repaired) mesh; raises VtbenchError for what no repair makes usable."""
     ext = mesh.extents
     if float(ext.max()) > MAX_EXTENT_M:
+        longest = float(ext.max())
+        # in millimetres (BOP, most CAD) or centimetres (some scanners' exports): say how long either makes it
+        unit = "probably in millimetres" if longest > 30 else "in millimetres or centimetres"
+        cm = "" if longest > 30 else f"; in centimetres it is {longest:.3g} cm long: --scale 0.01"
         raise VtbenchError(
             f"model extents {np.round(ext, 3).tolist()} exceed {MAX_EXTENT_M} m: the file is "
-            "probably in millimetres (vtbench works in metres); convert it with "
-            "'vtbench objects convert MODEL OUT_FOLDER --scale 0.001'",
+            f"{unit} (vtbench works in metres); convert it with "
+            f"'vtbench objects convert MODEL OUT_FOLDER --scale 0.001' (in millimetres it is {longest / 10:.3g} cm"
+            f" long){cm}",
             where,
         )
     if not float(ext.min()) > 0:

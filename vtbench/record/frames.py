@@ -34,6 +34,7 @@ from vtbench.io.trial import (
     TrialWriter,
     check_joint_angles,
     check_same_clock,
+    int_column,
 )
 from vtbench.record.camera import camera_kind, open_camera
 from vtbench.record.inputs import (
@@ -46,20 +47,25 @@ from vtbench.record.inputs import (
     write_events,
 )
 
+#: the largest time in seconds whose nanoseconds fit in 64 bits (2**63 ns is 292 years)
+MAX_T_S = 9.2e9
+
 
 def _time_column(df: object, path: Path) -> NDArray[np.int64]:
     import pandas as pd
 
     assert isinstance(df, pd.DataFrame)
     if "t_ns" in df.columns:
-        col = df["t_ns"]
-        if not pd.api.types.is_integer_dtype(col):
-            raise VtbenchError("column 't_ns' must hold integer nanoseconds", path)
-        t = col.to_numpy(dtype=np.int64)
+        # read as text (_read_csv), checked as a trial's: beyond 64 bits it was wrapped to a negative time
+        t = int_column(["" if isinstance(v, float) else str(v) for v in df["t_ns"]], "t_ns", path)
     elif "t_s" in df.columns:
         v = pd.to_numeric(df["t_s"], errors="coerce").to_numpy(dtype=float)
         if not np.all(np.isfinite(v)):
             raise VtbenchError(f"column 't_s' has a non-number at data row {int(np.flatnonzero(~np.isfinite(v))[0]) + 1}", path)
+        big = np.flatnonzero(np.abs(v) >= MAX_T_S)
+        if len(big):
+            raise VtbenchError(f"column 't_s' has {float(v[big[0]])!r} at data row {int(big[0]) + 1}: beyond the 64-bit"
+                               f" nanosecond range (|t| < {MAX_T_S:.3g} s); seconds on the recording's clock", path)
         t = np.round(v * 1e9).astype(np.int64)
     else:
         raise VtbenchError("needs a 't_ns' (integer nanoseconds) or 't_s' (seconds) column", path)
@@ -76,9 +82,15 @@ def _read_csv(path: Path):  # -> pandas.DataFrame
     if not path.is_file():
         raise VtbenchError("file is missing", path)
     try:
-        return pd.read_csv(path)
+        df = pd.read_csv(path, dtype={"t_ns": str})  # integer nanoseconds as text: checked by int_column
     except Exception as e:
         raise VtbenchError(f"cannot read CSV: {e}", path) from None
+    if len(df.columns) == 1:
+        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+            if sep in str(df.columns[0]):
+                raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV"
+                                   " with ',' between fields and '.' as the decimal point", path)
+    return df
 
 
 def read_timestamps(path: str | Path) -> NDArray[np.int64]:
@@ -110,10 +122,18 @@ def read_hand_csv(path: str | Path, contact_threshold: float = 20.0) -> dict[str
 
     joints, pressure = block(JOINT_COLUMNS), block(PRESSURE_COLUMNS)
     check_joint_angles(joints, path)
-    if all(c in df.columns for c in CONTACT_COLUMNS):
+    given = [c for c in CONTACT_COLUMNS if c in df.columns]
+    if given and len(given) < len(CONTACT_COLUMNS):  # the others would be replaced by thresholded pressures unsaid
+        lacking = [c for c in CONTACT_COLUMNS if c not in df.columns]
+        raise VtbenchError(f"hand CSV has {len(given)} of the {len(CONTACT_COLUMNS)} contact columns c_* (lacks"
+                           f" {lacking[:4]}{'...' if len(lacking) > 4 else ''}): give all of them, or none (contact is"
+                           " then pressure > --contact-threshold)", path)
+    if given:
         contact = block(CONTACT_COLUMNS)
         if not np.all(np.isin(contact, (0.0, 1.0))):
-            raise VtbenchError("contact columns c_* must hold 0 or 1", path)
+            r, c = (int(x[0]) for x in np.nonzero(~np.isin(contact, (0.0, 1.0))))
+            raise VtbenchError(f"contact columns c_* must hold 0 or 1: {CONTACT_COLUMNS[c]!r} has {contact[r, c]:g} at"
+                               f" data row {r + 1}", path)
         flags = contact.astype(bool)
     else:
         flags = pressure > contact_threshold
