@@ -184,8 +184,6 @@ def check_obj_materials(obj_file: Path) -> None:
     libraries name (``map_Kd``) exists and is a readable image. trimesh fills a missing library
     with a 2 x 2 placeholder texture and drops an unreadable image without a word, and the
     vision estimator then has nothing to detect; VtbenchError naming the file instead."""
-    from PIL import Image, UnidentifiedImageError
-
     with open(obj_file, encoding="utf-8", errors="replace") as f:
         libs = [ln for ln in f if ln.startswith("mtllib")]
     for ln in libs:
@@ -196,16 +194,7 @@ def check_obj_materials(obj_file: Path) -> None:
         with open(mtl, encoding="utf-8", errors="replace") as f:
             maps = [ln.strip() for ln in f if ln.strip().startswith("map_Kd")]
         for m in maps:
-            img = _referenced_file(m, mtl.parent)
-            if not img.is_file():
-                raise VtbenchError(f"the texture image {img.name!r} it names (map_Kd) does not exist", mtl)
-            try:
-                with Image.open(img) as im:
-                    im.load()
-            except (OSError, UnidentifiedImageError, ValueError) as e:
-                detail = " ".join(str(e).split())[:120]
-                raise VtbenchError(f"the texture image {img.name!r} it names (map_Kd) cannot be read: {detail}",
-                                   mtl) from None
+            _check_texture_image(_referenced_file(m, mtl.parent), "map_Kd", mtl)
 
 
 def check_ply_texture(ply_file: Path) -> None:
@@ -213,8 +202,6 @@ def check_ply_texture(ply_file: Path) -> None:
     do) exists and is a readable image: trimesh puts a 2 x 2 placeholder texture in its place
     (and logs a traceback), and the model then loads with nothing for SIFT to find; VtbenchError
     naming the file instead. A name with a path of another machine is looked up in the folder."""
-    from PIL import Image, UnidentifiedImageError
-
     names = []
     with open(ply_file, "rb") as f:
         for _ in range(200):  # the header: ASCII lines up to end_header, even in a binary PLY
@@ -224,17 +211,24 @@ def check_ply_texture(ply_file: Path) -> None:
             if line.startswith(b"comment TextureFile"):
                 names.append(line.decode("utf-8", errors="replace"))
     for ln in names:
-        img = _referenced_file(ln.replace("comment ", "", 1), ply_file.parent)
-        if not img.is_file():
-            raise VtbenchError(f"the texture image {img.name!r} it names (comment TextureFile) does not exist next to"
-                               " it; copy the image into the model folder", ply_file)
-        try:
-            with Image.open(img) as im:
-                im.load()
-        except (OSError, UnidentifiedImageError, ValueError) as e:
-            detail = " ".join(str(e).split())[:120]
-            raise VtbenchError(f"the texture image {img.name!r} it names (comment TextureFile) cannot be read: {detail}",
-                               ply_file) from None
+        _check_texture_image(_referenced_file(ln.replace("comment ", "", 1), ply_file.parent), "comment TextureFile",
+                             ply_file, " next to it; copy the image into the model folder")
+
+
+def _check_texture_image(img: Path, named_by: str, source: Path, missing_hint: str = "") -> None:
+    """The texture image ``img`` that ``source`` names (by ``named_by``) exists and can be read;
+    VtbenchError naming ``source`` otherwise."""
+    from PIL import Image, UnidentifiedImageError
+
+    if not img.is_file():
+        raise VtbenchError(f"the texture image {img.name!r} it names ({named_by}) does not exist{missing_hint}", source)
+    try:
+        with Image.open(img) as im:
+            im.load()
+    except (OSError, UnidentifiedImageError, ValueError) as e:
+        detail = " ".join(str(e).split())[:120]
+        raise VtbenchError(f"the texture image {img.name!r} it names ({named_by}) cannot be read: {detail}",
+                           source) from None
 
 
 def load_mesh_file(mesh_file: Path) -> TexturedMesh:
