@@ -75,10 +75,11 @@ def fit_shading(albedo: NDArray[np.uint8], normal: NDArray[np.float32], observed
     ``observed = albedo * (a + n . L) + c`` (ambient ``a``, light vector ``L`` in the camera
     frame from the rendered normals ``n`` (h, w, 3), and the frame's black level ``c``; 5
     unknowns, 4 with ``offset=False``) by least squares over ``mask`` (at most ``max_samples``
-    of its pixels, evenly spaced; trimmed once at 2.5 sigma), and return the relit image (h, w) uint8. The scene's lighting, the camera's gain
-    and exposure and its black level differ from the model's texture in every real recording;
-    unmatched, they bias the flow (a darker or washed-out object, a can's rotation about its
-    axis). Falls back to the albedo when the fit is ill-posed."""
+    of its pixels, evenly spaced; trimmed once at 2.5 sigma), and return the relit image (h, w)
+    uint8. The scene's lighting, the camera's gain and exposure and its black level differ from
+    the model's texture in every real recording; unmatched, they bias the flow (a darker or
+    washed-out object, a can's rotation about its axis). Falls back to the albedo when the fit
+    is ill-posed."""
     idx = np.flatnonzero(mask)
     if len(idx) > max_samples:  # 5 unknowns: an even subset of the pixels fixes them as well
         idx = idx[:: -(-len(idx) // max_samples)]
