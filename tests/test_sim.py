@@ -314,6 +314,27 @@ def test_contact_sheet(sim_trial, tmp_path):
     assert main(["sim", "--contact-sheet", str(tmp_path / "x.jpg"), str(sim_trial)]) == 2
 
 
+def test_contact_sheet_takes_the_evaluations_first_contact_not_a_raw_flag(sim_trial, tmp_path):
+    """A first_contact in events.csv set by one spurious flag long before the grasp (a real
+    driver's rule) does not move the sheet's "first contact" frame: it is the evaluation's."""
+    import shutil
+
+    from vtbench.io.trial import load_trial
+    from vtbench.sim.contact_sheet import sheet_frames
+
+    t = load_trial(sim_trial)
+    before = dict((label, i) for i, label in sheet_frames(t))
+    copy = tmp_path / "t"
+    shutil.copytree(sim_trial, copy)
+    ev = (copy / "events.csv").read_text().splitlines()
+    early = int(t.frame_t_ns[1])
+    rows = [ev[0]] + [r for r in ev[1:] if not r.endswith(",first_contact")] + [f"{early},first_contact"]
+    rows = [rows[0]] + sorted(rows[1:], key=lambda r: int(r.split(",")[0]))
+    (copy / "events.csv").write_text("\n".join(rows) + "\n")
+    after = dict((label, i) for i, label in sheet_frames(load_trial(copy)))
+    assert "first contact" in before and after == before
+
+
 def test_paper_sim_manifest(tmp_path):
     from vtbench.sim.dataset import load_manifest, resolve_dataset
     from vtbench.sim.scenario import load_scenario

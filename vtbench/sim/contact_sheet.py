@@ -8,19 +8,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
+from vtbench.evaluation.config import grasp_rules
+from vtbench.hand.events import grasp_events
 from vtbench.io import atomic
 from vtbench.io.trial import load_trial
 
 
 def sheet_frames(trial) -> list[tuple[int, str]]:
-    """(frame index, label) of the sheet's frames, chosen from the trial's events: start,
-    pre-grasp (just before the close command), first contact, held (midway through the
-    grasp), release (after the open command), end."""
+    """(frame index, label) of the sheet's frames, chosen from the trial's grasp events as the
+    evaluation finds them (:func:`vtbench.hand.events.grasp_events` with the default rules: the
+    first robust contact, not a raw flag): start, pre-grasp (just before the close command),
+    first contact, held (midway through the grasp), release (after the open command), end."""
     t = trial.frame_t_ns
     t0, t1 = int(t[0]), int(t[-1])
-    close = trial.event_t_ns("close_command")
-    contact = trial.event_t_ns("first_contact")
-    opened = trial.event_t_ns("open_command")
+    ev, _ = grasp_events(trial.hand, trial.events, *grasp_rules({}, {}, trial.meta.hand.contact_threshold))
+    close, contact, opened = ev.close_command_ns, ev.first_contact_ns, ev.open_command_ns
     span = t1 - t0
     marks = [(t0 + span // 20, "start")]
     if close is not None:
