@@ -210,6 +210,29 @@ def test_vertex_colours_are_baked_into_a_texture(tmp_path):
     assert np.all(_uv_signed_areas(m.mesh) != 0)
 
 
+def test_a_one_colour_model_loads_with_a_warning_that_vision_cannot_use_it(tmp_path, caplog):
+    """A scan exported with one colour per vertex, all the same (no texture captured): it loads
+    (touch can use it) with a one-line warning naming the file and the colour; a coloured one
+    gives none."""
+    import logging
+
+    ply = of.write_ply_vertex_colors(tmp_path / "plain")
+    lines = ply.read_text().splitlines()
+    start = lines.index("end_header") + 1
+    for i in range(start, start + 8):  # the 8 vertices: x y z r g b
+        lines[i] = " ".join(lines[i].split()[:3] + ["128", "128", "128"])
+    ply.write_text("\n".join(lines) + "\n")
+    with caplog.at_level(logging.WARNING):
+        m = load_model_dir(ply)
+    assert m.n_triangles == 12
+    warned = [r.getMessage() for r in caplog.records if "one colour" in r.getMessage()]
+    assert len(warned) == 1 and "scan.ply" in warned[0] and "[128, 128, 128]" in warned[0]
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        load_model_dir(of.write_ply_vertex_colors(tmp_path / "coloured"))
+    assert not [r for r in caplog.records if "one colour" in r.getMessage()]
+
+
 def test_mesh_file_of_another_kind_is_refused(tmp_path):
     (tmp_path / "m.stl").write_text("solid x\nendsolid x\n")
     with pytest.raises(VtbenchError, match=r"not a mesh file \(\.stl\)"):

@@ -317,6 +317,10 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh
         raise VtbenchError(f"{e.args[0]} ({layout} layout){hint}", where) from None
     if rep.changed or rep.non_manifold_edges or rep.pinched_vertices:
         log.warning("%s: mesh repaired: %s", where, rep.summary())
+    texels = np.asarray(mesh.texture).reshape(-1, np.asarray(mesh.texture).shape[-1]).astype(int)  # (N, 3) BGR
+    if len(texels) and int((texels.max(0) - texels.min(0)).max()) <= 2:  # one colour, up to rounding
+        log.warning("%s: the model is one colour (BGR %s): vision finds nothing to detect or track on it; only touch"
+                    " can estimate its pose (give it its texture to use vision)", where, texels[0].tolist())
     if not rep.changed:
         return mesh
     if rep.uv is None:  # repair keeps the per-corner uv it is given
