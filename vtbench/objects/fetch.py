@@ -14,7 +14,6 @@ are CC BY 4.0 (``YCB_CREDIT``).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import os
@@ -22,13 +21,13 @@ import shutil
 import tarfile
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path, PurePosixPath
 from urllib.parse import urlsplit
 
 from vtbench.config import cache_dir
 from vtbench.errors import VtbenchError
-from vtbench.objects.ycb import load_model_dir
+from vtbench.objects.ycb import load_model_dir, quiet_logger
 
 DEFAULT_YCB_BASE = "http://ycb-benchmarks.s3-website-us-east-1.amazonaws.com/data/"
 RESOLUTIONS = ("google_16k", "google_64k", "google_512k")
@@ -112,20 +111,6 @@ class ResumableDownloader:
         os.replace(self.part, output_file)  # pooch checks the hash, then moves it into the cache
 
 
-@contextlib.contextmanager
-def _quiet_pooch() -> Iterator[None]:
-    """pooch logs each download at INFO to stderr; vtbench prints its own one line."""
-    import pooch
-
-    log = pooch.get_logger()
-    old = log.level
-    log.setLevel(logging.WARNING)
-    try:
-        yield
-    finally:
-        log.setLevel(old)
-
-
 def download_archive(url: str, downloads: Path, *, known_hash: str | None = None,
                      progress: Progress | None = None, timeout: float = 60.0) -> Path:
     """``url`` into ``downloads/<file name>`` with pooch (checksum, resume): kept there, and not
@@ -136,7 +121,7 @@ def download_archive(url: str, downloads: Path, *, known_hash: str | None = None
     fname = url.rstrip("/").rsplit("/", 1)[-1]
     part = downloads / (fname + PART_SUFFIX)
     try:
-        with _quiet_pooch():
+        with quiet_logger("pooch", logging.WARNING):  # pooch logs each download at INFO
             return Path(pooch.retrieve(url, known_hash=known_hash, fname=fname, path=downloads,
                                        downloader=ResumableDownloader(part, progress, timeout)))
     except ValueError as e:  # pooch: hash mismatch (the bad file is deleted, nothing is resumed from it)

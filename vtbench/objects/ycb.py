@@ -150,16 +150,18 @@ def _file_name(path: str) -> str:
 
 
 @contextmanager
-def _quiet_trimesh() -> Iterator[None]:
-    """trimesh's own log records (an image it could not load, with its traceback) off while it
-    parses: with no handler of their own they reach stderr through logging's last resort."""
-    logger = logging.getLogger("trimesh")
-    level = logger.level
-    logger.setLevel(logging.CRITICAL)
+def quiet_logger(name: str, level: int) -> Iterator[None]:
+    """The library logger ``name`` shows only records of ``level`` and above while the block
+    runs (trimesh logs an image it could not load with its traceback, pooch each download):
+    with no handler of their own they reach stderr through logging's last resort, and vtbench
+    says what matters in its own one line."""
+    logger = logging.getLogger(name)
+    old = logger.level
+    logger.setLevel(level)
     try:
         yield
     finally:
-        logger.setLevel(level)
+        logger.setLevel(old)
 
 
 def _model_folder_resolver(mesh_file: Path) -> Any:
@@ -249,7 +251,7 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
     try:
         resolver = _model_folder_resolver(mesh_file) if kind in ("obj", "gltf", "ply") else None
-        with _quiet_trimesh():  # vtbench reports what is wrong, in one line; trimesh would log tracebacks
+        with quiet_logger("trimesh", logging.CRITICAL):  # vtbench says what is wrong in one line
             tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh", resolver=resolver)
     except Exception as e:  # trimesh raises many types on malformed files
         detail = " ".join(str(e).split())[:160]  # one line
@@ -317,10 +319,10 @@ def check_geometry(mesh: TexturedMesh, where: Path, layout: str) -> TexturedMesh
         raise VtbenchError(f"{e.args[0]} ({layout} layout){hint}", where) from None
     if rep.changed or rep.non_manifold_edges or rep.pinched_vertices:
         log.warning("%s: mesh repaired: %s", where, rep.summary())
-    texels = np.asarray(mesh.texture).reshape(-1, np.asarray(mesh.texture).shape[-1]).astype(int)  # (N, 3) BGR
-    if len(texels) and int((texels.max(0) - texels.min(0)).max()) <= 2:  # one colour, up to rounding
+    tex = np.asarray(mesh.texture)  # (H, W, 3) uint8 BGR
+    if tex.size and int((tex.max(axis=(0, 1)).astype(int) - tex.min(axis=(0, 1))).max()) <= 2:  # one colour
         log.warning("%s: the model is one colour (BGR %s): vision finds nothing to detect or track on it; only touch"
-                    " can estimate its pose (give it its texture to use vision)", where, texels[0].tolist())
+                    " can estimate its pose (give it its texture to use vision)", where, tex[0, 0].tolist())
     if not rep.changed:
         return mesh
     if rep.uv is None:  # repair keeps the per-corner uv it is given
