@@ -627,12 +627,8 @@ def read_csv_table(
     if not rows:
         raise VtbenchError(f"file is empty; expected header {','.join(columns)}", path)
     header = [h.strip() for h in rows[0]]
-    if len(header) == 1 and len(columns) > 1:
-        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
-            if header[0].count(sep) >= len(columns) - 1:
-                raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV with"
-                                   f" ',' between fields and '.' as the decimal point (header {','.join(columns)[:80]}...)",
-                                   path)
+    if len(columns) > 1:
+        check_field_separator(header, path, len(columns) - 1, f" (header {','.join(columns)[:80]}...)")
     if sorted(header) != sorted(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]
@@ -660,6 +656,18 @@ def read_csv_table(
         for j, c in cols:
             out[c].append(row[j])
     return out
+
+
+def check_field_separator(header: Sequence[str], path: Path, min_count: int = 1, detail: str = "") -> None:
+    """A CSV header read as one field (``header``, the parsed header row) that holds at least
+    ``min_count`` semicolons, tabs or bars was written with that separator (a spreadsheet's
+    locale): VtbenchError saying so (``detail`` appended to the message), else nothing."""
+    if len(header) != 1:
+        return
+    for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
+        if header[0].count(sep) >= min_count:
+            raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV with"
+                               f" ',' between fields and '.' as the decimal point{detail}", path)
 
 
 def ends_with_newline(path: Path) -> bool:

@@ -32,6 +32,7 @@ from vtbench.io.trial import (
     Trial,
     TrialMeta,
     TrialWriter,
+    check_field_separator,
     check_joint_angles,
     check_same_clock,
     int_column,
@@ -85,11 +86,7 @@ def _read_csv(path: Path):  # -> pandas.DataFrame
         df = pd.read_csv(path, dtype={"t_ns": str})  # integer nanoseconds as text: checked by int_column
     except Exception as e:
         raise VtbenchError(f"cannot read CSV: {e}", path) from None
-    if len(df.columns) == 1:
-        for sep, name in ((";", "semicolons"), ("\t", "tabs"), ("|", "bars")):
-            if sep in str(df.columns[0]):
-                raise VtbenchError(f"the fields are separated by {name} ({sep!r}), not commas: save the file as CSV"
-                                   " with ',' between fields and '.' as the decimal point", path)
+    check_field_separator([str(c) for c in df.columns], path)
     return df
 
 
