@@ -121,7 +121,7 @@ def download_archive(url: str, downloads: Path, *, known_hash: str | None = None
     fname = url.rstrip("/").rsplit("/", 1)[-1]
     part = downloads / (fname + PART_SUFFIX)
     try:
-        with quiet_logger("pooch", logging.WARNING):  # pooch logs each download at INFO
+        with quiet_logger(pooch.get_logger(), logging.WARNING):  # pooch logs each download at INFO
             return Path(pooch.retrieve(url, known_hash=known_hash, fname=fname, path=downloads,
                                        downloader=ResumableDownloader(part, progress, timeout)))
     except ValueError as e:  # pooch: hash mismatch (the bad file is deleted, nothing is resumed from it)

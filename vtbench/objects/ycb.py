@@ -150,12 +150,11 @@ def _file_name(path: str) -> str:
 
 
 @contextmanager
-def quiet_logger(name: str, level: int) -> Iterator[None]:
-    """The library logger ``name`` shows only records of ``level`` and above while the block
-    runs (trimesh logs an image it could not load with its traceback, pooch each download):
-    with no handler of their own they reach stderr through logging's last resort, and vtbench
-    says what matters in its own one line."""
-    logger = logging.getLogger(name)
+def quiet_logger(logger: logging.Logger, level: int) -> Iterator[None]:
+    """A library's ``logger`` shows only records of ``level`` and above while the block runs
+    (trimesh logs an image it could not load with its traceback, pooch each download; pooch's
+    logger is its own object, not in logging's registry: pass ``pooch.get_logger()``), and
+    vtbench says what matters in its own one line."""
     old = logger.level
     logger.setLevel(level)
     try:
@@ -251,7 +250,7 @@ def load_mesh_file(mesh_file: Path) -> TexturedMesh:
     # position vertex and the UVs of shared corners come out wrong (measured on a cube).
     try:
         resolver = _model_folder_resolver(mesh_file) if kind in ("obj", "gltf", "ply") else None
-        with quiet_logger("trimesh", logging.CRITICAL):  # vtbench says what is wrong in one line
+        with quiet_logger(logging.getLogger("trimesh"), logging.CRITICAL):  # vtbench says what is wrong in one line
             tm = trimesh.load(mesh_file, file_type=kind, process=False, force="mesh", resolver=resolver)
     except Exception as e:  # trimesh raises many types on malformed files
         detail = " ".join(str(e).split())[:160]  # one line
