@@ -293,3 +293,42 @@ def test_process_noise_is_a_random_walk_in_time_not_in_samples(box_sdf) -> None:
     np.testing.assert_allclose(process_noise_scale(np.arange(5) * 25_000_000, 0.025), 1.0)
     np.testing.assert_allclose(process_noise_scale(np.array([0, 10_000_000, 20_000_000, 120_000_000]), 0.025),
                                np.sqrt(np.array([10, 10, 10, 100]) / 25.0))
+
+
+def test_each_sample_draws_from_its_own_stream(box_sdf) -> None:
+    """Common random numbers: a step given ``sample_generator(seed, k)`` draws the same numbers
+    whatever the filter drew before. Two filters in one state, one of which used more
+    progressive-correction stages (more draws) at an earlier sample, take identical steps; with
+    one stream for the whole run the extra draws shift every later number."""
+    from vtbench.tactile.contacts import extract_contacts
+    from vtbench.tactile.filter import ParticleFilter, sample_generator
+    from vtbench.tactile.measurement import Measurement, MeasurementModel
+
+    pos, nrm, link, pr, fl = squeeze(T_TRUE)
+    m = Measurement(pos[~fl], extract_contacts(pos, nrm, link, pr, fl))
+    p = TactileParams(n_particles=300, collision="off")
+    sharp = p.replace(sigma_c=0.0005, sigma_a=0.1)  # many stages at sample 0
+
+    def two_filters() -> tuple[ParticleFilter, ParticleFilter]:
+        a = ParticleFilter(MeasurementModel(box_sdf, p), p, np.random.default_rng(4))
+        b = ParticleFilter(MeasurementModel(box_sdf, sharp), sharp, np.random.default_rng(4))
+        for f in (a, b):
+            f.initialise(T_TRUE)
+            f.step(m, rng=sample_generator(4, 0))
+        assert b.stages > a.stages  # b drew more numbers at sample 0
+        b.model, b.p = a.model, a.p  # ... and is now put into a's state
+        b.q, b.t, b.logw = a.q.copy(), a.t.copy(), a.logw.copy()
+        return a, b
+
+    a, b = two_filters()
+    for k in (1, 2, 3):
+        Ta, ca, _ = a.step(m, rng=sample_generator(4, k))
+        Tb, cb, _ = b.step(m, rng=sample_generator(4, k))
+        np.testing.assert_array_equal(Ta, Tb)
+        np.testing.assert_array_equal(ca, cb)
+    a, b = two_filters()
+    a.rng, b.rng = sample_generator(4, 1), sample_generator(4, 1)
+    a.rng.random(3)  # one stream: the extra draws of sample 0 shift what sample 1 draws
+    assert not np.array_equal(a.step(m)[0], b.step(m)[0])
+    assert not np.array_equal(sample_generator(4, 1).random(4), sample_generator(4, 2).random(4))
+    assert not np.array_equal(sample_generator(4, 1).random(4), sample_generator(5, 1).random(4))

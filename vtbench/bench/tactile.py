@@ -23,7 +23,7 @@ from vtbench.objects import get_object
 from vtbench.sim import load_scenario, plan_trial
 from vtbench.tactile.contacts import extract_contacts
 from vtbench.tactile.estimator import HandGeometry, run_tactile
-from vtbench.tactile.filter import ParticleFilter
+from vtbench.tactile.filter import ParticleFilter, sample_generator
 from vtbench.tactile.measurement import Measurement, MeasurementModel
 from vtbench.tactile.params import TactileParams
 from vtbench.tactile.sdf import GridSDF, Open3dSDF, SignedDistance, make_fcl_convex, make_sdf
@@ -103,10 +103,10 @@ def bench_tactile(
         pf = ParticleFilter(MeasurementModel(sdfs[backend], p, convex), p, np.random.default_rng(seed))
         pf.initialise(sc["T_true"])
         if backend != "fcl" or n <= 1000:
-            pf.step(sc["measurement"])  # warm-up (skipped where one step takes seconds)
+            pf.step(sc["measurement"], rng=sample_generator(seed, 0))  # warm-up (skipped where one step takes seconds)
         k, t0, c0 = 0, time.perf_counter(), time.process_time()
         while k < steps and (k == 0 or time.perf_counter() - t0 < max_seconds):
-            pf.step(sc["measurement"])
+            pf.step(sc["measurement"], rng=sample_generator(seed, k + 1))  # as the estimator steps
             k += 1
         wall, cpu = time.perf_counter() - t0, max(time.process_time() - c0, 1e-9)
         return {"backend": backend, "n_particles": n, "collision": coll, "steps_per_s": k / wall,

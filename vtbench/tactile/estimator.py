@@ -21,7 +21,7 @@ from vtbench.estimates import EstimateTrack
 from vtbench.hand.reflex import ReflexHand
 from vtbench.io.trial import HandStream
 from vtbench.tactile.contacts import contact_displacements, extract_contacts
-from vtbench.tactile.filter import ParticleFilter
+from vtbench.tactile.filter import ParticleFilter, sample_generator
 from vtbench.tactile.measurement import LinkBoxes, Measurement, MeasurementModel
 from vtbench.tactile.params import TactileParams
 from vtbench.tactile.sdf import SignedDistance, as_trimesh, make_fcl_convex, make_sdf
@@ -160,9 +160,9 @@ def run_tactile_stream(
         m = Measurement(positions[k][~flags[k]], c, boxes(k) if (boxes is not None and p.collision != "off") else None,
                         positions[k][flags[k]])
         u = U[k] if p.use_input and k > k0 else None
-        T_k, cov_k, ess_k = pf.step(m, u, float(power[k]), float(noise[k]))
+        T_k, cov_k, ess_k = pf.step(m, u, float(power[k]), float(noise[k]), sample_generator(seed, k))
         if pf2 is not None:
-            T_2, _, _ = pf2.step(m, u, float(power[k]), float(noise[k]))
+            T_2, _, _ = pf2.step(m, u, float(power[k]), float(noise[k]), sample_generator(seed, k))
             delta = np.r_[T_2[:3, 3] - T_k[:3, 3], Rotation.from_matrix(T_2[:3, :3] @ T_k[:3, :3].T).as_rotvec()]
             cov_k = cov_k + np.outer(delta, delta)
         T_out[k], cov[k], ess[k] = T_k, cov_k, ess_k

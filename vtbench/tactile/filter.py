@@ -15,6 +15,11 @@ quaternion ``q`` (scalar last) and a translation ``t``. One step (a hand sample)
 The estimate is the weighted mean pose (arithmetic mean of translations, Markley's
 eigenvector mean of the quaternions, sign-invariant) with the weighted 6x6 covariance of
 ``x_i [-] mean``.
+
+Random numbers: each hand sample k draws from a generator of its own, seeded by (seed, k)
+(:func:`sample_generator`), so two runs with one seed whose inputs differ at a few samples draw
+the same process noise and resampling uniforms everywhere else (common random numbers): their
+difference is the effect of the input, not a new Monte Carlo draw.
 """
 
 from __future__ import annotations
@@ -83,6 +88,12 @@ def markley_mean(q: Array, w: Array) -> Array:
     vals, vecs = np.linalg.eigh(M)
     m = vecs[:, -1]
     return -m if m[3] < 0 else m
+
+
+def sample_generator(seed: int, k: int) -> np.random.Generator:
+    """The generator of hand sample ``k`` (>= 0) of a filter seeded ``seed`` (>= 0): independent
+    streams for every (seed, k), the same stream whatever happened at other samples."""
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(k)]))
 
 
 def systematic_resample(weights: ArrayLike, rng: np.random.Generator) -> NDArray[np.int64]:
@@ -286,10 +297,13 @@ class ParticleFilter:
         return T, cov
 
     def step(self, m: Measurement, u_t: ArrayLike | None = None, power: float = 1.0,
-             noise_scale: float = 1.0) -> tuple[Array, Array, float]:
+             noise_scale: float = 1.0, rng: np.random.Generator | None = None) -> tuple[Array, Array, float]:
         """One hand sample: predict (process noise times ``noise_scale``), update (likelihood
         to ``power``), estimate, resample. Returns (T_mean, cov, ESS); the estimate and ESS are
-        those of the weighted set before resampling."""
+        those of the weighted set before resampling. ``rng``: this sample's generator
+        (:func:`sample_generator`; it then stays the filter's), else the filter's own."""
+        if rng is not None:
+            self.rng = rng
         self.predict(u_t, noise_scale)
         self.update(m, power)
         T, cov = self.estimate()
