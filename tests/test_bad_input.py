@@ -583,6 +583,12 @@ def _(tmp, t):
     return ["annotate", str(t)], ["meta.json", "no_such_thing"]
 
 
+@case("eval: unknown object in meta.json")
+def _(tmp, t):
+    _meta(t, lambda d: d["object"].update(name="no_such_thing"))
+    return ["eval", str(t), "--runs", "1"], ["meta.json", "no_such_thing", "object.name"]
+
+
 @case("info: tag id outside tag36h11")
 def _(tmp, t):
     _meta(t, lambda d: d["tags"][1].update(id=999999))

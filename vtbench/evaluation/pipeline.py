@@ -49,7 +49,7 @@ from vtbench.groundtruth.io import GroundTruth, write_groundtruth
 from vtbench.hand.events import input_warnings
 from vtbench.io.derived import DerivedStore
 from vtbench.io.lock import locks_trials
-from vtbench.io.trial import Trial, check_frames_readable, load_trial
+from vtbench.io.trial import Trial, check_frames_readable, check_trial_object, load_trial
 
 METRICS_VERSION = 1
 log = logging.getLogger(__name__)
@@ -417,6 +417,7 @@ def evaluate_many(
             continue
         try:
             trials[p] = load_trial(p, check_frames=False)
+            check_trial_object(trials[p])  # before any annotation or estimator runs
             units += trial_units(trials[p], cfg, wanted, runs, seed, reuse_upstream, use_stored=not force)
         except VtbenchError as e:
             if on_done:
