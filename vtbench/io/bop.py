@@ -64,7 +64,15 @@ from vtbench.groundtruth.io import load_groundtruth
 from vtbench.hand.reflex import LINKS, HandState, ReflexHand, interpolate_states
 from vtbench.io import atomic
 from vtbench.io.lock import derived_locks
-from vtbench.io.trial import CameraInfo, check_trial_object, find_trials, load_meta, load_trial, load_truth, read_json
+from vtbench.io.trial import (
+    CameraInfo,
+    check_trial_object,
+    find_trials,
+    load_meta,
+    load_trial,
+    load_truth,
+    read_json,
+)
 from vtbench.objects import get_object
 from vtbench.objects.model import weld_vertices
 from vtbench.render.raycast import Renderer
