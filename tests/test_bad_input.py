@@ -622,6 +622,16 @@ def _(tmp, t):
     return ["eval", str(t), "--runs", "0"], ["--runs"]
 
 
+@case("eval --seed -1")
+def _(tmp, t):
+    return ["eval", str(t), "--seed", "-1"], ["--seed"]
+
+
+@case("sim --seed -1")
+def _(tmp, t):
+    return ["sim", "--seed", "-1", "--out", str(tmp / "s")], ["--seed"]
+
+
 @case("eval --estimators bogus")
 def _(tmp, t):
     return ["eval", str(t), "--estimators", "vision,bogus"], ["bogus"]

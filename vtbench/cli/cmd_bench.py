@@ -21,7 +21,7 @@ def register(app: typer.Typer) -> None:
                                         "eval on the trial and on one 10x as long) only when named."),
         duration: float = typer.Option(30.0, "--duration", help="Length of the synthetic eval trial (s)."),
         trial: Path | None = typer.Option(None, "--trial", help="Measure eval on (a copy of) this trial instead."),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", min=0),
         no_pin: bool = typer.Option(False, "--no-pin", help="Do not pin the process to one CPU."),
     ) -> None:
         # one BLAS/OpenMP thread: only effective if numpy is not loaded yet (it is not in the CLI)

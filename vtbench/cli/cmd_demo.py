@@ -17,7 +17,7 @@ def register(app: typer.Typer) -> None:
         quick: bool = typer.Option(False, "--quick", help="One short trial per object, one run: a first look."),
         workers: int = typer.Option(2, "--workers", min=1, help="Processes for rendering and evaluation."),
         runs: int | None = typer.Option(None, "--runs", min=1, max=MAX_RUNS, help="Runs per trial (default 5, quick 1)."),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", min=0),
         clean: bool = typer.Option(False, "--clean", help="Generate the trials without the realism block (the clean rig; use a new --out)."),
     ) -> None:
         import time

@@ -27,7 +27,7 @@ def register(app: typer.Typer) -> None:
         path: Path = typer.Argument(..., help="A trial folder or a dataset folder of trials."),
         estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
         runs: int = typer.Option(5, "--runs", min=1, max=MAX_RUNS, help="Repetitions of the stochastic parts (the paper: 5)."),
-        seed: int = typer.Option(0, "--seed", help="Base seed; run k of a trial derives its own."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Base seed; run k of a trial derives its own."),
         config: Path | None = typer.Option(None, "--config", help="TOML config (e.g. written by vtbench tune)."),
         overrides: list[str] = typer.Option([], "--set", help="Override a setting: section.key=value (repeatable)."),
         sdf_backend: str | None = typer.Option(None, "--sdf-backend",

@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
         object_dir: Path = typer.Option(None, "--object-dir", help="A model folder (YCB layouts, one OBJ, glTF or PLY) or mesh file to use as the object."),
         scenario: str = typer.Option("side-grasp", "--scenario", help="Built-in scenario name or a scenario .toml file."),
         dataset: str = typer.Option(None, "--dataset", help="Generate every trial of a dataset manifest (name under datasets/ or a manifest.toml)."),
-        seed: int = typer.Option(0, "--seed", help="Seed of every random choice of the trial."),
+        seed: int = typer.Option(0, "--seed", min=0, help="Seed of every random choice of the trial."),
         out: Path = typer.Option(None, "--out", help=f"Output trial folder (one trial) or dataset folder (default under {DEFAULT_OUT}/)."),
         duration: float = typer.Option(None, "--duration", help="Trial length in seconds (overrides timing.duration_s; the timeline is scaled to fit)."),
         set_: list[str] = typer.Option([], "--set", help="Override a scenario knob: section.key=value (repeatable)."),

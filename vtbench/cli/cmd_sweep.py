@@ -19,7 +19,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(Path("reports/sweep"), "--out", "-o", help="Folder for sweep.csv, costs.csv, plot."),
         estimators: str = typer.Option("default", "--estimators", "-e", help=ESTIMATORS_HELP),
         runs: int = typer.Option(1, "--runs", min=1, max=MAX_RUNS),
-        seed: int = typer.Option(0, "--seed"),
+        seed: int = typer.Option(0, "--seed", min=0),
         config: Path | None = typer.Option(None, "--config"),
         overrides: list[str] = typer.Option([], "--set", help="Fixed override for every setting."),
         workers: int = typer.Option(1, "--workers", min=1, help="Local worker processes."),

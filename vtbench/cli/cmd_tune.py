@@ -16,7 +16,7 @@ def register(app: typer.Typer) -> None:
         dataset: Path = typer.Argument(..., help="Training trials (a dataset folder or a trial)."),
         out: Path = typer.Option(..., "--out", "-o", help="Config TOML to write."),
         runs: int = typer.Option(1, "--runs", min=1, max=MAX_RUNS, help="Runs of each estimator per trial."),
-        seed: int = typer.Option(1000, "--seed", help="Base seed (keep it apart from the evaluation seed)."),
+        seed: int = typer.Option(1000, "--seed", min=0, help="Base seed (keep it apart from the evaluation seed)."),
         scale: float = typer.Option(0.01, "--scale", help="R sigma = scale x mean |error| per axis (paper: 1/100)."),
         config: Path | None = typer.Option(None, "--config", help="Start from this config."),
         overrides: list[str] = typer.Option([], "--set", help="Override a setting: section.key=value."),

@@ -106,8 +106,8 @@ def load_manifest(path: str | Path) -> Manifest:
         for req in ("id", "object", "scenario", "seed"):
             if req not in e:
                 raise VtbenchError(f"trial {k + 1}: {req!r} is missing", path)
-        if not isinstance(e["seed"], int):
-            raise VtbenchError(f"trial {e['id']}: seed must be an integer, got {e['seed']!r}", path)
+        if not isinstance(e["seed"], int) or isinstance(e["seed"], bool) or e["seed"] < 0:
+            raise VtbenchError(f"trial {e['id']}: seed must be an integer >= 0, got {e['seed']!r}", path)
         sc = str(e["scenario"])
         local = path.parent / sc
         if sc.endswith(".toml") and local.is_file():

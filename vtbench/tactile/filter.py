@@ -18,9 +18,9 @@ eigenvector mean of the quaternions, sign-invariant) with the weighted 6x6 covar
 
 Random numbers: each hand sample k draws from a generator of its own, seeded by (seed, k)
 (:func:`sample_generator`), so two runs with one seed whose inputs differ at a few samples draw
-the same process noise and resampling uniforms everywhere else (common random numbers): their
-difference is the effect of the input, not a new Monte Carlo draw.
-"""
+the same process noise and resampling uniforms at every sample, however many draws the other
+samples took (common random numbers); their particle sets still part once a resampling decision
+differs (measured in ``docs/tactile.md``, Filter, point 7)."""
 
 from __future__ import annotations
 
