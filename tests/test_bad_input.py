@@ -627,6 +627,11 @@ def _(tmp, t):
     return ["eval", str(t), "--seed", "-1"], ["--seed"]
 
 
+@case("sim --set with a bad value")
+def _(tmp, t):
+    return ["sim", "--set", "scene.object_scale=[1,2]", "--out", str(tmp / "s")], ["--set scene.object_scale=[1,2]", "3 numbers"]
+
+
 @case("sim --seed -1")
 def _(tmp, t):
     return ["sim", "--seed", "-1", "--out", str(tmp / "s")], ["--seed"]

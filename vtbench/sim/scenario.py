@@ -369,8 +369,14 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
     merged = _deep_merge(Scenario().to_dict(), data, path)
     if "name" not in data:
         merged["name"] = path.stem
-    merged = apply_overrides(merged, list(overrides or []))
-    return Scenario.from_dict(merged, path)
+    if not overrides:
+        return Scenario.from_dict(merged, path)
+    Scenario.from_dict(merged, path)  # the file alone, so that its own errors name it
+    merged = apply_overrides(merged, list(overrides))
+    try:
+        return Scenario.from_dict(merged, path)
+    except VtbenchError as e:  # a value that only the overrides brought: name them, not the file
+        raise VtbenchError(f"with --set {' '.join(overrides)}: {e.message}") from None
 
 
 def with_duration(sc: Scenario, duration_s: float) -> Scenario:
