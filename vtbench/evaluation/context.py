@@ -30,8 +30,8 @@ from vtbench.groundtruth.io import (
 from vtbench.hand.contact import ContactDetection, ContactRule
 from vtbench.hand.events import GraspEvents, MotionRule, grasp_contacts, grasp_events, phase_of
 from vtbench.io.derived import DerivedStore
-from vtbench.io.trial import HandStream, Trial, Truth, check_trial_object, load_trial, load_truth
-from vtbench.objects import ObjectModel, get_object
+from vtbench.io.trial import HandStream, Trial, Truth, load_trial, load_truth, trial_object
+from vtbench.objects import ObjectModel
 
 
 @dataclass
@@ -63,8 +63,7 @@ class TrialContext:
     @cached_property
     def obj(self) -> ObjectModel:
         """The trial's object model (loaded on first use; an unknown one is refused naming meta.json)."""
-        check_trial_object(self.trial)
-        return get_object(self.trial.meta.object.name, model_dir=self.trial.model_dir)
+        return trial_object(self.trial)
 
     @cached_property
     def _grasp(self) -> tuple[GraspEvents, ContactDetection]:

@@ -66,14 +66,13 @@ from vtbench.io import atomic
 from vtbench.io.lock import derived_locks
 from vtbench.io.trial import (
     CameraInfo,
-    check_trial_object,
     find_trials,
     load_meta,
     load_trial,
     load_truth,
     read_json,
+    trial_object,
 )
-from vtbench.objects import get_object
 from vtbench.objects.model import weld_vertices
 from vtbench.render.raycast import Renderer
 
@@ -294,8 +293,7 @@ def export_bop(
     models: dict[int, Any] = {}
     scene_obj: list[int] = []
     for t in trials:
-        check_trial_object(t)
-        m = get_object(t.meta.object.name, model_dir=t.model_dir)
+        m = trial_object(t)
         if m.content_hash not in obj_by_hash:
             oid = len(obj_by_hash) + 1
             obj_by_hash[m.content_hash] = oid

@@ -29,7 +29,8 @@ from vtbench.config import read_text
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
 from vtbench.io.timing import median_interval_s
-from vtbench.objects.registry import is_known_name, list_objects
+from vtbench.objects.model import ObjectModel
+from vtbench.objects.registry import get_object, is_known_name, list_objects
 from vtbench.render.tags import FAMILIES
 
 SCHEMA_VERSION = 1
@@ -928,6 +929,13 @@ def check_trial_object(trial: Trial) -> None:
         known = ", ".join(i.name for i in list_objects())
         raise VtbenchError(f"object.name {o.name!r} is not in the object registry (known: {known});"
                            " fix the name or add object.model_dir", trial.path / META_FILE)
+
+
+def trial_object(trial: Trial) -> ObjectModel:
+    """The object model of ``trial``'s metadata, loaded once per process (:func:`get_object`),
+    after :func:`check_trial_object`: an unknown object is refused naming meta.json."""
+    check_trial_object(trial)
+    return get_object(trial.meta.object.name, model_dir=trial.model_dir)
 
 
 def load_meta(trial_dir: str | Path) -> TrialMeta:
