@@ -121,7 +121,7 @@ class AnnotateOptions:
     blur_reuse_px: float = 1.0
     blur_reuse_cc: float = 0.005
     ecc_iterations: int = 50  # cv2.findTransformECC's termination: at most this many iterations ...
-    ecc_eps: float = 1e-5  # ... or an update smaller than this (1e-6 before; docs/performance.md)
+    ecc_eps: float = 1e-4  # ... or an update smaller than this (1e-6, 1e-5 before; docs/performance.md)
 
     def fingerprint_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -317,12 +317,23 @@ def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4)
     a, b, d = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
     top = 0.5 * (a + d) + math.sqrt(0.25 * (a - d) ** 2 + b * b)  # the larger eigenvalue
     half = min(max(math.ceil(3.0 * math.sqrt(top) + 0.5), 1), max_half)
-    g = (np.arange((2 * half + 1) * sub) + 0.5) / sub - half - 0.5
-    P = np.linalg.inv(cov)
-    x, y = g[None, :], g[:, None]  # x = column
-    w = np.exp(-0.5 * (P[0, 0] * x * x + (P[0, 1] + P[1, 0]) * x * y + P[1, 1] * y * y))
+    det = a * d - b * b  # the inverse covariance in closed form: (d, -b; -b, a) / det
+    xx, xy, yy = _kernel_grid(half, sub)
+    w = np.exp((-0.5 / det) * (d * xx - 2.0 * b * xy + a * yy))
     w = w.reshape(2 * half + 1, sub, 2 * half + 1, sub).sum(axis=(1, 3))
     return (w / w.sum()).astype(np.float32)
+
+
+@lru_cache(maxsize=64)
+def _kernel_grid(half: int, sub: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """x^2, x y, y^2 [px^2] at the ``sub`` x ``sub`` samples of every tap of a kernel of
+    half-width ``half`` (x = column), read-only."""
+    g = (np.arange((2 * half + 1) * sub) + 0.5) / sub - half - 0.5
+    x, y = g[None, :], g[:, None]
+    out = (x * x + 0.0 * y, x * y, y * y + 0.0 * x)
+    for m in out:
+        m.flags.writeable = False
+    return out
 
 
 @lru_cache(maxsize=256)
