@@ -326,11 +326,11 @@ def _gaussian_kernel(cov: NDArray[np.float64], max_half: int = 24, sub: int = 4)
 
 @lru_cache(maxsize=64)
 def _kernel_grid(half: int, sub: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """x^2, x y, y^2 [px^2] at the ``sub`` x ``sub`` samples of every tap of a kernel of
-    half-width ``half`` (x = column), read-only."""
+    """x^2 (1, M), x y (M, M), y^2 (M, 1) [px^2] at the ``sub`` x ``sub`` samples of every
+    tap of a kernel of half-width ``half`` (x = column; M = (2 half + 1) sub), read-only."""
     g = (np.arange((2 * half + 1) * sub) + 0.5) / sub - half - 0.5
     x, y = g[None, :], g[:, None]
-    out = (x * x + 0.0 * y, x * y, y * y + 0.0 * x)
+    out = (x * x, x * y, y * y)
     for m in out:
         m.flags.writeable = False
     return out
