@@ -148,6 +148,36 @@ def test_compiled_log_ndtr_matches_scipy() -> None:
     np.testing.assert_allclose(got, log_ndtr(z), rtol=1e-12, atol=1e-300)
 
 
+def test_tabulated_eq2_term_matches_scipy() -> None:
+    """Eq. 2's term in the likelihood pass (cubic Hermite pieces of log Phi on [-20, 8]) against
+    scipy's log_ndtr: within 5e-11 absolute on the table (at the nodes, inside pieces, at both
+    ends), 0 beyond 8 sigma_nc, the exact function below -20, NaN for NaN."""
+    from vtbench.tactile.kernels import _log_p_free
+
+    sigma = 0.002
+    z = np.concatenate([np.random.default_rng(5).uniform(-20, 8, 20_000), np.arange(-20, 8 + 1e-9, 1 / 64),
+                        [-20.0, -19.9999999, 0.0, 7.9999999, 8.0]])
+    got = np.array([_log_p_free(float(v) * sigma, sigma) for v in z])
+    assert np.max(np.abs(got - log_ndtr(z))) < 5e-11
+    beyond = np.array([_log_p_free(v * sigma, sigma) for v in (8.0000001, 9.0, 40.0)])
+    assert np.all(beyond == 0.0) and np.all(log_ndtr(np.array([8.0000001, 9.0, 40.0])) > -1e-15)
+    tail = np.array([-20.0000001, -25.0, -60.0])
+    np.testing.assert_allclose([_log_p_free(v * sigma, sigma) for v in tail], log_ndtr(tail), rtol=1e-12)
+    assert np.isnan(_log_p_free(float("nan"), sigma))
+
+
+def test_compiled_acos_matches_numpy() -> None:
+    """The likelihood pass's arccos (eq. 4, in arithmetic that vectorises) within 1e-15 of
+    numpy's on [-1, 1], exact at the ends and at 0."""
+    from vtbench.tactile.kernels import acos
+
+    x = np.concatenate([np.linspace(-1, 1, 200_001), 1 - np.logspace(-16, 0, 500), -1 + np.logspace(-16, 0, 500),
+                        [0.5, -0.5, 0.5000000001, np.nextafter(0.5, 0)]])
+    got = np.array([acos(float(v)) for v in x])
+    assert np.max(np.abs(got - np.arccos(x))) <= 1e-15
+    assert acos(1.0) == 0.0 and acos(-1.0) == np.pi and acos(0.0) == np.pi / 2
+
+
 @pytest.mark.parametrize("backend", ["open3d", "fcl"])
 def test_compiled_assembly_matches_numpy_formulas_on_other_backends(scene, backend) -> None:
     """The compiled likelihood assembly against the numpy weight functions (eqs. 2-4, the
@@ -230,10 +260,15 @@ def test_compiled_step_helpers_match_numpy_reference() -> None:
     want = quat_mul(rotvec_to_quat(rv), q)
     np.testing.assert_allclose(q2, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-14)
     q_m, t_m = q[7], t[7]
-    D = np.empty((50, 6))
-    kernels.tangent_deltas(q, t, q_m, t_m, D)
-    np.testing.assert_allclose(D[:, 3:], quat_to_rotvec(quat_mul(q, q_m * np.array([-1.0, -1, -1, 1]))), atol=1e-12)
-    np.testing.assert_allclose(D[:, :3], t - t_m, atol=0)
+    w = rng.uniform(0, 1, 50)
+    w /= w.sum()
+    cov, Mq, t_w = np.empty((6, 6)), np.empty((4, 4)), np.empty(3)
+    kernels.tangent_covariance(q, t, w, q_m, t_m, cov)
+    D = np.concatenate([t - t_m, quat_to_rotvec(quat_mul(q, q_m * np.array([-1.0, -1, -1, 1])))], axis=1)
+    np.testing.assert_allclose(cov, (D * w[:, None]).T @ D, atol=1e-12)
+    kernels.weighted_moments(q, t, w, Mq, t_w)
+    np.testing.assert_allclose(Mq, (q * w[:, None]).T @ q, atol=1e-14)
+    np.testing.assert_allclose(t_w, w @ t, atol=1e-14)
 
 
 def test_system_noise_is_the_generators_normal_draws() -> None:

@@ -84,7 +84,11 @@ def quat_to_rotvec(q: Array) -> Array:
 
 def markley_mean(q: Array, w: Array) -> Array:
     """Weighted quaternion mean (Markley et al. 2007): the top eigenvector of sum w q q^T."""
-    M = (q * w[:, None]).T @ q
+    return _top_eigenvector((q * w[:, None]).T @ q)
+
+
+def _top_eigenvector(M: Array) -> Array:
+    """The unit eigenvector of the largest eigenvalue of the symmetric 4x4 ``M``, scalar part >= 0."""
     vals, vecs = np.linalg.eigh(M)
     m = vecs[:, -1]
     return -m if m[3] < 0 else m
@@ -129,6 +133,8 @@ class ParticleFilter:
         self._w: Array | None = None  # exp(logw), computed once per assignment of logw
         self._w_of: Array | None = None
         self._noise = np.empty((2, n, 3))  # the system model's standard normal draws
+        self._R = np.empty((n, 3, 3))  # the rotations of the update's likelihood (at N = 10000 a fresh
+        # array a step costs about 0.2 ms of page faults)
 
     @property
     def n(self) -> int:
@@ -136,10 +142,13 @@ class ParticleFilter:
 
     @property
     def R(self) -> Array:
-        """(N, 3, 3) particle rotations (compiled :func:`quat_to_matrix`)."""
-        R = np.empty((self.n, 3, 3))
-        kernels.quat_to_matrix(np.ascontiguousarray(self.q, dtype=np.float64), R)
-        return R
+        """(N, 3, 3) particle rotations (compiled :func:`quat_to_matrix`), a new array."""
+        return self._rotations(np.empty((self.n, 3, 3)))
+
+    def _rotations(self, out: Array) -> Array:
+        """The particles' rotations written into ``out`` (N, 3, 3)."""
+        kernels.quat_to_matrix(np.ascontiguousarray(self.q, dtype=np.float64), out)
+        return out
 
     @property
     def weights(self) -> Array:
@@ -197,7 +206,9 @@ class ParticleFilter:
         stages = p.anneal_stages if p.anneal_ess > 0 else 1
         self.stages = 0
         for stage in range(stages):
-            ll = self.model.log_likelihood(self.R, self.t, m, self.weights)
+            if self._R.shape[0] != self.n:
+                self._R = np.empty((self.n, 3, 3))
+            ll = self.model.log_likelihood(self._rotations(self._R), self.t, m, self.weights)
             if power != 1.0:
                 ll = power * ll
             lw = self.logw + remaining * ll  # the whole rest of the exponent: taken unless too sharp
@@ -278,13 +289,13 @@ class ParticleFilter:
         """Weighted mean quaternion (4,) (``qw >= 0``), translation (3,) and the 6x6 covariance
         in ``[t, rotvec]`` tangent space."""
         w = self.weights
-        q_m = markley_mean(self.q, w)
-        t_m = w @ self.t
-        D = np.empty((self.n, 6))
-        kernels.tangent_deltas(np.ascontiguousarray(self.q, dtype=np.float64), np.ascontiguousarray(self.t, dtype=np.float64),
-                               q_m, t_m, D)  # x_i [-] mean
-        cov = (D * w[:, None]).T @ D
-        return q_m, t_m, 0.5 * (cov + cov.T)
+        q = np.ascontiguousarray(self.q, dtype=np.float64)
+        t = np.ascontiguousarray(self.t, dtype=np.float64)
+        Mq, t_m, cov = np.empty((4, 4)), np.empty(3), np.empty((6, 6))
+        kernels.weighted_moments(q, t, w, Mq, t_m)
+        q_m = _top_eigenvector(Mq)  # markley_mean
+        kernels.tangent_covariance(q, t, w, q_m, t_m, cov)  # of x_i [-] mean
+        return q_m, t_m, cov
 
     def estimate(self) -> tuple[Array, Array]:
         """Weighted mean pose (4, 4) and its 6x6 covariance in ``[t, rotvec]`` tangent space."""

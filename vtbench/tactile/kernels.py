@@ -66,9 +66,9 @@ def lookup(F: NDArray[np.float64], pts: NDArray[np.float64], vals: NDArray[np.fl
 @njit(cache=True)
 def _workspace() -> tuple:  # pragma: no cover (compiled)
     """Flat work buffers of one block: the block's frames (12 CHUNK), first-corner index
-    (CHUNK,), fractions and outside offsets (7 CHUNK), corner values (8 CHUNK), distances
+    (CHUNK,) as floats, fractions and outside offsets (7 CHUNK), corner values (8 CHUNK), distances
     (CHUNK,), normals (3 CHUNK)."""
-    return (np.empty(12 * CHUNK), np.empty(CHUNK, np.int64), np.empty(7 * CHUNK), np.empty(8 * CHUNK),
+    return (np.empty(12 * CHUNK), np.empty(CHUNK), np.empty(7 * CHUNK), np.empty(8 * CHUNK),
             np.empty(CHUNK), np.empty(3 * CHUNK))
 
 
@@ -83,7 +83,7 @@ def _block_frames(F: NDArray[np.float64], n0: int, m: int, Fb: NDArray[np.float6
 @njit(cache=True, nogil=True, error_model="numpy")
 def _block_distances(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: float,
                      vals: NDArray[np.float32], strides: NDArray[np.int64], top: NDArray[np.float64],
-                     resolution: float, ci: NDArray[np.int64], fr: NDArray[np.float64], V: NDArray[np.float64],
+                     resolution: float, ci: NDArray[np.float64], fr: NDArray[np.float64], V: NDArray[np.float64],
                      out: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """Trilinear signed distances of wrist point (px, py, pz) at the block's m poses (Fb) into
     ``out[:m]``, keeping each cell (``ci``, ``V``: corner k = 4 bx + 2 by + bz at row k) and
@@ -97,12 +97,14 @@ def _block_distances(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: 
 
 @njit(cache=True, nogil=True, error_model="numpy", fastmath=_FAST)
 def _block_cells(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: float, tx: float, ty: float, tz: float,
-                 sx: int, sy: int, ci: NDArray[np.int64], fr: NDArray[np.float64]) -> None:  # pragma: no cover
+                 sx: int, sy: int, ci: NDArray[np.float64], fr: NDArray[np.float64]) -> None:  # pragma: no cover
     """Grid-index coordinates, clamped to the grid (NaN to 0: an index inside the table): the
-    cell's first node, the fractions (fr rows 0-2) and how far outside the box (rows 3-5, in
+    cell's first node (a float, exact below 2^53: AVX2 has no packed float64 -> int64
+    conversion, so three per point stayed scalar; the gather converts once), the fractions (fr rows 0-2) and how far outside the box (rows 3-5, in
     cells; row 6 its length, NaN for a NaN coordinate). (tx, ty, tz) the last node index per
     axis, (sx, sy) the node strides of x and y."""
     C = CHUNK
+    sxf, syf = float(sx), float(sy)
     for jj in range(m):
         j = uint64(jj)
         x = Fb[j] * px + Fb[C + j] * py + Fb[2 * C + j] * pz - Fb[9 * C + j]
@@ -114,7 +116,7 @@ def _block_cells(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: floa
         bx = np.floor(min(xc, tx - 1.0))
         by = np.floor(min(yc, ty - 1.0))
         bz = np.floor(min(zc, tz - 1.0))
-        ci[j] = np.int64(bx) * sx + np.int64(by) * sy + np.int64(bz)
+        ci[j] = bx * sxf + by * syf + bz
         ox, oy, oz = x - xc, y - yc, z - zc
         fr[_FX + j], fr[_FY + j], fr[_FZ + j] = xc - bx, yc - by, zc - bz
         fr[_OX + j], fr[_OY + j], fr[_OZ + j] = ox, oy, oz
@@ -122,7 +124,7 @@ def _block_cells(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: floa
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _block_gather(vals: NDArray[np.float32], m: int, ci: NDArray[np.int64], sx: int, sy: int,
+def _block_gather(vals: NDArray[np.float32], m: int, ci: NDArray[np.float64], sx: int, sy: int,
                   V: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """The 8 corner values of each cell from the node table (4 bytes a node: the nodes around
     one point's particles stay in cache, which a table of 32-byte per-cell records did not)."""
@@ -201,29 +203,82 @@ def log_ndtr(z: float) -> float:  # pragma: no cover (compiled)
     return -0.5 * z * z - _LOG_SQRT_2PI - math.log(-z) + math.log(series)
 
 
+#: eq. 2's table: log Phi on [-20, 8] in steps of 1/64, one cubic per step
+_EQ2_LO, _EQ2_HI, _EQ2_PER_UNIT = -20.0, 8.0, 64
+
+
+def log_ndtr_cubics(lo: float = _EQ2_LO, hi: float = _EQ2_HI, per_unit: int = _EQ2_PER_UNIT) -> NDArray[np.float64]:
+    """Piecewise cubic Hermite interpolant of log Phi on [lo, hi], ``per_unit`` pieces per unit
+    of z: (pieces, 4) coefficients of c0 + c1 s + c2 s^2 + c3 s^3, s in [0, 1) the position in
+    the piece. The nodes take the values of :func:`log_ndtr` and its derivative
+    phi / Phi = exp(log phi - log Phi). At 64 per unit the largest error against
+    ``scipy.special.log_ndtr`` is 3e-11 (absolute: a log weight is a sum of such terms; near z =
+    8 the relative error is larger, on values under 1e-15)."""
+    h = 1.0 / per_unit
+    z = lo + h * np.arange(int(round((hi - lo) * per_unit)) + 1)
+    f = np.array([log_ndtr.py_func(float(x)) for x in z])  # the same formula, uncompiled
+    d = h * np.exp(-0.5 * z * z - _LOG_SQRT_2PI - f)  # h dlogPhi/dz
+    f0, f1, d0, d1 = f[:-1], f[1:], d[:-1], d[1:]
+    c = np.ascontiguousarray(np.stack([f0, d0, 3 * (f1 - f0) - 2 * d0 - d1, 2 * (f0 - f1) + d0 + d1], axis=1))
+    c.setflags(write=False)
+    return c
+
+
+#: read-only; numba compiles it into the kernels as a constant
+_EQ2_CUBICS = log_ndtr_cubics()
+
+
 @njit(cache=True, inline="always")
 def _log_p_free(d: float, sigma_nc: float) -> float:  # pragma: no cover (compiled)
-    """Eq. 2 in log space. Beyond 8 sigma_nc outside the term is > -6.2e-16, under half an ulp
-    of any log weight it is added to: 0 (the erfc is the costliest operation of the pass)."""
+    """Eq. 2 in log space from :data:`_EQ2_CUBICS` (within 3e-11 of the exact value; the
+    exact erfc and log1p cost 40 % of the likelihood pass at 29 ns a term, the table 4 ns).
+    Beyond 8 sigma_nc outside the term is > -6.2e-16, under half an ulp of any log weight it is
+    added to: 0. Below -20 the exact :func:`log_ndtr`."""
     z = d / sigma_nc
-    if z > 8.0:
+    if z > _EQ2_HI:
         return 0.0
-    return log_ndtr(z)
+    if not z >= _EQ2_LO:  # (and NaN)
+        return log_ndtr(z)
+    u = (z - _EQ2_LO) * _EQ2_PER_UNIT
+    i = min(int(u), _EQ2_CUBICS.shape[0] - 1)
+    s = u - i
+    c = _EQ2_CUBICS
+    return c[i, 0] + s * (c[i, 1] + s * (c[i, 2] + s * c[i, 3]))
+
+
+# asin(x) = x + x R(x^2) on [0, 0.5], R = P / Q a rational minimax fit: the coefficients of
+# fdlibm's e_asin.c (Sun Microsystems, 1993)
+_ASIN_P = (1.66666666666666657415e-01, -3.25565818622400915405e-01, 2.01212532134862925881e-01,
+           -4.00555345006794114027e-02, 7.91534994289814532176e-04, 3.47933107596021167570e-05)
+_ASIN_Q = (-2.40339491173441421878e+00, 2.02094576023350569471e+00, -6.88283971605453293030e-01,
+           7.70381505559019352791e-02)
 
 
 @njit(cache=True, inline="always")
-def _log_p_contact(R: NDArray[np.float64], i: int, d: float, wx: float, wy: float, wz: float, nx: float, ny: float,
-                   nz: float, sigma_c: float, sigma_a: float) -> float:  # pragma: no cover (compiled)
-    """Eqs. 3 + 4 in log space for particle i: distance d, sensor normal (wx, wy, wz) (wrist
-    frame), the object's outward normal (nx, ny, nz) (object frame). Eq. 4's angle is between
-    the object's inward normal and the sensor normal rotated into the particle's object frame,
-    R_i^T n."""
+def acos(x: float) -> float:  # pragma: no cover (compiled)
+    """arccos of x in [-1, 1], within 5e-16 of ``math.acos``, in arithmetic that LLVM
+    vectorises (libm's acos is a scalar call: 16 ns, 15 % of the likelihood pass). For |x| >
+    0.5, acos |x| = 2 asin(sqrt((1 - |x|) / 2)), else pi / 2 - asin |x|; acos(-x) = pi - acos x."""
+    y = abs(x)
+    big = y > 0.5
+    z = 0.5 * (1.0 - y) if big else y * y
+    s = math.sqrt(z) if big else y
+    P = z * (_ASIN_P[0] + z * (_ASIN_P[1] + z * (_ASIN_P[2] + z * (_ASIN_P[3] + z * (_ASIN_P[4] + z * _ASIN_P[5])))))
+    Q = 1.0 + z * (_ASIN_Q[0] + z * (_ASIN_Q[1] + z * (_ASIN_Q[2] + z * _ASIN_Q[3])))
+    a = s + s * (P / Q)  # asin(s)
+    r = 2.0 * a if big else 0.5 * math.pi - a
+    return math.pi - r if x < 0.0 else r
+
+
+@njit(cache=True, inline="always")
+def _log_p_contact(d: float, sx: float, sy: float, sz: float, nx: float, ny: float, nz: float, sigma_c: float,
+                   sigma_a: float) -> float:  # pragma: no cover (compiled)
+    """Eqs. 3 + 4 in log space: distance d, the sensor normal (sx, sy, sz) rotated into the
+    particle's object frame (R_i^T n), the object's outward normal (nx, ny, nz) there. Eq. 4's
+    angle is between the object's inward normal and the sensor normal."""
     z = d / sigma_c
-    sx = R[i, 0, 0] * wx + R[i, 1, 0] * wy + R[i, 2, 0] * wz
-    sy = R[i, 0, 1] * wx + R[i, 1, 1] * wy + R[i, 2, 1] * wz
-    sz = R[i, 0, 2] * wx + R[i, 1, 2] * wy + R[i, 2, 2] * wz
     c = -(nx * sx + ny * sy + nz * sz)
-    a = math.acos(min(1.0, max(-1.0, c))) / sigma_a
+    a = acos(min(1.0, max(-1.0, c))) / sigma_a
     return -0.5 * z * z - 0.5 * a * a  # eq. 3, eq. 4
 
 
@@ -277,7 +332,10 @@ def assemble_log_likelihood(dT: NDArray[np.float64], M: int, K: int, nobjT: NDAr
         wx, wy, wz = n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2]
         for i in range(N):
             d = dT[M + k, i]
-            ll[i] += _log_p_contact(R, i, d, wx, wy, wz, nobjT[k, i, 0], nobjT[k, i, 1], nobjT[k, i, 2], sigma_c, sigma_a)
+            sx = R[i, 0, 0] * wx + R[i, 1, 0] * wy + R[i, 2, 0] * wz  # R_i^T n
+            sy = R[i, 0, 1] * wx + R[i, 1, 1] * wy + R[i, 2, 1] * wz
+            sz = R[i, 0, 2] * wx + R[i, 1, 2] * wy + R[i, 2, 2] * wz
+            ll[i] += _log_p_contact(d, sx, sy, sz, nobjT[k, i, 0], nobjT[k, i, 1], nobjT[k, i, 2], sigma_c, sigma_a)
             dmin[i] = min(dmin[i], d)
     depth = np.zeros((n_boxes if S > 0 else 0, N))  # box-major: the inner loops run along contiguous rows
     for s in range(S):
@@ -301,19 +359,25 @@ def _block_free(m: int, out: NDArray[np.float64], sigma_nc: float, llb: NDArray[
         llb[j] += _log_p_free(out[j], sigma_nc)
 
 
-@njit(cache=True, nogil=True)
-def _block_contact(m: int, out: NDArray[np.float64], nb: NDArray[np.float64], R: NDArray[np.float64], n0: int,
-                   wx: float, wy: float, wz: float, sigma_c: float, sigma_a: float, llb: NDArray[np.float64],
-                   dminb: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+@njit(cache=True, nogil=True, error_model="numpy")
+def _block_contact(m: int, out: NDArray[np.float64], nb: NDArray[np.float64], Fb: NDArray[np.float64],
+                   resolution: float, wx: float, wy: float, wz: float, sigma_c: float, sigma_a: float,
+                   llb: NDArray[np.float64], dminb: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """Eqs. 3, 4 of one contact (sensor normal (wx, wy, wz), wrist frame) at the block's poses
-    (distances ``out``, object normals ``nb`` rows 0-2, rotations R[n0 + j]); as :func:`_block_free`."""
+    (distances ``out``, object normals ``nb`` rows 0-2); as :func:`_block_free`. R_i^T n from
+    the block's frames (rows 0-8 of Fb are R_i^T / resolution): contiguous rows, so the loop
+    runs on SIMD lanes."""
     C = CHUNK
     for jj in range(m):
         j = uint64(jj)
         dminb[j] = min(dminb[j], out[j])
+    ux, uy, uz = wx * resolution, wy * resolution, wz * resolution
     for jj in range(m):
         j = uint64(jj)
-        llb[j] += _log_p_contact(R, n0 + jj, out[j], wx, wy, wz, nb[j], nb[C + j], nb[2 * C + j], sigma_c, sigma_a)
+        sx = Fb[j] * ux + Fb[C + j] * uy + Fb[2 * C + j] * uz
+        sy = Fb[3 * C + j] * ux + Fb[4 * C + j] * uy + Fb[5 * C + j] * uz
+        sz = Fb[6 * C + j] * ux + Fb[7 * C + j] * uy + Fb[8 * C + j] * uz
+        llb[j] += _log_p_contact(out[j], sx, sy, sz, nb[j], nb[C + j], nb[2 * C + j], sigma_c, sigma_a)
 
 
 @njit(cache=True, nogil=True)
@@ -327,23 +391,26 @@ def _block_sphere(m: int, out: NDArray[np.float64], r: float, depthb: NDArray[np
 @njit(cache=True, nogil=True, error_model="numpy")
 def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int, K: int, vals: NDArray[np.float32],
                         strides: NDArray[np.int64], top: NDArray[np.float64], resolution: float,
-                        R: NDArray[np.float64], n_wrist: NDArray[np.float64], rad: NDArray[np.float64],
+                        n_wrist: NDArray[np.float64], rad: NDArray[np.float64],
                         box: NDArray[np.int64], n_boxes: int, sigma_nc: float, sigma_c: float, sigma_a: float,
                         float_tolerance: float, float_log_penalty: float, sigma_collision: float,
                         ll: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
     """:func:`lookup` and :func:`assemble_log_likelihood` in one pass for the grid SDF: each
     block of distances is used where it is computed (no (P, N) distance or (K, N, 3) normal
-    arrays). Arguments as the two (F, pts rows: M free sensors, K contacts, S spheres)."""
+    arrays). Arguments as the two (F, pts rows: M free sensors, K contacts, S spheres; the
+    particles' rotations come from F)."""
     N = ll.shape[0]
     P = pts.shape[0]
     S = P - M - K
-    dmin = np.full(N, np.inf)
-    depth = np.zeros((n_boxes if S > 0 else 0, N))
+    dmin = np.empty(CHUNK)  # the block's nearest sensor and deepest sphere per box: nothing of size N
+    depth = np.empty((n_boxes if S > 0 else 0, CHUNK))
     Fb, ci, fr, V, out, nb = _workspace()
     for n0 in range(0, N, CHUNK):
         m = min(CHUNK, N - n0)
         _block_frames(F, n0, m, Fb)
-        llb, dminb = ll[n0:n0 + m], dmin[n0:n0 + m]
+        llb, dminb, depthb = ll[n0:n0 + m], dmin[:m], depth[:, :m]
+        dminb[:] = np.inf
+        depthb[:] = 0.0
         for p in range(P):
             _block_distances(Fb, m, pts[p, 0], pts[p, 1], pts[p, 2], vals, strides, top, resolution, ci, fr, V, out)
             if p < M:  # eq. 2
@@ -351,10 +418,10 @@ def grid_log_likelihood(F: NDArray[np.float64], pts: NDArray[np.float64], M: int
             elif p < M + K:  # eqs. 3, 4
                 _block_normals(m, V, fr, nb)
                 k = p - M
-                _block_contact(m, out, nb, R, n0, n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2], sigma_c, sigma_a, llb, dminb)
+                _block_contact(m, out, nb, Fb, resolution, n_wrist[k, 0], n_wrist[k, 1], n_wrist[k, 2], sigma_c, sigma_a, llb, dminb)
             else:  # collision spheres: the deepest per box
-                _block_sphere(m, out, rad[p - M - K], depth[box[p - M - K], n0:n0 + m])
-    _add_penalties(ll, dmin, K, depth, float_tolerance, float_log_penalty, sigma_collision)
+                _block_sphere(m, out, rad[p - M - K], depthb[box[p - M - K]])
+        _add_penalties(llb, dminb, K, depthb, float_tolerance, float_log_penalty, sigma_collision)
 
 
 # -- the rest of a filter step (vtbench.tactile.filter); the numpy helpers there are the reference
@@ -421,22 +488,54 @@ def system_noise(t: NDArray[np.float64], q: NDArray[np.float64], gt: NDArray[np.
 
 
 @njit(cache=True, nogil=True)
-def tangent_deltas(q: NDArray[np.float64], t: NDArray[np.float64], q_m: NDArray[np.float64], t_m: NDArray[np.float64],
-                   D: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
-    """D (N, 6) = x_i [-] mean: [t_i - t_m, rotvec(q_i q_m^-1)] (angle in [0, pi])."""
+def weighted_moments(q: NDArray[np.float64], t: NDArray[np.float64], w: NDArray[np.float64],
+                     Mq: NDArray[np.float64], t_m: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """Mq (4, 4) = sum_i w_i q_i q_i^T (Markley's quaternion scatter), t_m (3,) = sum_i w_i t_i;
+    q (N, 4), t (N, 3), w (N,). One pass, no (N, 4) temporary."""
+    Mq[:] = 0.0
+    t_m[:] = 0.0
+    for i in range(q.shape[0]):
+        wi = w[i]
+        for r in range(4):
+            a = wi * q[i, r]
+            for c in range(r, 4):
+                Mq[r, c] += a * q[i, c]
+        for k in range(3):
+            t_m[k] += wi * t[i, k]
+    for r in range(4):
+        for c in range(r):
+            Mq[r, c] = Mq[c, r]
+
+
+@njit(cache=True, nogil=True)
+def tangent_covariance(q: NDArray[np.float64], t: NDArray[np.float64], w: NDArray[np.float64], q_m: NDArray[np.float64],
+                       t_m: NDArray[np.float64], cov: NDArray[np.float64]) -> None:  # pragma: no cover (compiled)
+    """cov (6, 6) = sum_i w_i D_i D_i^T with D_i = x_i [-] mean = [t_i - t_m, rotvec(q_i q_m^-1)]
+    (angle in [0, pi]); q (N, 4), t (N, 3), w (N,) (normalised weights: the weighted
+    covariance about the mean). One pass, no (N, 6) temporary."""
+    cov[:] = 0.0
     bx, by, bz, bw = -q_m[0], -q_m[1], -q_m[2], q_m[3]
+    D = np.empty(6)
     for i in range(q.shape[0]):
         ax, ay, az, aw = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
         x = aw * bx + ax * bw + ay * bz - az * by
         y = aw * by - ax * bz + ay * bw + az * bx
         z = aw * bz + ax * by - ay * bx + az * bw
-        w = aw * bw - ax * bx - ay * by - az * bz
-        if w < 0:
-            x, y, z, w = -x, -y, -z, -w
+        c = aw * bw - ax * bx - ay * by - az * bz
+        if c < 0:
+            x, y, z, c = -x, -y, -z, -c
         s = math.sqrt(x * x + y * y + z * z)
-        f = 2 * math.atan2(s, w) / s if s > 1e-12 else 2.0
-        D[i, 0], D[i, 1], D[i, 2] = t[i, 0] - t_m[0], t[i, 1] - t_m[1], t[i, 2] - t_m[2]
-        D[i, 3], D[i, 4], D[i, 5] = x * f, y * f, z * f
+        f = 2 * math.atan2(s, c) / s if s > 1e-12 else 2.0
+        D[0], D[1], D[2] = t[i, 0] - t_m[0], t[i, 1] - t_m[1], t[i, 2] - t_m[2]
+        D[3], D[4], D[5] = x * f, y * f, z * f
+        wi = w[i]
+        for r in range(6):
+            a = wi * D[r]
+            for k in range(r, 6):
+                cov[r, k] += a * D[k]
+    for r in range(6):
+        for k in range(r):
+            cov[r, k] = cov[k, r]
 
 
 @njit(cache=True, nogil=True)

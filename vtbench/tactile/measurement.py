@@ -171,6 +171,7 @@ class MeasurementModel:
         self._convex = convex  # fcl.Convex of the object, for collision == "fcl"
         if params.collision == "fcl" and convex is None:
             raise ValueError("collision='fcl' needs the object's fcl.Convex")
+        self._frames = np.empty((12, 0))  # the grid-index frames of the last call's particles, reused
 
     #: a free sensor whose every particle puts it more than CULL_Z sigma_nc outside the object
     #: contributes log p_nc > log_ndtr(8) = -6e-16 to every weight: it is skipped (exact culling)
@@ -212,16 +213,19 @@ class MeasurementModel:
             # sigma_nc) and the collision penalty per box from its deepest sphere; one compiled
             # pass (the numpy formulas above are the reference: tests/test_tactile_fast.py)
             Rc = np.ascontiguousarray(R, dtype=np.float64)
-            shared = (Rc, np.ascontiguousarray(c.normals, dtype=np.float64).reshape(K, 3),
-                      np.asarray(rad, dtype=np.float64), np.asarray(owner, dtype=np.int64),
-                      len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
-                      p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
+            terms = (np.ascontiguousarray(c.normals, dtype=np.float64).reshape(K, 3),
+                     np.asarray(rad, dtype=np.float64), np.asarray(owner, dtype=np.int64),
+                     len(m.boxes) if m.boxes is not None else 0, p.sigma_nc, p.sigma_c, p.sigma_a,
+                     p.float_tolerance, p.float_log_penalty, p.sigma_collision, ll)
             if isinstance(self.sdf, GridSDF):  # lookup and assembly fused: no distance arrays
-                kernels.grid_log_likelihood(self.sdf.index_frames(Rc, t), np.ascontiguousarray(pts, dtype=np.float64), M, K,
-                                            *self.sdf.table, *shared)  # type: ignore[arg-type]  # numba Dispatcher's stub
+                if self._frames.shape[1] != n:
+                    self._frames = np.empty((12, n))
+                frames = self.sdf.index_frames(Rc, t, out=self._frames)
+                kernels.grid_log_likelihood(frames, np.ascontiguousarray(pts, dtype=np.float64), M, K,
+                                            *self.sdf.table, *terms)  # type: ignore[arg-type]  # numba Dispatcher's stub
             else:
                 d, n_obj = self.sdf.particle_query(R, t, pts, slice(M, M + K))  # (N, M+K+S), (N, K, 3)
-                kernels.assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), *shared)
+                kernels.assemble_log_likelihood(d.T, M, K, n_obj.transpose(1, 0, 2), Rc, *terms)
         pressed = m.pressed_points
         if p.pressed_flags and pressed is not None and len(pressed):
             # each pressed sensor: the complement of eq. 2 (its flag under the same sensor model)

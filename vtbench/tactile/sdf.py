@@ -288,12 +288,14 @@ class GridSDF(SignedDistance):
         return GridSDF(lo, resolution, values)
 
     # -- lookups -----------------------------------------------------------------------
-    def index_frames(self, R: Array, t: Array) -> Array:
+    def index_frames(self, R: Array, t: Array, out: Array | None = None) -> Array:
         """Poses ``R`` (N, 3, 3), ``t`` (N, 3) as the kernels take them: F (12, N), rows 0-8
         A_n = R_n^T / resolution (row-major), rows 9-11 off_n = (R_n^T t_n + origin) / resolution,
-        so that wrist point p lies at grid-index coordinates A_n p - off_n."""
+        so that wrist point p lies at grid-index coordinates A_n p - off_n. Written into ``out``
+        (12, N) float64 when given (a caller's reused buffer: at N = 10000 a fresh 1 MB array
+        costs its page faults at every step)."""
         R = np.ascontiguousarray(R, dtype=np.float64)
-        F = np.empty((12, len(R)))
+        F = np.empty((12, len(R))) if out is None else out
         index_frames(R, np.ascontiguousarray(t, dtype=np.float64).reshape(-1, 3), self.origin, 1.0 / self.resolution, F)
         return F
 
