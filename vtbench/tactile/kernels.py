@@ -2,10 +2,11 @@
 the log-likelihood (eqs. 2-5 and the penalties) from the signed distances.
 
 :func:`lookup`: one pass per (particle, point): transform the wrist-frame point into the
-particle's grid-index coordinates, clamp to the grid, gather the cell's 8 corner values (one
-32-byte record), lerp, and for the requested points the normalised gradient of the interpolant.
-No temporaries: the numpy version of the same lookup made 8 passes over (N, P) arrays and ran
-at 60 ns a point; this one at 24 ns (``vtbench bench --only pf``, ``docs/tactile.md``).
+particle's grid-index coordinates, clamp to the grid, gather the cell's 8 corner values from
+the float32 node table, lerp, and for the requested points the normalised gradient of the
+interpolant. No temporaries: the numpy version of the same lookup made 8 passes over (N, P)
+arrays and ran at 60 ns a point; :func:`grid_log_likelihood`, the lookup with the likelihood
+terms, at about 11 ns (``vtbench bench --only pf``, ``docs/tactile.md``).
 
 :func:`assemble_log_likelihood`: the sums of eqs. 2-4 over the sensors, the floating penalty
 and the per-box collision penalty in one pass over the distances (numpy took 8 passes, with
