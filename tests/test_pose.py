@@ -67,3 +67,28 @@ def test_interpolate_clamps(n):
     Ts = np.repeat(np.eye(4)[None], n, 0)
     out = pose.interpolate(np.arange(n, dtype=float), Ts, [-5, 10])
     assert out.shape == (2, 4, 4)
+
+
+def test_single_pose_paths_give_scipys_bits(rng):
+    """One pose goes through scalar maths (pose._rotvec_of, pose._matrix_of), stacks through
+    scipy: the same bits on random rotations, angles near 0 (both sides of the 1e-3 rad series),
+    near and at pi, and products of rotations (orthogonal to rounding); a NaN pose still raises
+    as scipy does."""
+    Ts = list(random_T(rng, 400))
+    for ang in (0.0, 1e-12, 1e-6, 9.99e-4, 1.001e-3, 0.5, np.pi - 1e-4, np.pi - 1e-9, np.pi):
+        for _ in range(8):
+            ax = rng.normal(size=3)
+            Ts.append(pose.make(Rotation.from_rotvec(ax / np.linalg.norm(ax) * ang), rng.normal(size=3)))
+    Ts += [Ts[i] @ pose.invert(Ts[i + 1]) for i in range(100)]
+    stack = np.array(Ts)
+    ref = pose.boxminus(stack, stack[::-1])  # scipy
+    one = np.array([pose.boxminus(a, b) for a, b in zip(stack, stack[::-1])])
+    assert np.array_equal(one, ref)
+    assert np.array_equal(np.array([pose.log6(T) for T in stack]), pose.log6(stack))
+    d = np.concatenate([ref, rng.normal(scale=1e-4, size=(50, 6))])
+    base = np.concatenate([stack, stack[:50]])
+    assert np.array_equal(np.array([pose.boxplus(T, x) for T, x in zip(base, d)]), pose.boxplus(base, d))
+    assert np.array_equal(np.array([pose.exp6(x) for x in d]), pose.exp6(d))
+    bad = np.full((4, 4), np.nan)
+    with np.errstate(invalid="ignore"), pytest.raises(ValueError):
+        pose.boxminus(bad, np.eye(4))
