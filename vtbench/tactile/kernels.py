@@ -101,9 +101,9 @@ def _block_cells(Fb: NDArray[np.float64], m: int, px: float, py: float, pz: floa
                  sx: int, sy: int, ci: NDArray[np.float64], fr: NDArray[np.float64]) -> None:  # pragma: no cover
     """Grid-index coordinates, clamped to the grid (NaN to 0: an index inside the table): the
     cell's first node (a float, exact below 2^53: AVX2 has no packed float64 -> int64
-    conversion, so three per point stayed scalar; the gather converts once), the fractions (fr rows 0-2) and how far outside the box (rows 3-5, in
-    cells; row 6 its length, NaN for a NaN coordinate). (tx, ty, tz) the last node index per
-    axis, (sx, sy) the node strides of x and y."""
+    conversion, so three per point stayed scalar; the gather converts once), the fractions (fr
+    rows 0-2) and how far outside the box (rows 3-5, in cells; row 6 its length, NaN for a NaN
+    coordinate). (tx, ty, tz) the last node index per axis, (sx, sy) the node strides of x and y."""
     C = CHUNK
     sxf, syf = float(sx), float(sy)
     for jj in range(m):
