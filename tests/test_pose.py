@@ -92,3 +92,12 @@ def test_single_pose_paths_give_scipys_bits(rng):
     bad = np.full((4, 4), np.nan)
     with np.errstate(invalid="ignore"), pytest.raises(ValueError):
         pose.boxminus(bad, np.eye(4))
+
+
+def test_single_pose_path_leaves_non_rotations_to_scipy():
+    """A matrix off orthonormal by 1e-6 (a rotation written with 6 decimals) is orthogonalised by
+    scipy, as the stacked path does: the single path gives the same numbers, not its own."""
+    R = np.round(Rotation.from_rotvec([0.3, -0.2, 0.1]).as_matrix(), 6)
+    T = pose.make(R, [0.0, 0.0, 0.0])
+    assert pose._rotvec_of(R) is None
+    assert np.array_equal(pose.boxminus(T, np.eye(4)), pose.boxminus(T[None], np.eye(4)[None])[0])

@@ -83,14 +83,17 @@ def _rotvec_of(R: Array) -> Array | None:
     """Rotation vector (3,) of ONE rotation matrix (3, 3) by the algorithm of scipy's
     ``Rotation.from_matrix(R).as_rotvec()`` (Markley's quaternion from the largest of the trace
     and the diagonal, normalised, w >= 0, the angle by atan2, its series below 1e-3 rad), in
-    scalar maths: the same bits for a rotation matrix. None where scipy does more or refuses (a
-    matrix that is not a rotation to 1e-9, which scipy orthogonalises first, or not finite)."""
+    scalar maths: the same bits for a rotation matrix. None where scipy does more or refuses: a
+    matrix whose rows are not orthonormal to 1e-12 (scipy orthogonalises it first), a reflection,
+    or one that is not finite."""
     r00, r01, r02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
     r10, r11, r12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
     r20, r21, r22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    gram = (r00 * r00 + r01 * r01 + r02 * r02 - 1.0, r10 * r10 + r11 * r11 + r12 * r12 - 1.0,
+            r20 * r20 + r21 * r21 + r22 * r22 - 1.0, r00 * r10 + r01 * r11 + r02 * r12,
+            r00 * r20 + r01 * r21 + r02 * r22, r10 * r20 + r11 * r21 + r12 * r22)  # R R^T - I
     det = r00 * (r11 * r22 - r12 * r21) - r01 * (r10 * r22 - r12 * r20) + r02 * (r10 * r21 - r11 * r20)
-    if not abs(det - 1.0) < 1e-9 or not all(abs(r0 * r0 + r1 * r1 + r2 * r2 - 1.0) < 1e-9 for r0, r1, r2 in
-                                            ((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))):
+    if not (det > 0.0 and all(abs(g) < 1e-12 for g in gram)):
         return None
     tr = r00 + r11 + r22
     m = max(r00, r11, r22, tr)
