@@ -11,9 +11,9 @@ from scipy.spatial.transform import Rotation
 
 from vtbench.errors import VtbenchError
 from vtbench.io.trial import CameraInfo
-from vtbench.render.camera import project, ray_grid, undistort_pixels
+from vtbench.render.camera import CameraRays, project, ray_grid, undistort_pixels
 from vtbench.render.mesh import TexturedMesh
-from vtbench.render.raycast import Renderer
+from vtbench.render.raycast import Renderer, cast_depth
 
 W, H = 640, 480
 FX, FY, CX, CY = 600.0, 610.0, 320.3, 240.7
@@ -174,6 +174,48 @@ def test_lambert_shading_value():
     out = r.render({b: pose(FACING, (0, 0, 0.5))}, light_dir_cam=light, ambient=0.2, diffuse=0.8)
     expect = round(200 * (0.2 + 0.8 * np.cos(np.pi / 4)))
     assert np.all(np.abs(out.color[out.mask].astype(int) - expect) <= 1)
+
+
+def test_unshaded_render_is_the_texture_times_ambient():
+    tex = np.full((4, 4, 3), (40, 120, 200), np.uint8)
+    r = Renderer(cam())
+    b = r.add_body(plane(0.1, tex))
+    out = r.render({b: pose(FACING, (0, 0, 0.5))}, ambient=1.0, diffuse=0.0)
+    assert np.array_equal(np.unique(out.color[out.mask], axis=0), [[40, 120, 200]])
+    half = r.render({b: pose(FACING, (0, 0, 0.5))}, ambient=0.5, diffuse=0.0)
+    assert np.array_equal(np.unique(half.color[half.mask], axis=0), [[20, 60, 100]])
+
+
+def test_cast_depth_of_a_posed_mesh_matches_the_renderer_and_a_plane(rng):
+    # a tilted plane in the camera frame: depth along ray (x, y, 1) solves n . (z d) = n . p0
+    c = cam(DIST)
+    grid = CameraRays.build(c)
+    T = pose((0.4, -0.3, 0.2), (0.02, -0.01, 0.45))
+    m = plane(0.08, np.zeros((4, 4, 3), np.uint8))
+    V = m.vertices @ T[:3, :3].T + T[:3, 3]
+    roi = (200, 150, 460, 330)
+    d = cast_depth(grid, V, m.faces, roi)
+    assert d.shape == (180, 260)
+    rays = grid.rays[150:330, 200:460].astype(np.float64)
+    n, p0 = T[:3, 2], T[:3, 3]
+    z = (n @ p0) / (rays @ n)
+    hit = np.isfinite(d)
+    assert 0.3 * d.size < hit.sum() < d.size
+    assert np.abs(d[hit] - z[hit]).max() < 1e-5
+    # several bodies at once equal the per-body renderer's z-buffered depth, pixel for pixel
+    meshes = [box((0.03, 0.05, 0.02)), sphere(0.02), box((0.06, 0.01, 0.01))]
+    poses = [pose(rng.normal(0, 0.5, 3), (x, y, zz)) for x, y, zz in ((-0.02, 0, 0.4), (0.01, 0.01, 0.38), (0, 0.02, 0.42))]
+    r = Renderer(c)
+    ids = [r.add_body(mm) for mm in meshes]
+    ref = r.render(dict(zip(ids, poses)), roi=roi, crop=True, depth_only=True).depth
+    offs = np.cumsum([0] + [len(mm.vertices) for mm in meshes])
+    Vall = np.concatenate([mm.vertices @ P[:3, :3].T + P[:3, 3] for mm, P in zip(meshes, poses)])
+    Fall = np.concatenate([mm.faces + o for mm, o in zip(meshes, offs)])
+    got = cast_depth(grid, Vall, Fall, roi)
+    assert np.array_equal(np.isfinite(got), np.isfinite(ref)) and np.isfinite(got).sum() > 1000
+    assert np.abs(got[np.isfinite(got)] - ref[np.isfinite(ref)]).max() < 1e-5
+    # out of view, behind the camera: all empty
+    assert not np.isfinite(cast_depth(grid, V - [0, 0, 1.0], m.faces, roi)).any()
 
 
 # ------------------------------------------------------------------------------------ geometry

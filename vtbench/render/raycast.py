@@ -261,6 +261,38 @@ def _scatter_rows(dst: NDArray, idx: NDArray[np.intp], rows: NDArray) -> None:
     dst.reshape(-1, C).view(vt).reshape(-1)[idx] = np.ascontiguousarray(rows, dst.dtype).view(vt).reshape(-1)
 
 
+def cast_depth(rays: CameraRays, vertices_cam: NDArray[np.float64], faces: NDArray[np.integer],
+               roi: tuple[int, int, int, int] | None = None, nthreads: int = 0) -> NDArray[np.float32]:
+    """Camera z-depth (h, w) float32 (m, ``inf`` where no triangle is hit) of a triangle mesh
+    given in the camera frame (``vertices_cam`` (V, 3) m, ``faces`` (F, 3)), over the pixel box
+    ``roi`` (x0, y0, x1, y1, exclusive ends, clipped to the grid; None = the whole grid) of the
+    ray grid ``rays``. One ``RaycastingScene`` is built for the call and only the rays in the
+    mesh's projected box are cast: for a few hundred triangles that move every frame (an
+    articulated hand's links) this costs less than one cast per rigid part in its own frame."""
+    import open3d as o3d
+
+    H, W = rays.shape
+    x0, y0, x1, y1 = (0, 0, W, H) if roi is None else (int(v) for v in roi)
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+    out = np.full((max(0, y1 - y0), max(0, x1 - x0)), np.inf, np.float32)
+    V = np.asarray(vertices_cam, np.float64)
+    r = rays.roi_of_points(V) if out.size and len(V) else None
+    if r is None:
+        return out
+    bx0, by0, bx1, by1 = max(x0, r[0]), max(y0, r[1]), min(x1, r[2]), min(y1, r[3])
+    if bx1 <= bx0 or by1 <= by0:
+        return out
+    scene = o3d.t.geometry.RaycastingScene(nthreads=nthreads)
+    scene.add_triangles(o3d.core.Tensor.from_numpy(np.ascontiguousarray(V, np.float32)),
+                        o3d.core.Tensor.from_numpy(np.ascontiguousarray(faces, np.uint32)))
+    sub = rays.rays[by0:by1, bx0:bx1]
+    buf = np.zeros(sub.shape[:2] + (6,), np.float32)  # origin at the camera centre, direction (x, y, 1)
+    buf[..., 3:] = sub
+    out[by0 - y0:by1 - y0, bx0 - x0:bx1 - x0] = scene.cast_rays(o3d.core.Tensor.from_numpy(buf),
+                                                                nthreads=nthreads)["t_hit"].numpy()
+    return out
+
+
 def _check_pose(T: object, bid: int) -> NDArray[np.float64]:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -631,14 +663,17 @@ class Renderer:
             _scatter_rows(normal_out, idx, np.take(n_cam, f, axis=0))
         if color_out is None:
             return
-        l_body = R.T @ light
-        s = (b.corner_normals.reshape(-1, 3) @ l_body).reshape(-1, 3) * sign[:, None]  # (F, 3)
-        sf = np.take(s, f, axis=0)  # corner normal . light
-        dot = b0 * sf[:, 0] + b1 * sf[:, 1] + b2 * sf[:, 2]
-        g = np.take(b.gram, f, axis=0)  # (N, 6): g00 g11 g22 g01 g02 g12
-        n2 = (b0 * b0 * g[:, 0] + b1 * b1 * g[:, 1] + b2 * b2 * g[:, 2]
-              + 2 * (b0 * b1 * g[:, 3] + b0 * b2 * g[:, 4] + b1 * b2 * g[:, 5]))
-        intensity = ambient + diffuse * np.maximum(dot, 0.0) / np.sqrt(np.maximum(n2, 1e-12))
+        if diffuse == 0.0:  # unshaded (albedo): the same value as the formula below, without the per-pixel work
+            intensity = np.full(len(idx), ambient, np.float32)
+        else:
+            l_body = R.T @ light
+            s = (b.corner_normals.reshape(-1, 3) @ l_body).reshape(-1, 3) * sign[:, None]  # (F, 3)
+            sf = np.take(s, f, axis=0)  # corner normal . light
+            dot = b0 * sf[:, 0] + b1 * sf[:, 1] + b2 * sf[:, 2]
+            g = np.take(b.gram, f, axis=0)  # (N, 6): g00 g11 g22 g01 g02 g12
+            n2 = (b0 * b0 * g[:, 0] + b1 * b1 * g[:, 1] + b2 * b2 * g[:, 2]
+                  + 2 * (b0 * b1 * g[:, 3] + b0 * b2 * g[:, 4] + b1 * b2 * g[:, 5]))
+            intensity = ambient + diffuse * np.maximum(dot, 0.0) / np.sqrt(np.maximum(n2, 1e-12))
         mp = np.take(b.tex_a, f, axis=0)  # (N, 2) texture px: A + b1 (B - A) + b2 (C - A)
         mp += b1[:, None] * np.take(b.tex_e1, f, axis=0)
         mp += b2[:, None] * np.take(b.tex_e2, f, axis=0)

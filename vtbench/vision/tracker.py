@@ -24,10 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench import pose
-from vtbench.hand.reflex import LINKS, HandState, ReflexHand
+from vtbench.hand.reflex import LINKS, ReflexHand
 from vtbench.io.trial import CameraInfo
+from vtbench.render.camera import CameraRays
 from vtbench.render.mesh import TexturedMesh
-from vtbench.render.raycast import Renderer
+from vtbench.render.raycast import Renderer, cast_depth
 from vtbench.vision.detector import pnp_covariance, project, projection_jacobian
 from vtbench.vision.params import VisionParams
 
@@ -167,23 +168,41 @@ def flow_field_covariance(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.floa
 
 class HandOccluder:
     """Renders the hand's link meshes at a known hand pose: z-depth of the hand (inf where no
-    hand), used to mask finger pixels. One renderer per image scale, built on first use."""
+    hand), used to mask finger pixels. The links move every frame and have a few hundred
+    triangles in all, so each call casts one scene of them posed in the camera frame
+    (:func:`~vtbench.render.raycast.cast_depth`); the ray grid of each image scale is built on
+    first use."""
 
     def __init__(self, camera: CameraInfo, params: VisionParams | None = None, hand=None) -> None:
         self.params = params or VisionParams()
         self.hand = hand or ReflexHand()
         self.full_camera = camera
-        self.meshes = self.hand.render_meshes()
-        self.links = [n for n in LINKS if n in self.meshes]
-        self._levels: dict[float, tuple] = {}
+        meshes = self.hand.render_meshes()
+        self.links = [n for n in LINKS if n in meshes]
+        parts = [meshes[n] for n in self.links]
+        offsets = np.cumsum([0] + [len(m.vertices) for m in parts])
+        self._vertices = np.concatenate([m.vertices for m in parts]).astype(np.float64)  # (V, 3) link frames
+        self._faces = np.concatenate([m.faces + o for m, o in zip(parts, offsets)]).astype(np.uint32)  # (F, 3)
+        # the link (index into LINKS, the order of link_poses_batch) of every vertex
+        self._link_of = np.repeat([LINKS.index(n) for n in self.links], [len(m.vertices) for m in parts])
+        self._grids: dict[float, CameraRays] = {}
 
-    def _level(self, scale: float):
-        lv = self._levels.get(scale)
-        if lv is None:
-            r = Renderer(scaled_camera(self.full_camera, scale), nthreads=int(self.params.render_threads))
-            ids = [r.add_body(self.meshes[n], n) for n in self.links]
-            lv = self._levels[scale] = (r, ids)
-        return lv
+    def _grid(self, scale: float) -> CameraRays:
+        g = self._grids.get(scale)
+        if g is None:
+            g = self._grids[scale] = CameraRays.build(scaled_camera(self.full_camera, scale))
+        return g
+
+    def vertices_cam(self, T_cam_wrist: NDArray[np.float64], preshape: float, proximal: NDArray[np.float64],
+                     distal: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The links' vertices (V, 3) in the camera frame (m) for the hand at ``T_cam_wrist``
+        (4, 4) with the joint angles (rad)."""
+        R, t = self.hand.link_poses_batch([float(preshape)], np.asarray(proximal)[None], np.asarray(distal)[None])
+        Rw, tw = np.asarray(T_cam_wrist, float)[:3, :3], np.asarray(T_cam_wrist, float)[:3, 3]
+        Rc = Rw @ R[0]  # (8, 3, 3) R_cam_link
+        tc = t[0] @ Rw.T + tw  # (8, 3)
+        k = self._link_of
+        return np.einsum("nij,nj->ni", Rc[k], self._vertices) + tc[k]
 
     def depth(self, T_cam_wrist: NDArray[np.float64], preshape: float, proximal: NDArray[np.float64],
               distal: NDArray[np.float64], roi: tuple[int, int, int, int] | None = None,
@@ -193,17 +212,15 @@ class HandOccluder:
         at ``T_cam_wrist`` (4, 4) with the joint angles (rad)."""
         import cv2
 
-        renderer, ids = self._level(float(scale))
-        H, W = renderer.height, renderer.width
+        grid = self._grid(float(scale))
+        H, W = grid.shape
         x0, y0, x1, y1 = (0, 0, W, H) if roi is None else (int(v) for v in roi)
         x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
         d = np.full((H, W), np.inf, np.float32)
         if x1 <= x0 or y1 <= y0:
             return d
-        Tl = self.hand.link_poses(HandState(float(preshape), np.asarray(proximal), np.asarray(distal)))
-        poses = {bid: T_cam_wrist @ Tl[name] for bid, name in zip(ids, self.links)}
-        # depth only (no texturing, shading, normals), in images of the ROI's size
-        crop = np.asarray(renderer.render(poses, roi=(x0, y0, x1, y1), depth_only=True, crop=True).depth, np.float32)
+        V = self.vertices_cam(T_cam_wrist, preshape, proximal, distal)
+        crop = cast_depth(grid, V, self._faces, (x0, y0, x1, y1), nthreads=int(self.params.render_threads))
         if not np.isfinite(crop).any():
             return d
         d[y0:y1, x0:x1] = crop
