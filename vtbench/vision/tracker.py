@@ -101,12 +101,13 @@ def fit_shading(albedo: NDArray[np.uint8], normal: NDArray[np.float32], observed
         r = o - A @ x
         s = 1.4826 * np.median(np.abs(r[sel]))
         sel = ok & (np.abs(r) < 2.5 * max(s, 1.0))
-    shade = x[0] + normal.astype(np.float64) @ x[1:4]
     if not np.all(np.isfinite(x)) or x[0] + np.linalg.norm(x[1:4]) <= 0:
         return albedo
     c = float(x[4]) if offset else 0.0
-    out = np.clip(albedo.astype(np.float64) * np.maximum(shade, 0.0) + c + 0.5, 0, 255).astype(np.uint8)
-    return np.where(mask, out, albedo).astype(np.uint8)
+    shade = x[0] + normal[mask].astype(np.float64) @ x[1:4]  # (M,) at the mask's pixels only
+    out = albedo.astype(np.uint8, copy=True)
+    out[mask] = np.clip(albedo[mask].astype(np.float64) * np.maximum(shade, 0.0) + c + 0.5, 0, 255).astype(np.uint8)
+    return out
 
 
 def cell_points(X_obj: NDArray[np.float64], uv_px: NDArray[np.float64], cell_px: float) -> NDArray[np.float64]:
