@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from vtbench import pose
-from vtbench.vision.detector import pnp_covariance, project
+from vtbench.vision.detector import pnp_covariance, project, projection_jacobian
 from vtbench.vision.params import VisionParams
 from vtbench.vision.tracker import cell_points, flow_field_covariance
 
@@ -66,10 +66,26 @@ def test_pnp_covariance_matches_the_closed_form_jacobian():
     X = _square(0.05, 9)
     C = pnp_covariance(T, X, K, DIST, 0.7, NOFLOOR, max_points=len(X))
     C_ref = _analytic_cov(T, X, 0.7)
-    _assert_cov_close(C, C_ref, 2e-3)
+    _assert_cov_close(C, C_ref, 1e-8)
     # the floors are added on the diagonal
     C_floor = pnp_covariance(T, X, K, DIST, 0.7, VisionParams(), max_points=len(X))
     np.testing.assert_allclose(np.diag(C_floor - C), [0.002**2] * 3 + [0.003**2] * 3, rtol=1e-9)
+
+
+def test_projection_jacobian_with_distortion_matches_central_differences():
+    from scipy.spatial.transform import Rotation
+
+    dist = np.array([-0.28, 0.09, 0.0012, -0.0008, -0.01])
+    T_tilted = pose.make(Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix(), [0.05, -0.03, 0.5])
+    X = np.random.default_rng(4).uniform(-0.05, 0.05, (40, 3))
+    J = projection_jacobian(T_tilted, X, K, dist)
+    h, Jn = 1e-6, np.zeros_like(J)
+    for k in range(6):
+        d = np.zeros(6)
+        d[k] = h
+        Jn[:, k] = (project(pose.boxplus(T_tilted, d), X, K, dist) - project(pose.boxplus(T_tilted, -d), X, K, dist)
+                    ).ravel() / (2 * h)
+    assert np.abs(J - Jn).max() < 1e-6 * np.abs(J).max()
 
 
 def test_covariance_grows_along_the_ray_on_a_small_patch():

@@ -89,18 +89,31 @@ def project(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.float64], K: NDArr
 
 def projection_jacobian(T_cam_obj: NDArray[np.float64], X_obj: NDArray[np.float64], K: NDArray[np.float64],
                         dist: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Numeric Jacobian (2N, 6) of the projections (px, rows u0, v0, u1, ...) of the model points
+    """Jacobian (2N, 6) of the projections (px, rows u0, v0, u1, ...) of the model points
     ``X_obj`` (N, 3, object frame, m) with respect to the camera-frame tangent ``T [+] delta``
-    (``vtbench.pose.boxplus``: m, rad)."""
-    X = np.asarray(X_obj, float)
-    base = project(T_cam_obj, X, K, dist).ravel()
-    J = np.zeros((base.size, 6))
-    step = 1e-4
-    for k in range(6):
-        d = np.zeros(6)
-        d[k] = step
-        J[:, k] = (project(pose.boxplus(T_cam_obj, d), X, K, dist).ravel() - base) / step
-    return J
+    (``vtbench.pose.boxplus``: m, rad). ``T [+] delta`` moves a camera-frame point ``P = R X + t``
+    to ``P + dt + w x (R X)``, so ``J = dp/dP [I, -[R X]x]`` with ``dp/dP`` (distortion included)
+    OpenCV's own derivative with respect to the translation of points already in the camera
+    frame (``cv2.projectPoints`` at the identity pose)."""
+    import cv2
+
+    X = np.asarray(X_obj, float).reshape(-1, 3)
+    RX = X @ np.asarray(T_cam_obj, float)[:3, :3].T  # (N, 3)
+    P = RX + np.asarray(T_cam_obj, float)[:3, 3]
+    _, jac = cv2.projectPoints(P.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+    dp = jac[:, 3:6].reshape(-1, 2, 3)  # (N, 2, 3) d(u, v) / dP
+    J = np.empty((len(X), 2, 6))
+    J[:, :, :3] = dp
+    J[:, :, 3:] = np.einsum("nij,njk->nik", dp, _neg_skew(RX))  # d(w x RX) / dw = -[RX]x
+    return J.reshape(-1, 6)
+
+
+def _neg_skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``-[v]x`` (N, 3, 3) for vectors ``v`` (N, 3): ``-[v]x w = w x v``."""
+    S = np.zeros((len(v), 3, 3))
+    S[:, 0, 1], S[:, 0, 2], S[:, 1, 2] = v[:, 2], -v[:, 1], v[:, 0]
+    S[:, 1, 0], S[:, 2, 0], S[:, 2, 1] = -v[:, 2], v[:, 1], -v[:, 0]
+    return S
 
 
 def pnp_covariance(
