@@ -407,6 +407,11 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
                                progress=on_stage, use_stored=False)  # every estimator computed, none taken
             total, total_cpu = time.perf_counter() - t0, time.process_time() - c0
             close_stage()
+            # what reading the frames alone costs (vision decodes each once): a floor of its stage
+            c0 = time.process_time()
+            for i in range(trial.n_frames):
+                trial.frame(i)
+            c_decode = time.process_time() - c0
     m = ev.metrics
     dur = float(m["duration_s"])
     if not dur > 0:
@@ -424,6 +429,7 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
     figs["eval_rtf_cpu"] = total_cpu / dur
     figs["eval_rtf_cpu.annotate"] = c_gt / dur
     figs["eval_rtf_cpu.annotate_baseline"] = c_gt_base / dur
+    figs["eval_rtf_cpu.frames_read"] = c_decode / dur
     te_base = base_gt.summary.get("truth_error", {})
     if te_base.get("median_mm") is not None:
         figs["eval.annotate_baseline.truth_median_mm"] = float(te_base["median_mm"])
@@ -445,7 +451,8 @@ def section_eval(ctx: Ctx) -> dict[str, float]:
     ctx.notes["eval"] = (f"{what}, {dur:.1f} s, {trial.n_frames} frames; all estimators, runs=1"
                          + (f"; overrides {eval_trial_overrides(ctx.quick)[1]}" if ctx.quick else "; default config")
                          + "; eval_rtf (wall) and eval_rtf_cpu (CPU seconds) exclude the AprilTag annotation "
-                         "(eval_rtf.annotate)")
+                         "(eval_rtf.annotate); eval_rtf_cpu.frames_read: reading and decoding every frame once, "
+                         "part of vision's stage")
     return figs
 
 
