@@ -1771,6 +1771,145 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# fourteenth session: derived files with wrong types or impossible values, read silently or as
+# an internal error before; the truth and an events link checked by info; eval settings
+# --------------------------------------------------------------------------------------------
+
+
+def _gt_field(ev: Path, column: str, value: str, quality: str = "ok") -> None:
+    """Set ``column`` of the first ground-truth row of quality ``quality`` to ``value``."""
+    def edit(rows: list[list[str]]) -> None:
+        h = rows[0]
+        i = next(k for k, r in enumerate(rows[1:], 1) if r[h.index("quality")] == quality)
+        rows[i][h.index(column)] = value
+    _edit_derived_csv(ev, "groundtruth/groundtruth.csv", edit)
+
+
+@case("export tum: groundtruth.csv t_ns nan (was a numpy warning and 'has 10 frames but the trial has 10')")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _gt_field(ev, "t_ns", "nan")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "'t_ns' must hold integers", "annotate --force"]
+
+
+@case("export tum: groundtruth.csv an ok frame with an infinite quaternion (was read as no ground truth)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _gt_field(ev, "T_wrist_object_qx", "inf")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_wrist_object poses: frame 0", "non-finite or empty", "annotate --force"]
+
+
+@case("export tum: groundtruth.csv an ok frame without its pose (was read as no ground truth)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    for c in ("qx", "qy", "qz", "qw", "tx", "ty", "tz"):
+        _gt_field(ev, f"T_wrist_object_{c}", "")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_wrist_object poses: frame 0", "quality 'ok' but no pose"]
+
+
+@case("export tum: groundtruth.csv a quaternion of norm 2 (was normalised without a word)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _gt_field(ev, "T_cam_object_qw", "2")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_cam_object poses: frame 0", "not a unit one"]
+
+
+@case("report: ground-truth summary.json a list (was an internal AttributeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "groundtruth" / "summary.json").write_text("[1, 2]\n")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "summary.json", "must be a JSON object, got list", "annotate --force"]
+
+
+@case("report: ground-truth summary.json null (was read as no summary)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "groundtruth" / "summary.json").write_text("null\n")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["summary.json", "must be a JSON object"]
+
+
+def _metrics(ev: Path, key: str, value: object) -> None:
+    p = ev / "derived" / "metrics.json"
+    d = json.loads(p.read_text())
+    d[key] = value
+    p.write_text(json.dumps(d))
+
+
+@case("report: metrics.json stamp null (was an internal TypeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _metrics(ev, "stamp", None)
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "metrics.json", "stamp must be an object, got NoneType null", "eval --force"]
+
+
+@case("report: metrics.json warnings a string (was a warning per character)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _metrics(ev, "warnings", "gap")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "metrics.json", "warnings must be a list of strings, got str \"gap\""]
+
+
+@case("report: metrics.json initial_detection with a word (was an internal error in Table 2)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _metrics(ev, "initial_detection", [{"run": 0, "frame": 0, "pos_cm": "2.0", "rot_deg": 0.5}])
+    return ["report", str(ev), "--out", str(tmp / "rep"), "--no-figures"], [
+        "metrics.json", "initial_detection must be a list of objects with numbers"]
+
+
+def _error_field(ev: Path, column: str, value: str) -> None:
+    def edit(rows: list[list[str]]) -> None:
+        h = rows[0]
+        i = next(k for k, r in enumerate(rows) if r[h.index("has_est")] == "True" and r[h.index("has_ref")] == "True")
+        rows[i][h.index(column)] = value
+    _edit_derived_csv(ev, "errors.csv", edit)
+
+
+@case("report: errors.csv an empty estimator name (was an internal AttributeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "estimator", "")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'estimator'", "not an estimator's name"]
+
+
+@case("report: errors.csv an infinite error (was numpy warnings and a nan table)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "pos_err_m", "inf")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "errors.csv", "'pos_err_m' has 'inf'", "not a finite non-negative error", "eval --force"]
+
+
+@case("report: errors.csv a negative error (was averaged into Table 3)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "rot_err_deg", "-3")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'rot_err_deg' has '-3.0'", "non-negative"]
+
+
+@case("report: errors.csv an unknown phase (was left out of the phase table)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "phase", "Grasp")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "errors.csv", "'phase' has 'Grasp'", "'pre-grasp' or 'grasp' or 'release'"]
+
+
+@case("report: errors.csv an unknown reference (was left out of every table)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "reference", "GT")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'reference' has 'GT'", "'gt' or 'truth'"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 

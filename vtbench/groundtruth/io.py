@@ -158,6 +158,9 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
         raise VtbenchError(f"no ground truth: run `vtbench annotate {trial.path}` first", d)
     summary = read_json(sp, damaged="re-run `vtbench annotate --force`")
     fix = "; the file is damaged: re-run `vtbench annotate --force`"
+    if not isinstance(summary, dict):
+        raise VtbenchError(f"the summary must be a JSON object, got {type(summary).__name__} {str(summary)[:40]!r}{fix}",
+                           sp)
     try:
         df = pd.read_csv(p, keep_default_na=False, na_values=["nan", "NaN", ""])
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as e:
@@ -165,10 +168,13 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
     missing = [c for c in GROUNDTRUTH_COLUMNS if c not in df.columns]
     if missing:
         raise VtbenchError(f"wrong columns: missing {missing[:5]}{fix}", p)
-    try:
-        t = df["t_ns"].to_numpy(np.int64)
-    except (ValueError, TypeError, OverflowError) as e:  # a word or an empty field
-        raise VtbenchError(f"column 't_ns' is not integer nanoseconds ({e})"[:200] + fix, p) from None
+    for c in ("frame", "t_ns", "n_hand_tags", "n_object_tags"):
+        if not pd.api.types.is_integer_dtype(df[c]):  # a word, an empty field, nan or 1.5: read as float or text
+            bad = [str(v) for v in df[c] if not str(v).lstrip("+-").isdigit()]
+            shown = f": {bad[0][:40]!r}" if bad else ""
+            raise VtbenchError(f"column {c!r} must hold integers{' (nanoseconds)' if c == 't_ns' else ''}, got a"
+                               f" non-integer{shown}{fix}", p)
+    t = df["t_ns"].to_numpy(np.int64)
     if len(t) != trial.n_frames or not np.array_equal(t, trial.frame_t_ns):
         raise VtbenchError(
             f"ground truth has {len(t)} frames but the trial has {trial.n_frames} (or times differ): stale file;"
@@ -178,11 +184,28 @@ def load_groundtruth(trial: Trial | str | Path) -> GroundTruth:
     if bad:
         raise VtbenchError(f"unknown quality flags {bad}; expected {QUALITIES}", p)
 
+    usable = np.isin(q, ("ok", "interpolated"))
+
     def poses(prefix: str) -> NDArray[np.float64]:
         try:
-            return _from_vec7_or_nan(df[pose_columns(prefix)].to_numpy(float))
-        except (ValueError, TypeError) as e:  # a word, or a zero quaternion
+            x = df[pose_columns(prefix)].to_numpy(float)
+        except (ValueError, TypeError) as e:  # a word
             raise VtbenchError(f"cannot read the {prefix} poses ({e})"[:200] + fix, p) from None
+        # a pose is 7 numbers or 7 empty fields (none); inf, a half-empty row or a quaternion that
+        # is not unit (groundtruth.csv is written with 10 digits) is damage, not "no ground truth"
+        some, every = np.any(~np.isnan(x), axis=1), np.all(np.isfinite(x), axis=1)
+        norm = np.linalg.norm(np.where(np.isfinite(x[:, :4]), x[:, :4], 0.0), axis=1)
+        bad = (some & ~every) | (every & ~(np.abs(norm - 1) < 1e-3))
+        if prefix == "T_wrist_object":
+            bad |= usable & ~every
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            why = (f"a quaternion of norm {norm[i]:.6g}, not a unit one" if every[i] else
+                   f"quality {q[i]!r} but no pose" if not some[i] else
+                   "a non-finite or empty value among its 7")
+            raise VtbenchError(f"{prefix} poses: frame {i} (data row {i + 1}) has {why}: {[str(v) for v in x[i]]}"[:300]
+                               + fix, p)
+        return _from_vec7_or_nan(x)
 
     return GroundTruth(
         frame_t_ns=t,

@@ -66,6 +66,58 @@ def _check_errors_table(df: pd.DataFrame, path: Path) -> None:
             i = int(np.flatnonzero(bad.to_numpy())[0])
             raise VtbenchError(f"column {c!r} has {str(df[c].iloc[i])[:40]!r} at data row {i + 1}, not a number"
                                f"{DAMAGED_ERRORS}", path)
+    from vtbench.hand.events import PHASES
+
+    # the text columns hold their few names, and an error is finite and >= 0 (NaN: no estimate or
+    # reference at the frame); anything else is a damaged or edited file, never a table cell
+    known = {"estimator": None, "reference": ("gt", "truth"), "phase": PHASES}
+    for c, names in known.items():
+        v = df[c]
+        bad = v.isna() | (v.astype(str).str.strip() == "") if names is None else ~v.astype(str).isin(names)
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            want = "an estimator's name" if names is None else " or ".join(repr(n) for n in names)
+            raise VtbenchError(f"column {c!r} has {str(v.iloc[i])[:40]!r} at data row {i + 1}, not {want}"
+                               f"{DAMAGED_ERRORS}", path)
+    for c in ("pos_err_m", "rot_err_deg", "ex_m", "ey_m", "ez_m", "rx_rad", "ry_rad", "rz_rad"):
+        if c not in df.columns:
+            continue
+        x = pd.to_numeric(df[c], errors="coerce").to_numpy(float)
+        bad = np.isinf(x) | ((x < 0) if c in ("pos_err_m", "rot_err_deg") else np.zeros(len(x), bool))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise VtbenchError(f"column {c!r} has {str(df[c].iloc[i])[:40]!r} at data row {i + 1}, not a finite"
+                               f"{' non-negative' if c in ('pos_err_m', 'rot_err_deg') else ''} error"
+                               f"{DAMAGED_ERRORS}", path)
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _metrics_problem(m: dict[str, Any]) -> str | None:
+    """Why the fields of ``metrics.json`` that ``report`` and ``eval`` read do not have the types
+    ``eval`` writes them with (a string for a list would be read a character at a time), quoting
+    the value; None if they do."""
+    def shown(v: Any) -> str:
+        return f"{type(v).__name__} {json.dumps(v, default=str)[:40]}"
+
+    for key, ok, want in (
+        ("trial_id", lambda v: isinstance(v, str), "a string"),
+        ("stamp", lambda v: isinstance(v, dict), "an object"),
+        ("estimators", lambda v: isinstance(v, dict), "an object"),
+        ("warnings", lambda v: isinstance(v, list) and all(isinstance(w, str) for w in v), "a list of strings"),
+        ("initial_detection", lambda v: isinstance(v, list) and all(
+            isinstance(d, dict) and all(d.get(k) is None or _is_number(d[k]) for k in ("pos_cm", "rot_deg"))
+            for d in v), "a list of objects with numbers pos_cm and rot_deg"),
+        ("first_contact_ns", lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)),
+         "integer nanoseconds or null"),
+        ("open_command_ns", lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)),
+         "integer nanoseconds or null"),
+    ):
+        if key in m and not (key in ("warnings", "initial_detection") and m[key] is None) and not ok(m[key]):
+            return f"metrics file: {key} must be {want}, got {shown(m[key])}"
+    return None
 
 
 class DerivedStore:
@@ -209,6 +261,9 @@ class DerivedStore:
         if missing:
             raise VtbenchError(f"metrics file lacks {', '.join(missing)} (not written by vtbench eval);"
                                " re-run `vtbench eval --force`", self.metrics_path)
+        why = _metrics_problem(m)
+        if why:
+            raise VtbenchError(f"{why} (an edited or damaged file); re-run `vtbench eval --force`", self.metrics_path)
         return m
 
     def write_metrics(self, metrics: dict[str, Any]) -> None:
@@ -223,4 +278,12 @@ class DerivedStore:
 
     def groundtruth_summary(self) -> dict[str, Any] | None:
         p = self.root / gt_io.GT_DIR / gt_io.SUMMARY_FILE
-        return read_json(p) if p.is_file() else None
+        if not p.is_file():
+            return None
+        s = read_json(p, damaged="re-run `vtbench annotate --force`")
+        te = s.get("truth_error") if isinstance(s, dict) else None
+        if not isinstance(s, dict) or not (te is None or isinstance(te, dict)):
+            what, v = ("the summary", s) if not isinstance(s, dict) else ("its truth_error", te)
+            raise VtbenchError(f"{what} must be a JSON object, got {type(v).__name__} {str(v)[:40]!r}: the file is"
+                               " damaged; re-run `vtbench annotate --force`", p)
+        return s
