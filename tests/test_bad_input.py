@@ -1909,6 +1909,23 @@ def _(tmp, t):
     return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'reference' has 'GT'", "'gt' or 'truth'"]
 
 
+@case("export bop --results: a damaged estimate track, nothing written (was a scene line, then the error)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "estimates" / "vision" / "run_0.csv").write_text("a,b\n1,2\n")
+    return ["export", "bop", str(ev), "--out", str(tmp / "bop"), "--no-masks", "--results"], [
+        "estimates/vision/run_0.csv", "wrong columns"]
+
+
+@case("export tum: derived/estimates a file (was an export without the estimators)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    shutil.rmtree(ev / "derived" / "estimates")
+    (ev / "derived" / "estimates").write_text("x\n")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "derived/estimates", "is a file, not a folder of estimate runs", "eval --force"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -38,6 +38,7 @@ def register(app: typer.Typer) -> None:
             TimeElapsedColumn,
         )
 
+        from vtbench.estimates import EstimateTrack
         from vtbench.io.atomic import check_writable_dir
         from vtbench.io.bop import export_bop as run
         from vtbench.io.bop_results import check_dataset_name, write_estimator_results
@@ -47,6 +48,7 @@ def register(app: typer.Typer) -> None:
             find_trials,
             load_trial,
         )
+        from vtbench.io.tum import stored_runs
 
         if results:  # refuse a name the BOP toolkit cannot parse before writing anything
             check_dataset_name(bop_name if bop_name is not None else out.resolve().name)
@@ -54,7 +56,10 @@ def register(app: typer.Typer) -> None:
         check_out_not_raw(out, trials)
         check_writable_dir(out, "--out")
         for p in trials:  # PNG frames are copied byte for byte: check every chunk's CRC first
-            check_frames_readable(load_trial(p), crc=True)
+            t = check_frames_readable(load_trial(p), crc=True)
+            if results:  # a damaged estimate track is refused before the export writes anything
+                for est, _, f in stored_runs(t):
+                    EstimateTrack.load(f, est)
         with progress_bar(TextColumn("exporting frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                       transient=True) as prog:
             task = prog.add_task("frames", total=None)

@@ -110,6 +110,13 @@ def stored_runs(trial) -> list[tuple[str, int, Path]]:  # trial: Trial
     (``derived/estimates/<estimator>/run_<k>.csv``), in name and run order."""
     root = trial.derived_dir / "estimates"
     out = []
+    # a file where eval writes a folder is damage, not "no runs" (the export would leave them out)
+    bad = root if root.exists() and not root.is_dir() else None
+    if bad is None and root.is_dir():
+        bad = next((p for p in sorted(root.iterdir()) if not p.is_dir() and not p.name.startswith(".")), None)
+    if bad is not None:
+        raise VtbenchError("is a file, not a folder of estimate runs (derived/estimates/<estimator>/run_<k>.csv):"
+                           " remove it and re-run `vtbench eval --force`", bad)
     if root.is_dir():
         for d in sorted(p for p in root.iterdir() if p.is_dir()):
             for f in d.glob("run_*.csv"):
