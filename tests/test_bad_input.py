@@ -1926,6 +1926,20 @@ def _(tmp, t):
         "derived/estimates", "is a file, not a folder of estimate runs", "eval --force"]
 
 
+@case("info: truth/camera.json damaged (was 'all trials valid')")
+def _(tmp, t):
+    _with_truth(t)
+    (t / "truth" / "camera.json").write_text("{")
+    return ["info", str(t)], ["truth/camera.json", "bad JSON"]
+
+
+@case("info: events.csv a dangling link (was read as a trial without events)")
+def _(tmp, t):
+    (t / "events.csv").unlink()
+    (t / "events.csv").symlink_to(tmp / "elsewhere" / "events.csv")
+    return ["info", str(t)], ["events.csv", "is a link to", "does not exist"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

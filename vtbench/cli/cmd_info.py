@@ -85,7 +85,13 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
 
     from vtbench.errors import VtbenchError
     from vtbench.hand.events import grasp_events, input_warnings
-    from vtbench.io.trial import check_frames_readable, check_trial_object, find_trials, load_trial
+    from vtbench.io.trial import (
+        check_frames_readable,
+        check_trial_object,
+        find_trials,
+        load_trial,
+        load_truth,
+    )
 
     table = Table(title=f"trials under {path}")
     for col in ("trial", "object", "source", "frames", "hand samples", "duration s", "events", "grasp events",
@@ -100,6 +106,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
             t = load_trial(p)  # validates; a defect raises VtbenchError naming the file
             check_trial_object(t)
             check_frames_readable(t, crc=True)  # every frame's every chunk: the validator reads it all
+            load_truth(t)  # a synthetic trial's truth files too (eval and export read them)
         except VtbenchError as e:
             if len(trials) == 1:
                 raise

@@ -1103,6 +1103,9 @@ def load_trial(trial_dir: str | Path, *, check_frames: bool = True) -> Trial:
     hand = load_hand(root / HAND_FILE, allow_partial_tail=partial)
     check_same_clock(hand.t_ns, t_frames, root / HAND_FILE, camera_where=ft_path)
     ev_path = root / EVENTS_FILE
+    if ev_path.is_symlink() and not ev_path.exists():  # not "no events file": a link to a file not there
+        raise VtbenchError(f"is a link to {os.readlink(ev_path)!r}, which does not exist: restore the file it points"
+                           " to, or remove the link if the trial has no events", ev_path)
     events = load_events(ev_path, allow_partial_tail=partial) if ev_path.exists() else []
     if not partial:
         check_events_in_streams(events, t_frames, hand.t_ns, ev_path)
