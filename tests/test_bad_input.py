@@ -1940,6 +1940,18 @@ def _(tmp, t):
     return ["info", str(t)], ["events.csv", "is a link to", "does not exist"]
 
 
+@case("eval --config: eval.vision_max_age_s negative (was accepted, then 'no AprilTags')")
+def _(tmp, t):
+    return ["eval", str(t), "--config", str(_config(tmp / "c.toml", "[eval]\nvision_max_age_s = -1.0\n"))], [
+        "eval.vision_max_age_s must be >= 0", "-1.0"]
+
+
+@case("eval --config: a folder (was 'file is missing')")
+def _(tmp, t):
+    (tmp / "c.toml").mkdir()
+    return ["eval", str(t), "--config", str(tmp / "c.toml")], ["c.toml", "is a folder, not a file"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -41,7 +41,7 @@ def read_text(path: str | Path, *, newline: str | None = None) -> str:
     non-UTF-8 file is a VtbenchError naming it."""
     path = Path(path)
     if not path.is_file():
-        raise VtbenchError("file is missing", path)
+        raise VtbenchError("is a folder, not a file" if path.is_dir() else "file is missing", path)
     try:
         with open(path, encoding="utf-8-sig", newline=newline) as fh:
             return fh.read()

@@ -62,6 +62,13 @@ class EvalSettings:
     fusion_max_age_s: float = 0.05
     gt_interpolate_gaps: int = 0  # passed to annotate when ground truth is missing
 
+    def __post_init__(self) -> None:
+        for name in ("vision_max_age_s", "tactile_max_age_s", "fusion_max_age_s"):
+            if not getattr(self, name) >= 0:  # a negative age would leave every frame without a pose
+                raise VtbenchError(f"eval.{name} must be >= 0 (seconds), got {getattr(self, name)}")
+        if self.gt_interpolate_gaps < 0:
+            raise VtbenchError(f"eval.gt_interpolate_gaps must be >= 0 (frames), got {self.gt_interpolate_gaps}")
+
 
 def _fusion_defaults(variant: str) -> dict[str, Any]:
     return dataclasses.asdict(FusionParams(variant=variant))
