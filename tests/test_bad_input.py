@@ -1952,6 +1952,21 @@ def _(tmp, t):
     return ["eval", str(t), "--config", str(tmp / "c.toml")], ["c.toml", "is a folder, not a file"]
 
 
+@case("info --set tactile.n_particles=1e10 (was accepted; eval then an internal MemoryError)")
+def _(tmp, t):
+    return ["info", "--set", "tactile.n_particles=10000000000"], ["tactile.n_particles = 10000000000", "over 1_000_000"]
+
+
+@case("calibrate: a folder of empty image files (was an internal cv2.error)")
+def _(tmp, t):
+    views = tmp / "views"
+    views.mkdir()
+    for i in range(3):
+        (views / f"{i:04d}.png").write_bytes(b"")
+    return ["calibrate", str(views), "--pattern", "checkerboard", "--rows", "7", "--cols", "10", "--square-m", "0.025",
+            "--out", str(tmp / "cam.json")], [str(views), "no readable views"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

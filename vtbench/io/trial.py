@@ -764,6 +764,8 @@ def decode_image(data: bytes, what: str = "image", path: Path | None = None, *,
     import cv2
 
     why = None
+    if not data:  # OpenCV asserts on an empty buffer (an internal cv2.error)
+        raise VtbenchError(f"{what} is unreadable (the file is empty, 0 bytes)", path)
     if data[:8] == PNG_SIGNATURE or size is not None:
         why = png_problem(data, *(size or (None, None)))
     img = None if why else cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR if flags is None else flags)

@@ -13,6 +13,9 @@ from typing import Any
 from vtbench.errors import VtbenchError
 
 SDF_BACKENDS = ("grid", "open3d", "fcl")
+#: the most particles a filter takes (the paper's 1000; the sweeps go to 5000): a larger count is a
+#: typo, and 1e10 particles asked numpy for hundreds of GiB (an internal MemoryError)
+MAX_PARTICLES = 1_000_000
 COLLISION_METHODS = ("sdf", "fcl", "off")
 
 
@@ -101,6 +104,9 @@ class TactileParams:
     def __post_init__(self) -> None:
         if self.n_particles < 1:
             raise VtbenchError(f"tactile.n_particles must be >= 1, got {self.n_particles}")
+        if self.n_particles > MAX_PARTICLES:
+            raise VtbenchError(f"tactile.n_particles = {self.n_particles} is over {MAX_PARTICLES:_} (the paper's filter"
+                               " has 1000): a count this large does not fit in memory; give a smaller one")
         for name in ("sigma_nc", "sigma_c", "sigma_a", "sigma_collision", "grid_resolution", "collision_spacing",
                      "process_interval_s"):
             if not getattr(self, name) > 0:
