@@ -1771,6 +1771,203 @@ def _(tmp, t):
 
 
 # --------------------------------------------------------------------------------------------
+# fourteenth session: derived files with wrong types or impossible values, read silently or as
+# an internal error before; the truth and an events link checked by info; eval settings
+# --------------------------------------------------------------------------------------------
+
+
+def _gt_field(ev: Path, column: str, value: str, quality: str = "ok") -> None:
+    """Set ``column`` of the first ground-truth row of quality ``quality`` to ``value``."""
+    def edit(rows: list[list[str]]) -> None:
+        h = rows[0]
+        i = next(k for k, r in enumerate(rows[1:], 1) if r[h.index("quality")] == quality)
+        rows[i][h.index(column)] = value
+    _edit_derived_csv(ev, "groundtruth/groundtruth.csv", edit)
+
+
+@case("export tum: groundtruth.csv t_ns nan (was a numpy warning and 'has 10 frames but the trial has 10')")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _gt_field(ev, "t_ns", "nan")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "'t_ns' must hold integers", "annotate --force"]
+
+
+@case("export tum: groundtruth.csv an ok frame with an infinite quaternion (was read as no ground truth)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _gt_field(ev, "T_wrist_object_qx", "inf")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_wrist_object poses: frame 0", "non-finite or empty", "annotate --force"]
+
+
+@case("export tum: groundtruth.csv an ok frame without its pose (was read as no ground truth)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    for c in ("qx", "qy", "qz", "qw", "tx", "ty", "tz"):
+        _gt_field(ev, f"T_wrist_object_{c}", "")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_wrist_object poses: frame 0", "quality 'ok' but no pose"]
+
+
+@case("export tum: groundtruth.csv a quaternion of norm 2 (was normalised without a word)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _gt_field(ev, "T_cam_object_qw", "2")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "groundtruth.csv", "T_cam_object poses: frame 0", "not a unit one"]
+
+
+@case("report: ground-truth summary.json a list (was an internal AttributeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "groundtruth" / "summary.json").write_text("[1, 2]\n")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "summary.json", "must be a JSON object, got list", "annotate --force"]
+
+
+@case("report: ground-truth summary.json null (was read as no summary)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "groundtruth" / "summary.json").write_text("null\n")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["summary.json", "must be a JSON object"]
+
+
+def _metrics(ev: Path, key: str, value: object) -> None:
+    p = ev / "derived" / "metrics.json"
+    d = json.loads(p.read_text())
+    d[key] = value
+    p.write_text(json.dumps(d))
+
+
+@case("report: metrics.json stamp null (was an internal TypeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _metrics(ev, "stamp", None)
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "metrics.json", "stamp must be an object, got NoneType null", "eval --force"]
+
+
+@case("report: metrics.json warnings a string (was a warning per character)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _metrics(ev, "warnings", "gap")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "metrics.json", "warnings must be a list of strings, got str \"gap\""]
+
+
+@case("report: metrics.json initial_detection with a word (was an internal error in Table 2)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _metrics(ev, "initial_detection", [{"run": 0, "frame": 0, "pos_cm": "2.0", "rot_deg": 0.5}])
+    return ["report", str(ev), "--out", str(tmp / "rep"), "--no-figures"], [
+        "metrics.json", "initial_detection must be a list of objects with numbers"]
+
+
+def _error_field(ev: Path, column: str, value: str) -> None:
+    def edit(rows: list[list[str]]) -> None:
+        h = rows[0]
+        i = next(k for k, r in enumerate(rows) if r[h.index("has_est")] == "True" and r[h.index("has_ref")] == "True")
+        rows[i][h.index(column)] = value
+    _edit_derived_csv(ev, "errors.csv", edit)
+
+
+@case("report: errors.csv an empty estimator name (was an internal AttributeError)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "estimator", "")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'estimator'", "not an estimator's name"]
+
+
+@case("report: errors.csv an infinite error (was numpy warnings and a nan table)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "pos_err_m", "inf")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "errors.csv", "'pos_err_m' has 'inf'", "not a finite non-negative error", "eval --force"]
+
+
+@case("report: errors.csv a negative error (was averaged into Table 3)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "rot_err_deg", "-3")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'rot_err_deg' has '-3.0'", "non-negative"]
+
+
+@case("report: errors.csv an unknown phase (was left out of the phase table)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "phase", "Grasp")
+    return ["report", str(ev), "--out", str(tmp / "rep")], [
+        "errors.csv", "'phase' has 'Grasp'", "'pre-grasp' or 'grasp' or 'release'"]
+
+
+@case("report: errors.csv an unknown reference (was left out of every table)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    _error_field(ev, "reference", "GT")
+    return ["report", str(ev), "--out", str(tmp / "rep")], ["errors.csv", "'reference' has 'GT'", "'gt' or 'truth'"]
+
+
+@case("export bop --results: a damaged estimate track, nothing written (was a scene line, then the error)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    (ev / "derived" / "estimates" / "vision" / "run_0.csv").write_text("a,b\n1,2\n")
+    return ["export", "bop", str(ev), "--out", str(tmp / "bop"), "--no-masks", "--results"], [
+        "estimates/vision/run_0.csv", "wrong columns"]
+
+
+@case("export tum: derived/estimates a file (was an export without the estimators)")
+def _(tmp, t):
+    ev = _evaluated(tmp)
+    shutil.rmtree(ev / "derived" / "estimates")
+    (ev / "derived" / "estimates").write_text("x\n")
+    return ["export", "tum", str(ev), "--out", str(tmp / "tum")], [
+        "derived/estimates", "is a file, not a folder of estimate runs", "eval --force"]
+
+
+@case("info: truth/camera.json damaged (was 'all trials valid')")
+def _(tmp, t):
+    _with_truth(t)
+    (t / "truth" / "camera.json").write_text("{")
+    return ["info", str(t)], ["truth/camera.json", "bad JSON"]
+
+
+@case("info: events.csv a dangling link (was read as a trial without events)")
+def _(tmp, t):
+    (t / "events.csv").unlink()
+    (t / "events.csv").symlink_to(tmp / "elsewhere" / "events.csv")
+    return ["info", str(t)], ["events.csv", "is a link to", "does not exist"]
+
+
+@case("eval --config: eval.vision_max_age_s negative (was accepted, then 'no AprilTags')")
+def _(tmp, t):
+    return ["eval", str(t), "--config", str(_config(tmp / "c.toml", "[eval]\nvision_max_age_s = -1.0\n"))], [
+        "eval.vision_max_age_s must be >= 0", "-1.0"]
+
+
+@case("eval --config: a folder (was 'file is missing')")
+def _(tmp, t):
+    (tmp / "c.toml").mkdir()
+    return ["eval", str(t), "--config", str(tmp / "c.toml")], ["c.toml", "is a folder, not a file"]
+
+
+@case("info --set tactile.n_particles=1e10 (was accepted; eval then an internal MemoryError)")
+def _(tmp, t):
+    return ["info", "--set", "tactile.n_particles=10000000000"], ["tactile.n_particles = 10000000000", "over 1_000_000"]
+
+
+@case("calibrate: a folder of empty image files (was an internal cv2.error)")
+def _(tmp, t):
+    views = tmp / "views"
+    views.mkdir()
+    for i in range(3):
+        (views / f"{i:04d}.png").write_bytes(b"")
+    return ["calibrate", str(views), "--pattern", "checkerboard", "--rows", "7", "--cols", "10", "--square-m", "0.025",
+            "--out", str(tmp / "cam.json")], [str(views), "no readable views"]
+
+
+# --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------
 
