@@ -166,6 +166,37 @@ def test_per_patch_covariance_is_an_option_that_only_changes_the_covariance(scen
     assert ray @ b.cov[:3, :3] @ ray > 2.0 * (ray @ a.cov[:3, :3] @ ray)
 
 
+def test_a_still_object_is_rendered_once_and_tracked_as_with_a_render_per_frame(scene):
+    """``reuse_render``: while the estimate moves the model's image by less than converged_px,
+    the first iteration takes the last rendering; the poses are those of rendering every frame."""
+    from dataclasses import replace
+
+    from vtbench.vision.tracker import Tracker
+
+    Ts = _path(8, v=(0, 0, 0), w=(0, 0, 0))  # at rest: only the image noise changes
+    frames = _frames(scene.r, scene.body, Ts, scene.bg, seed=5)
+
+    def run(p: VisionParams) -> tuple[list[np.ndarray], int]:
+        tk = Tracker(scene.obj.mesh, CAM, p)
+        calls = []
+        render = tk.renderer.render
+        tk.renderer.render = lambda *a, **k: calls.append(1) or render(*a, **k)  # type: ignore[method-assign]
+        T, out = Ts[0], []
+        for f in frames[1:]:
+            res = tk.track(f, T)
+            assert res is not None and res.reliability > 0.8
+            T = res.T_cam_object
+            out.append(T)
+        return out, len(calls)
+
+    reused, n_reused = run(PARAMS)
+    fresh, n_fresh = run(replace(PARAMS, reuse_render=False))
+    assert n_fresh >= len(frames) - 1 and n_reused <= n_fresh - (len(frames) - 3)
+    for a, b, T in zip(reused, fresh, Ts[1:]):
+        assert _err(a, b)[0] < 3e-4 and _err(a, b)[1] < 0.1
+        assert _err(a, T)[0] < 0.003
+
+
 def test_tracker_recovers_from_a_start_offset(scene):
     from vtbench.vision.tracker import Tracker
 

@@ -120,6 +120,11 @@ class VisionParams:
     ``converged_px``)."""
     converged_px: float = 0.15
     """Median flow (px) below which the iterations stop."""
+    reuse_render: bool = True
+    """A frame's first iteration takes the tracker's last rendering (made at the pose it was
+    made for) instead of rendering again when the model's bounding-box corners at the current
+    estimate project within ``converged_px`` of where they do at that pose: the same image to
+    the tracker's own tolerance (an object at rest, or one whose last iteration converged)."""
     grid_step_px: int = 2
     """Flow vectors are sampled on this pixel grid inside the rendered object region."""
     max_points: int = 600

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from vtbench import pose
 from vtbench.hand.reflex import LINKS, ReflexHand
 from vtbench.io.trial import CameraInfo
-from vtbench.render.camera import CameraRays
+from vtbench.render.camera import CameraRays, box_corners
 from vtbench.render.mesh import TexturedMesh
 from vtbench.render.raycast import Renderer, cast_depth
 from vtbench.vision.detector import pnp_covariance, project, projection_jacobian
@@ -262,6 +262,9 @@ class Tracker:
             self.flow.setFinestScale(int(self.params.flow_finest_scale))
         self._levels: dict[float, _Level] = {}
         self._set(self._level(float(self.params.track_scale)))
+        self._box = box_corners(mesh.bounds)  # (8, 3) object frame: how far a pose moves the model's image
+        # the last rendering: (scale, the pose it was made for (4, 4), its ROI, the RenderOutput)
+        self._last: tuple[float, NDArray[np.float64], tuple[int, int, int, int], Any] | None = None
 
     def _level(self, scale: float) -> _Level:
         lv = self._levels.get(scale)
@@ -328,15 +331,21 @@ class Tracker:
         last = None
         n_iter = 0
         for it in range(int(p.iterations)):
-            roi = self.roi(T)
-            if roi is None:
-                return None
-            x0, y0, x1, y1 = roi
-            # images of the ROI's size (the same pixels as a full-frame render)
-            if p.fit_shading:
-                out = self.renderer.render({self.body: T}, roi=roi, ambient=1.0, diffuse=0.0, crop=True)  # albedo
+            reused = self._reusable(T) if it == 0 else None
+            if reused is not None:
+                T_r, roi, out = reused  # rendered at T_r, within converged_px of T in the image
             else:
-                out = self.renderer.render({self.body: T}, roi=roi, crop=True)
+                T_r, box = T, self.roi(T)
+                if box is None:
+                    return None
+                roi = box
+                # images of the ROI's size (the same pixels as a full-frame render)
+                if p.fit_shading:
+                    out = self.renderer.render({self.body: T}, roi=roi, ambient=1.0, diffuse=0.0, crop=True)  # albedo
+                else:
+                    out = self.renderer.render({self.body: T}, roi=roi, crop=True)
+                self._last = (self.scale, T.copy(), roi, out)
+            x0, y0, x1, y1 = roi
             sl = (slice(y0, y1), slice(x0, x1))
             depth = np.asarray(out.depth, np.float64)
             sil = np.asarray(out.body) == self.body
@@ -348,22 +357,24 @@ class Tracker:
             if visible.sum() < p.min_visible_px:
                 return None
             g_new = gray_full[sl]
-            g_ren = cv2.cvtColor(out.color, cv2.COLOR_BGR2GRAY)
-            if p.fit_shading:
-                g_ren = fit_shading(g_ren, np.asarray(out.normal), g_new, visible, p.shading_offset)
+            g_model = cv2.cvtColor(out.color, cv2.COLOR_BGR2GRAY)  # the model's own rendering
+            g_ren = fit_shading(g_model, np.asarray(out.normal), g_new, visible, p.shading_offset) if p.fit_shading \
+                else g_model
             comp = g_new.copy()
             comp[visible] = g_ren[visible]
             comp = np.ascontiguousarray(comp)
             g_new = np.ascontiguousarray(g_new)
             fwd = self.flow.calc(comp, g_new, None)
-            # sampling grid: textured pixels of the rendering, away from the silhouette edge
+            # sampling grid: pixels where the model is textured, away from the silhouette edge. The
+            # texture is the model's own rendering's, not the relit one's: which samples can be
+            # tracked is the model's property, and a frame without the object (relit to a flat
+            # image) must not shrink the silhouette that the reliability is a share of (garbage
+            # flow then stays "reliable")
             step = int(p.grid_step_px)
-            tex = cv2.cornerMinEigenVal(g_ren, 5)
             inner = cv2.erode(sil.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
             gy, gx = np.mgrid[step // 2:y1 - y0:step, step // 2:x1 - x0:step]
             gy, gx = gy.ravel(), gx.ravel()
-            textured = tex[gy, gx] > p.min_texture
-            on_sil = inner[gy, gx] & textured
+            on_sil = inner[gy, gx] & (cv2.cornerMinEigenVal(g_model, 5)[gy, gx] > p.min_texture)
             n_sil = int(on_sil.sum())
             use = on_sil & visible[gy, gx]
             gy, gx = gy[use], gx[use]
@@ -374,10 +385,10 @@ class Tracker:
             # 3D model points of the samples (camera frame via the rendered rays and depth)
             rays = np.asarray(out.rays[gy, gx], np.float64)
             X_cam = rays * depth[gy, gx][:, None]
-            X_obj = pose.apply(pose.invert(T), X_cam)
+            X_obj = pose.apply(pose.invert(T_r), X_cam)
             uv_target = np.stack([tx + x0, ty + y0], axis=1)
             med_flow = float(np.median(np.hypot(f[:, 0], f[:, 1])))
-            T_new, inl, rmse = self._solve(T, X_obj, uv_target)
+            T_new, inl, rmse = self._solve(T_r, X_obj, uv_target)
             if T_new is None:
                 return None
             n_iter = it + 1
@@ -408,6 +419,20 @@ class Tracker:
             cov = pnp_covariance(T_new, X_obj[good], self.K, self.dist, max(rmse, p.pixel_sigma_px), p)
         return TrackResult(T_cam_object=T_new, reliability=float(min(1.0, rel)), n_points=n_good, n_silhouette=n_sil,
                            visible_fraction=vis, rmse_px=rmse, iterations=n_iter, cov=cov)
+
+    def _reusable(self, T: NDArray[np.float64]) -> tuple[NDArray[np.float64], tuple[int, int, int, int], Any] | None:
+        """(pose, ROI, RenderOutput) of the last rendering if it can stand for a rendering at
+        ``T`` (4, 4) (``VisionParams.reuse_render``): made at the current scale, and the model's
+        box corners at ``T`` project within ``converged_px`` (px of this scale) of where they do
+        at its pose. None otherwise."""
+        last = self._last
+        if not self.params.reuse_render or last is None or last[0] != self.scale:
+            return None
+        _, T_r, roi, out = last
+        d = project(T, self._box, self.K, self.dist) - project(T_r, self._box, self.K, self.dist)
+        if not float(np.max(np.hypot(d[:, 0], d[:, 1]))) < self.params.converged_px:
+            return None
+        return T_r, roi, out
 
     def flow_cell_px(self) -> float:
         """Side (px of the tracker's images) of the cells whose flow samples count as one
