@@ -1967,6 +1967,22 @@ def _(tmp, t):
             "--out", str(tmp / "cam.json")], [str(views), "no readable views"]
 
 
+@case("import frames: a video cut to a tenth (OpenCV's AVI reader printed its own line)")
+def _(tmp, t):
+    return _import_args(tmp, _video(tmp / "v.avi", n=10, keep=0.1)), ["v.avi", "cannot open"]
+
+
+@case("record: a video cut to a tenth (OpenCV's AVI reader printed its own line)")
+def _(tmp, t):
+    return _record_args(tmp, camera=_video(tmp / "v.avi", n=10, keep=0.1)), ["v.avi"]
+
+
+@case("calibrate: a video cut to a tenth (OpenCV's AVI reader printed its own lines)")
+def _(tmp, t):
+    return ["calibrate", str(_video(tmp / "v.avi", n=10, keep=0.1)), "--pattern", "checkerboard", "--rows", "7",
+            "--cols", "10", "--square-m", "0.025", "--out", str(tmp / "cam.json")], ["v.avi"]
+
+
 # --------------------------------------------------------------------------------------------
 # the runner
 # --------------------------------------------------------------------------------------------

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
-from vtbench.io.trial import CameraInfo, read_image, read_json
+from vtbench.io.trial import CameraInfo, open_video_file, read_image, read_json
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 PATTERNS = ("checkerboard", "charuco")
@@ -111,7 +111,6 @@ def read_views(src: str | Path, *, every: int = 1, max_views: int | None = None)
     """(name, BGR image) of every image in a folder (sorted by name) or every ``every``-th
     frame of a video file. Unreadable images are skipped with name suffix ' (unreadable)' and an
     empty array."""
-    import cv2
 
     src = Path(src)
     if not src.exists():
@@ -132,7 +131,7 @@ def read_views(src: str | Path, *, every: int = 1, max_views: int | None = None)
             if max_views and n >= max_views:
                 return
         return
-    cap = cv2.VideoCapture(str(src))
+    cap = open_video_file(src)
     if not cap.isOpened():
         raise VtbenchError("cannot open as a video (and it is not a folder of images)", src)
     try:
@@ -159,7 +158,7 @@ def video_fps(src: str | Path) -> float | None:
     src = Path(src)
     if src.is_dir():
         return None
-    cap = cv2.VideoCapture(str(src))
+    cap = open_video_file(src)
     fps = cap.get(cv2.CAP_PROP_FPS) if cap.isOpened() else 0.0
     cap.release()
     return float(fps) if fps and fps > 0 else None

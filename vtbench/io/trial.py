@@ -745,6 +745,26 @@ def _check_increasing(t: NDArray[np.int64], path: Path, what: str = "t_ns") -> N
             )
 
 
+def open_video_file(path: str | Path) -> Any:
+    """``cv2.VideoCapture`` of a video file, with FFmpeg alone when this OpenCV has it. After
+    FFmpeg fails on a damaged file OpenCV tries its own AVI reader, which prints lines such as
+    "Unexpected element. Expected: LIST" on stderr beside vtbench's one-line error (FFmpeg's
+    own lines are silenced by the CLI, ``OPENCV_FFMPEG_LOGLEVEL``); OpenCV's log, which warns
+    that FFmpeg "can't be used to capture by name" when it fails, is silenced while opening.
+    The caller reports a file that did not open (``isOpened()``)."""
+    import cv2
+
+    if not cv2.videoio_registry.hasBackend(cv2.CAP_FFMPEG):  # pragma: no cover - OpenCV built without FFmpeg
+        return cv2.VideoCapture(str(path))
+    log = cv2.utils.logging
+    level = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_SILENT)
+    try:
+        return cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    finally:
+        log.setLogLevel(level)
+
+
 def read_image(path: Path, what: str = "image", *, size: tuple[int, int] | None = None,
                flags: int | None = None) -> NDArray[Any]:
     """The image file ``path`` decoded with OpenCV (default: (H, W, 3) 8-bit BGR; ``flags`` as

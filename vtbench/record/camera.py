@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vtbench.errors import VtbenchError
-from vtbench.io.trial import read_image
+from vtbench.io.trial import open_video_file, read_image
 
 IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".ppm", ".pgm", ".webp")
 SYNTHETIC_SCHEME = "synthetic://"  # a rig-free live camera (vtbench.record.live_sim.SyntheticCamera)
@@ -125,6 +125,8 @@ class CaptureSource(FrameSource):
                 cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
                 cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
                 cap.set(cv2.CAP_PROP_FPS, fps)
+        elif kind == "video":
+            cap = open_video_file(src)
         else:
             cap = cv2.VideoCapture(src)
         if not cap.isOpened():
