@@ -1967,9 +1967,36 @@ def _(tmp, t):
             "--out", str(tmp / "cam.json")], [str(views), "no readable views"]
 
 
+@case("import frames --fps inf (was an internal error at the metadata)")
+def _(tmp, t):
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--fps", "inf"]), ["--fps", "inf", "finite"]
+
+
+@case("import frames --contact-threshold nan (was an internal error at the metadata)")
+def _(tmp, t):
+    return (_import_args(tmp, _image_folder(tmp / "imgs"), extra=["--contact-threshold", "nan"]),
+            ["--contact-threshold", "nan"])
+
+
 @case("import frames: a video cut to a tenth (OpenCV's AVI reader printed its own line)")
 def _(tmp, t):
     return _import_args(tmp, _video(tmp / "v.avi", n=10, keep=0.1)), ["v.avi", "cannot open"]
+
+
+@case("import rosbag --contact-threshold nan (was an internal error at the metadata)")
+def _(tmp, t):
+    return ["import", "rosbag", str(_file(tmp / "b.bag")), "--out", str(tmp / "o"), "--object", "cracker_box",
+            "--contact-threshold", "nan"], ["--contact-threshold", "nan"]
+
+
+@case("record --fps 0 (was an internal ZeroDivisionError)")
+def _(tmp, t):
+    return [*_record_args(tmp), "--fps", "0"], ["--fps", "0"]
+
+
+@case("record --contact-threshold -1 (was recorded into a trial no command loads)")
+def _(tmp, t):
+    return [*_record_args(tmp), "--contact-threshold", "-1"], ["--contact-threshold", "-1"]
 
 
 @case("record: a video cut to a tenth (OpenCV's AVI reader printed its own line)")
@@ -1977,10 +2004,27 @@ def _(tmp, t):
     return _record_args(tmp, camera=_video(tmp / "v.avi", n=10, keep=0.1)), ["v.avi"]
 
 
+@case("calibrate --fps nan (was an internal error at the JSON)")
+def _(tmp, t):
+    return ["calibrate", str(_image_folder(tmp / "views")), "--pattern", "checkerboard", "--rows", "7", "--cols", "10",
+            "--square-m", "0.025", "--fps", "nan", "--out", str(tmp / "cam.json")], ["--fps", "nan"]
+
+
+@case("calibrate --square-m inf (was an internal cv2.error)")
+def _(tmp, t):
+    return ["calibrate", str(_image_folder(tmp / "views")), "--pattern", "checkerboard", "--rows", "7", "--cols", "10",
+            "--square-m", "inf", "--out", str(tmp / "cam.json")], ["--square-m", "inf"]
+
+
 @case("calibrate: a video cut to a tenth (OpenCV's AVI reader printed its own lines)")
 def _(tmp, t):
     return ["calibrate", str(_video(tmp / "v.avi", n=10, keep=0.1)), "--pattern", "checkerboard", "--rows", "7",
             "--cols", "10", "--square-m", "0.025", "--out", str(tmp / "cam.json")], ["v.avi"]
+
+
+@case("sim --duration inf (was an internal OverflowError)")
+def _(tmp, t):
+    return ["sim", "--duration", "inf", "--out", str(tmp / "s")], ["--duration", "inf"]
 
 
 # --------------------------------------------------------------------------------------------

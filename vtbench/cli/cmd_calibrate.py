@@ -39,7 +39,10 @@ def register(app: typer.Typer) -> None:
             video_fps,
         )
         from vtbench.io.atomic import check_writable_file
+        from vtbench.record.inputs import check_rate
 
+        if fps is not None:
+            check_rate(fps)
         pat = Pattern(pattern, rows, cols, square_m, marker_m, dictionary)
         check_writable_file(out, "--out")  # before detecting anything
         rate = fps or video_fps(src) or 30.0

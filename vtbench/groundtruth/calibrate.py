@@ -51,8 +51,8 @@ class Pattern:
             raise VtbenchError(f"--pattern must be one of {', '.join(PATTERNS)}, got {self.kind!r}")
         if self.rows < 3 or self.cols < 3:
             raise VtbenchError(f"the board needs at least 3 x 3 squares, got --rows {self.rows} --cols {self.cols}")
-        if not self.square_m > 0:
-            raise VtbenchError(f"--square-m must be > 0 (metres), got {self.square_m}")
+        if not 0 < self.square_m < float("inf"):
+            raise VtbenchError(f"--square-m must be > 0 (metres) and finite, got {self.square_m}")
         if self.kind == "charuco":
             if self.marker_m is None or not 0 < self.marker_m < self.square_m:
                 raise VtbenchError(f"ChArUco needs 0 < --marker-m < --square-m ({self.square_m}), got {self.marker_m}")

@@ -40,7 +40,9 @@ from vtbench.io.trial import (
 from vtbench.record.camera import camera_kind, open_camera
 from vtbench.record.inputs import (
     check_calibration_matches,
+    check_contact_threshold,
     check_object,
+    check_rate,
     load_calibration,
     load_events_file,
     load_imported,
@@ -160,8 +162,9 @@ def import_frames(
     src, out = Path(src), Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VtbenchError("refusing to overwrite an existing trial folder; choose a new --out", out)
-    if fps is not None and not fps > 0:
-        raise VtbenchError(f"--fps must be > 0, got {fps}")
+    if fps is not None:
+        check_rate(fps)
+    contact_threshold = check_contact_threshold(contact_threshold)
     kind = camera_kind(str(src))
     if kind not in ("folder", "video"):
         raise VtbenchError("import frames takes an image folder or a video file", src)

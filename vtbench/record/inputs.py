@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -86,6 +87,26 @@ def check_object(name: str | None, model_dir: str | Path | None = None) -> Objec
         return ObjectRef(name=str(getattr(obj, "name", name)), model_sha256=str(sha) if sha else None)
     obj = get_object(name or "", model_dir=model_dir)
     return ObjectRef(name=obj.name, model_dir=str(Path(model_dir).resolve()), model_sha256=obj.content_hash)
+
+
+def check_contact_threshold(value: float) -> float:
+    """``--contact-threshold``: a finite pressure >= 0 (what a trial's ``hand.contact_threshold``
+    must be); else VtbenchError, before anything is written (NaN was an internal error at the
+    metadata, a negative value a trial that no command then loads)."""
+    if not (math.isfinite(value) and value >= 0):
+        raise VtbenchError(f"--contact-threshold must be a finite pressure >= 0, got {value}")
+    return float(value)
+
+
+def check_rate(value: float, option: str = "--fps") -> float:
+    """A frame rate option: finite and > 0, with a frame period of at least 1 ns (times are
+    integer nanoseconds); else VtbenchError (inf was an internal error at the metadata)."""
+    if not (math.isfinite(value) and value > 0):
+        raise VtbenchError(f"{option} must be a finite number of frames per second > 0, got {value}")
+    if value > 1e9:
+        raise VtbenchError(f"{option} {value:g} gives frames less than 1 ns apart (times are integer nanoseconds);"
+                           " give the camera's frame rate in frames per second")
+    return float(value)
 
 
 def check_calibration_matches(cam: CameraInfo, width: int, height: int, where: str | Path) -> None:

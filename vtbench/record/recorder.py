@@ -38,7 +38,9 @@ from vtbench.record.bridge import BRIDGE_VERSION, HAND_SCHEMA, BridgeStats, Hand
 from vtbench.record.camera import SPOOL_DIR, CameraThread, FrameSpool, open_camera
 from vtbench.record.inputs import (
     check_calibration_matches,
+    check_contact_threshold,
     check_object,
+    check_rate,
     load_calibration,
     load_tag_layout,
 )
@@ -159,6 +161,10 @@ class Recorder:
             v = getattr(opts, name)
             if v is not None and not v > 0:
                 raise VtbenchError(f"{name} must be > 0, got {v}")
+        check_rate(opts.fps)
+        if opts.width <= 0 or opts.height <= 0:
+            raise VtbenchError(f"--width and --height must be > 0 pixels, got {opts.width}x{opts.height}")
+        check_contact_threshold(opts.contact_threshold)
         self.protocol = GraspProtocol(opts.close_after_s, opts.open_after_s, keys=opts.keys)
         self.stop = threading.Event()
         self.object_ref = check_object(opts.object_name or None, opts.object_dir)

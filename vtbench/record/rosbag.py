@@ -44,6 +44,7 @@ from vtbench.io.trial import (
 )
 from vtbench.record.inputs import (
     check_calibration_matches,
+    check_contact_threshold,
     check_object,
     load_calibration,
     load_events_file,
@@ -269,6 +270,7 @@ def import_rosbag(
     calib = load_calibration(calibration) if calibration is not None else None
     paths = _bag_paths(bag)
     rtypes = reflex_types(msg_dirs)
+    contact_threshold = check_contact_threshold(contact_threshold)
     default_ts = get_typestore(Stores.ROS1_NOETIC if paths[0].suffix == ".bag" else Stores.ROS2_HUMBLE)
     default_ts.register(rtypes)
     try:

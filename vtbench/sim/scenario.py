@@ -381,7 +381,7 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
 
 def with_duration(sc: Scenario, duration_s: float) -> Scenario:
     """The scenario with its whole timeline scaled so the trial lasts ``duration_s`` seconds."""
-    if not duration_s > 0:
-        raise VtbenchError(f"--duration must be > 0 seconds, got {duration_s}")
+    if not 0 < duration_s < float("inf"):
+        raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration_s}")
     t = dataclasses.replace(sc.timing, time_scale=float(duration_s) / sc.timing.duration_s)
     return dataclasses.replace(sc, timing=t)
