@@ -1978,6 +1978,13 @@ def _(tmp, t):
             ["--contact-threshold", "nan"])
 
 
+@case("import frames --timestamps: t_ns and t_s disagree (t_s was ignored unsaid)")
+def _(tmp, t):
+    ts = _file(tmp / "ts.csv", "t_ns,t_s\n0,0\n1000,1\n2000,2\n3000,3\n")
+    return _import_args(tmp, _image_folder(tmp / "imgs"), extra=["--timestamps", str(ts)]), \
+        ["ts.csv", "'t_ns'", "'t_s'", "data row 2"]
+
+
 @case("import frames: a video cut to a tenth (OpenCV's AVI reader printed its own line)")
 def _(tmp, t):
     return _import_args(tmp, _video(tmp / "v.avi", n=10, keep=0.1)), ["v.avi", "cannot open"]

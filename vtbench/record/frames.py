@@ -58,6 +58,8 @@ def _time_column(df: object, path: Path) -> NDArray[np.int64]:
     import pandas as pd
 
     assert isinstance(df, pd.DataFrame)
+    if "t_ns" in df.columns and "t_s" in df.columns:
+        _check_both_times(df, path)
     if "t_ns" in df.columns:
         # read as text (_read_csv), checked as a trial's: beyond 64 bits it was wrapped to a negative time
         t = int_column(["" if isinstance(v, float) else str(v) for v in df["t_ns"]], "t_ns", path)
@@ -76,6 +78,24 @@ def _time_column(df: object, path: Path) -> NDArray[np.int64]:
         i = int(np.flatnonzero(np.diff(t) <= 0)[0])
         raise VtbenchError(f"times are not strictly increasing at data row {i + 2}", path)
     return t
+
+
+def _check_both_times(df: object, path: Path) -> None:
+    """A CSV with both ``t_ns`` and ``t_s``: ``t_ns`` is used, so the two must agree (to 1 ms);
+    else which clock is meant is unknown (``t_s`` relative to the start, say) and the file is
+    refused with the first row where they differ."""
+    import pandas as pd
+
+    assert isinstance(df, pd.DataFrame)
+    ns = pd.to_numeric(df["t_ns"], errors="coerce").to_numpy(dtype=float)
+    s = pd.to_numeric(df["t_s"], errors="coerce").to_numpy(dtype=float)
+    with np.errstate(invalid="ignore", over="ignore"):
+        bad = ~(np.abs(ns - s * 1e9) <= 1e6)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise VtbenchError(f"has both a 't_ns' and a 't_s' column and they disagree at data row {i + 1}"
+                           f" (t_ns {df['t_ns'].iloc[i]}, t_s {df['t_s'].iloc[i]}): keep one of them (t_ns: integer"
+                           " nanoseconds, t_s: seconds, on the same clock as the other streams)", path)
 
 
 def _read_csv(path: Path):  # -> pandas.DataFrame
