@@ -322,3 +322,36 @@ def test_import_frames_with_a_model_folder_of_ones_own(tmp_path: Path, monkeypat
     assert main(["import", "frames", str(folder), "--intrinsics", str(tmp_path / "cal.json"),
                  "--out", str(tmp_path / "u")]) == 2
     assert not (tmp_path / "u").exists()
+
+
+def test_rosbag_bad_messages_and_topics_are_one_line_naming_the_bag(tmp_path: Path,
+                                                                   capfd: pytest.CaptureFixture[str]) -> None:
+    """A palm topic that is the image topic was accepted (palms all zero); an image whose row
+    step is shorter than its width was an internal ValueError; a message's problem now names
+    the bag, the topic and the time."""
+    imgs, hands = _images(3, seed=2), _hand_values(3, seed=3)
+    bag = tmp_path / "b.bag"
+    _write_bag(bag, 1, imgs, hands, [np.zeros(11)])
+    with pytest.raises(VtbenchError, match="--palm-topic '/camera/image' has type sensor_msgs/msg/Image"):
+        import_rosbag(bag, tmp_path / "a", object_name=OBJECT, palm_topic="/camera/image")
+    # a damaged step: one Image (and CameraInfo) written by hand
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    hdr = T["std_msgs/msg/Header"](seq=0, stamp=T["builtin_interfaces/msg/Time"](sec=1, nanosec=0), frame_id="c")
+    img = T["sensor_msgs/msg/Image"](header=hdr, height=H, width=W, encoding="bgr8", is_bigendian=0, step=10,
+                                     data=imgs[0].ravel().copy())
+    bad = tmp_path / "step.bag"
+    with Writer(bad) as w:
+        c = w.add_connection("/camera/image", "sensor_msgs/msg/Image", typestore=ts)
+        w.write(c, 1_000_000_000, ts.serialize_ros1(img, "sensor_msgs/msg/Image"))
+    capfd.readouterr()
+    assert main(["import", "rosbag", str(bad), "--out", str(tmp_path / "o"), "--object", OBJECT,
+                 "--calibration", str(_calib(tmp_path / "cal.json"))]) == 2
+    cap = capfd.readouterr()
+    lines = (cap.out + cap.err).splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and "/camera/image message at t=1000000000 ns" in lines[0] \
+        and "row step of 10 bytes" in lines[0], lines
+    assert not (tmp_path / "o").exists()

@@ -140,6 +140,9 @@ def image_to_bgr(msg: Any, msgtype: str) -> NDArray[np.uint8]:
     if enc not in chans:
         raise VtbenchError(f"unsupported image encoding {msg.encoding!r}; supported: {', '.join(sorted(chans))}, mono16, bayer_*8")
     c = chans[enc]
+    if h <= 0 or w <= 0 or step < w * c:
+        raise VtbenchError(f"image of {w}x{h} pixels in {msg.encoding!r} has a row step of {step} bytes, expected at least"
+                           f" width*{c} = {w * c} (a damaged or mislabelled message)")
     px = np.ascontiguousarray(rows[:, : w * c]).reshape(h, w, c) if c > 1 else np.ascontiguousarray(rows[:, :w])
     if enc in ("bgr8", "8uc3"):
         return px
@@ -156,7 +159,7 @@ def image_to_bgr(msg: Any, msgtype: str) -> NDArray[np.uint8]:
     return cv2.cvtColor(px, cv2.COLOR_GRAY2BGR)
 
 
-def camera_info_from_msg(msg: Any, fps: float = 30.0) -> CameraInfo:
+def camera_info_from_msg(msg: Any, fps: float = 30.0, where: str = "CameraInfo message") -> CameraInfo:
     K = np.asarray(_field(msg, "k", "K"), dtype=float).reshape(3, 3)
     D = np.asarray(_field(msg, "d", "D"), dtype=float).ravel()
     model = str(getattr(msg, "distortion_model", "plumb_bob") or "plumb_bob")
@@ -168,7 +171,7 @@ def camera_info_from_msg(msg: Any, fps: float = 30.0) -> CameraInfo:
     elif D.size not in (4, 5, 8):
         D = np.concatenate([D, np.zeros(5)])[:5] if D.size < 5 else D[:8]
     return CameraInfo.from_json({"width": int(msg.width), "height": int(msg.height), "K": K.tolist(),
-                                 "dist": D.tolist(), "fps": fps}, "CameraInfo message")
+                                 "dist": D.tolist(), "fps": fps}, where)
 
 
 def _stamp_ns(msg: Any) -> int | None:
@@ -221,6 +224,9 @@ def _pick(topics: dict[str, str], types: Sequence[str], chosen: str | None, what
             raise VtbenchError(f"{option} {chosen!r} is not in the bag; topics: {', '.join(sorted(topics))}")
         if topics[chosen] not in types and what != "palm":
             raise VtbenchError(f"{option} {chosen!r} has type {topics[chosen]}, expected {' or '.join(types)}")
+        if what == "palm" and (topics[chosen] in (*IMAGE_TYPES, INFO_TYPE) or topics[chosen].endswith("/msg/Hand")):
+            raise VtbenchError(f"{option} {chosen!r} has type {topics[chosen]}; the palm topic carries the 11 palm"
+                               " pressures (a message with a 'data' array, e.g. std_msgs/Float32MultiArray)")
         return chosen
     cands = sorted(t for t, ty in topics.items() if ty in types and (name_hint is None or name_hint in t.lower()))
     if len(cands) == 1:
@@ -264,13 +270,13 @@ def import_rosbag(
         raise VtbenchError(f"--stamp must be 'bag' or 'header', got {stamp!r}")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise VtbenchError("refusing to overwrite an existing trial folder; choose a new --out", out)
+    contact_threshold = check_contact_threshold(contact_threshold)
     obj = check_object(object_name, object_dir)
     tag_list = load_tag_layout(tags)
     user_events = load_events_file(events)
     calib = load_calibration(calibration) if calibration is not None else None
     paths = _bag_paths(bag)
     rtypes = reflex_types(msg_dirs)
-    contact_threshold = check_contact_threshold(contact_threshold)
     default_ts = get_typestore(Stores.ROS1_NOETIC if paths[0].suffix == ".bag" else Stores.ROS2_HUMBLE)
     default_ts.register(rtypes)
     try:
@@ -291,14 +297,26 @@ def import_rosbag(
         info_t = _pick(topics, (INFO_TYPE,), info_topic, "CameraInfo", "--info-topic", calib is None)
         conns = {t: [c for c in reader.connections if c.topic == t] for t in (img_t, hand_t, palm_t, info_t) if t}
 
+        def at(topic: str, t_ns: int, fn: Callable[..., Any], *args: Any) -> Any:
+            """``fn(*args)`` for a message of ``topic``: its problem names the bag, topic and time."""
+            try:
+                return fn(*args)
+            except VtbenchError as e:
+                if e.path is not None:
+                    raise
+                raise VtbenchError(f"{topic} message at t={t_ns} ns: {e.message}", bag) from None
+            except Exception as e:  # rosbags' deserializer on a damaged message
+                raise VtbenchError(f"{topic} message at t={t_ns} ns cannot be decoded ({type(e).__name__}: {e});"
+                                   " the bag is damaged", bag) from None
+
         def first(topic: str) -> tuple[int, Any]:
             for c, t, raw in reader.messages(connections=conns[topic]):
-                return t, reader.deserialize(raw, c.msgtype)
+                return t, at(topic, t, reader.deserialize, raw, c.msgtype)
             raise VtbenchError(f"topic {topic} has no messages", bag)
 
         assert img_t is not None
-        _, img0_msg = first(img_t)
-        img0 = image_to_bgr(img0_msg, topics[img_t])
+        t_img0, img0_msg = first(img_t)
+        img0 = at(img_t, t_img0, image_to_bgr, img0_msg, topics[img_t])
         n_img = sum(c.msgcount for c in conns[img_t])
         fps = (n_img - 1) / max((reader.end_time - reader.start_time) / 1e9, 1e-9) if n_img > 1 else 30.0
         if calib is not None:
@@ -306,7 +324,7 @@ def import_rosbag(
             where: str | Path = Path(str(calibration))
         else:
             assert info_t is not None
-            cam, cjson = camera_info_from_msg(first(info_t)[1]), {}
+            cam, cjson = camera_info_from_msg(first(info_t)[1], where=f"{bag} {info_t}"), {}
             where = f"{bag} {info_t}"
         check_calibration_matches(cam, img0.shape[1], img0.shape[0], where)
         cam = replace(cam, fps=float(round(fps, 3)))
@@ -332,22 +350,22 @@ def import_rosbag(
                 done += 1
                 if progress is not None and done % 50 == 0:
                     progress(done, total)
-                msg = reader.deserialize(raw, c.msgtype)
+                msg = at(c.topic, t_bag, reader.deserialize, raw, c.msgtype)
                 if c.topic == img_t:
                     t = _stamp_ns(msg) if stamp == "header" else None
                     t = int(t_bag) if t is None or t == 0 else t
                     if last_frame_t is not None and t <= last_frame_t:
                         n_skipped += 1
                         continue
-                    img = image_to_bgr(msg, c.msgtype)
+                    img = at(c.topic, t_bag, image_to_bgr, msg, c.msgtype)
                     if img.shape != img0.shape:
                         raise VtbenchError(f"image at t={t} ns is {img.shape[1]}x{img.shape[0]}, the first is {img0.shape[1]}x{img0.shape[0]}", bag)
                     writer.add_frame(t, img)
                     last_frame_t = t
                 elif c.topic == palm_t:
-                    palm, palm_seen = palm_from_msg(msg), True
+                    palm, palm_seen = at(c.topic, t_bag, palm_from_msg, msg), True
                 else:
-                    preshape, prox, dist, p27, c27 = hand_from_msg(msg)
+                    preshape, prox, dist, p27, c27 = at(c.topic, t_bag, hand_from_msg, msg)
                     if palm_t is not None and not palm_seen:
                         n_hand_before_palm += 1
                     pressure = np.concatenate([p27, palm])
@@ -372,6 +390,10 @@ def import_rosbag(
             writer.close()
             shutil.rmtree(out, ignore_errors=True)
             raise
+    except VtbenchError as e:  # a message's or topic's problem: name the bag
+        if e.path is not None:
+            raise
+        raise VtbenchError(e.message, bag) from None
     finally:
         reader.close()
     return load_imported(out, bag)
