@@ -1996,6 +1996,12 @@ def _(tmp, t):
             "--contact-threshold", "nan"], ["--contact-threshold", "nan"]
 
 
+@case("import bop --max-age-s inf (was an internal OverflowError)")
+def _(tmp, t):
+    return ["import", "bop", str(_file(tmp / "r.csv")), "--dataset", str(tmp), "--max-age-s", "inf"], \
+        ["--max-age-s", "inf"]
+
+
 @case("record --fps 0 (was an internal ZeroDivisionError)")
 def _(tmp, t):
     return [*_record_args(tmp), "--fps", "0"], ["--fps", "0"]

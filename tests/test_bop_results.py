@@ -144,3 +144,48 @@ def test_import_fails_at_once_while_a_trial_is_locked(export, capfd: pytest.Capt
     lines = (cap.out + cap.err).splitlines()
     assert len(lines) == 1 and "in use by vtbench eval" in lines[0], lines
     assert sorted(p.name for p in (trial / "derived").rglob("*") if p.name != ".lock") == before
+
+
+def test_import_checks_every_scene_before_writing_any(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    """A bad im_id in the second scene failed the import after the first scene's track had been
+    stored (exit status 2 with derived files written); now nothing is written."""
+    ds = tmp_path / "ds"
+    make_moving_trial(ds / "obj" / "moving-1")
+    make_moving_trial(ds / "obj" / "moving-2", seed=4, trial_id="moving-2")
+    out = tmp_path / "vtb"
+    assert main(["export", "bop", str(ds), "--out", str(out), "--no-masks", "--results"]) == 0
+    res = out / "results" / "vision-run0_vtb-test.csv"
+    lines = res.read_text().splitlines()
+    last = lines[-1].split(",")
+    assert last[0] == "2"
+    last[1] = "999"
+    res.write_text("\n".join([*lines[:-1], ",".join(last)]) + "\n")
+    capfd.readouterr()
+    assert main(["import", "bop", str(res), "--dataset", str(out), "--name", "mybop"]) == 2
+    cap = capfd.readouterr()
+    err = (cap.out + cap.err).splitlines()
+    assert len(err) == 1 and "im_id 999 is not a frame of scene 2" in err[0], err
+    assert not list(ds.rglob("mybop"))
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (lambda m: m.pop("scenes"), "mapping 'scenes' must be a non-empty object"),
+    (lambda m: m["scenes"]["1"].pop("obj_id"), "mapping scene 1: obj_id must be an integer"),
+    (lambda m: m.__setitem__("objects", {"a": {}}), "mapping 'objects' has the id 'a'"),
+    (lambda m: m["scenes"]["1"].__setitem__("trial_id", 5), "mapping scene 1: trial_id must be a string"),
+])
+def test_a_damaged_mapping_is_one_line(export, tmp_path: Path, capfd: pytest.CaptureFixture[str], edit,
+                                       needle: str) -> None:
+    """vtbench_bop.json without a key the import reads was an internal KeyError/AttributeError."""
+    _, out = export
+    m = json.loads((out / "vtbench_bop.json").read_text())
+    edit(m)
+    ds = tmp_path / "vtb"
+    ds.mkdir()
+    (ds / "vtbench_bop.json").write_text(json.dumps(m))
+    capfd.readouterr()
+    assert main(["import", "bop", str(out / "results" / "vision-run0_vtb-test.csv"), "--dataset", str(ds),
+                 "--name", "mapbop"]) == 2
+    cap = capfd.readouterr()
+    err = (cap.out + cap.err).splitlines()
+    assert len(err) == 1 and needle in err[0] and "vtbench_bop.json" in err[0], err

@@ -530,7 +530,29 @@ def load_mapping(export_dir: str | Path) -> dict[str, Any]:
     m = read_json(p)
     if not isinstance(m, dict) or m.get("format") != "vtbench-bop" or m.get("version") != MAPPING_VERSION:
         raise VtbenchError(f"unsupported mapping file (expected format vtbench-bop version {MAPPING_VERSION})", p)
+    _check_mapping(m, p)
     return m
+
+
+def _check_mapping(m: dict[str, Any], p: Path) -> None:
+    """The parts of ``vtbench_bop.json`` the import reads: ``scenes`` (scene id -> trial_id,
+    trial_path, trial_relpath, obj_id) and ``objects`` (obj id -> ...); a damaged or hand-edited
+    file is a VtbenchError naming the field (it was an internal KeyError)."""
+    fix = "re-export with `vtbench export bop`"
+    for key in ("scenes", "objects"):
+        if not isinstance(m.get(key), dict) or not m[key]:
+            raise VtbenchError(f"mapping {key!r} must be a non-empty object of ids, got {m.get(key)!r}; {fix}", p)
+        bad = [k for k in m[key] if not (isinstance(k, str) and k.isdigit())]
+        if bad:
+            raise VtbenchError(f"mapping {key!r} has the id {bad[0]!r}, expected positive integers; {fix}", p)
+    for sid, s in m["scenes"].items():
+        if not isinstance(s, dict):
+            raise VtbenchError(f"mapping scene {sid} must be an object, got {s!r}; {fix}", p)
+        for key, kind in (("trial_id", str), ("trial_path", str), ("trial_relpath", str), ("obj_id", int)):
+            v = s.get(key)
+            if not isinstance(v, kind) or isinstance(v, bool):
+                what = "a string" if kind is str else "an integer"
+                raise VtbenchError(f"mapping scene {sid}: {key} must be {what}, got {v!r}; {fix}", p)
 
 
 def _resolve_trial(entry: dict[str, Any], export_dir: Path, trials_root: Path | None) -> Path:
@@ -590,6 +612,8 @@ def import_bop_results(
     name = check_estimator_name(name if name is not None else default_name(results))
     if run < 0:
         raise VtbenchError(f"--run must be >= 0, got {run}")
+    if not (math.isfinite(max_age_s) and max_age_s >= 0):
+        raise VtbenchError(f"--max-age-s must be a finite number of seconds >= 0, got {max_age_s}")
     mapping = load_mapping(export_dir)
     rows = read_bop_results(results)
     if not rows:
@@ -613,10 +637,20 @@ def import_bop_results(
 
     tdirs = {sid: _resolve_trial(scenes[str(sid)], export_dir, Path(trials_root) if trials_root else None)
              for sid in sorted(by_scene)}
+    for sid in sorted(by_scene):  # every row checked before any trial is written
+        trial = load_trial(tdirs[sid], check_frames=False)
+        _check_im_ids(by_scene[sid], sid, trial.n_frames, trial.trial_id, results)
     with derived_locks(tdirs.values(), "import bop"):  # every trial or none, before any work
         done = dict(_import_scene(tdirs[sid], by_scene[sid], sid, name, run, max_age_s, results)
                     for sid in sorted(by_scene))
     return BopImport(name, run, done, len(rows), n_other)
+
+
+def _check_im_ids(scene_rows: list[BopResult], sid: int, n: int, trial_id: str, results: Path) -> None:
+    for r in scene_rows:
+        if not 0 <= r.im_id < n:
+            raise VtbenchError(f"line {r.line}: im_id {r.im_id} is not a frame of scene {sid} "
+                               f"(trial {trial_id!r} has frames 0..{n - 1})", results)
 
 
 def _import_scene(tdir: Path, scene_rows: list[BopResult], sid: int, name: str, run: int, max_age_s: float,
@@ -626,11 +660,9 @@ def _import_scene(tdir: Path, scene_rows: list[BopResult], sid: int, name: str, 
     ctx = load_context(tdir, check_frames=False)
     trial, gt = ctx.trial, ctx.groundtruth
     n = trial.n_frames
+    _check_im_ids(scene_rows, sid, n, trial.trial_id, results)
     best: dict[int, BopResult] = {}
     for r in scene_rows:
-        if not 0 <= r.im_id < n:
-            raise VtbenchError(f"line {r.line}: im_id {r.im_id} is not a frame of scene {sid} "
-                               f"(trial {trial.trial_id!r} has frames 0..{n - 1})", results)
         if r.im_id not in best or r.score > best[r.im_id].score:
             best[r.im_id] = r
     T = np.full((n, 4, 4), np.nan)
