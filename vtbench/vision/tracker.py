@@ -6,8 +6,10 @@ dense optical flow (``cv2.DISOpticalFlow``) from that augmented-reality image to
 lifts the flow vectors on the object to 3D through the rendered depth, and solves the rigid
 motion that best explains the flowed 2D positions (trimmed Levenberg-Marquardt PnP from the
 current pose). Because the flow compares the scene hypothesis with the observed image, the
-tracker does not drift, and the share of the object's rendered silhouette whose flow is
-forward-backward consistent and agrees with the solved motion is its reliability.
+tracker does not drift, and the share of the object's textured silhouette samples (textured in
+the model's own rendering) whose flow is forward-backward consistent and agrees with the solved
+motion is its reliability. A rendering made at a pose whose image is within ``converged_px`` of
+the current estimate's stands for a new one (``VisionParams.reuse_render``).
 
 Occlusion by the hand: the hand's link meshes are rendered at the hand pose known from its
 tag; every object pixel whose rendered depth is behind the (slightly dilated) rendered hand is
