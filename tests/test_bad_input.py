@@ -375,6 +375,29 @@ def _(tmp, t):
     return ["eval", str(t), "--set", "tactile.sigma_c=[1,2]"], ["tactile.sigma_c", "number"]
 
 
+@case("eval --set tactile=1 (a section, not a setting)")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "tactile=1"], ["'tactile=1'", "is a section", "tactile.KEY=value"]
+
+
+@case("eval --sdf-backend with --set tactile.sdf_backend too")
+def _(tmp, t):
+    return (["eval", str(t), "--sdf-backend", "grid", "--set", "tactile.sdf_backend=bogus"],
+            ["--sdf-backend grid", "tactile.sdf_backend=bogus", "give one"])
+
+
+@case("sweep --set fixing a key that --param sweeps")
+def _(tmp, t):
+    return (["sweep", str(t), "-p", "tactile.n_particles=10", "--set", "tactile.n_particles=20", "--out",
+             str(tmp / "out")], ["--set tactile.n_particles=20", "--param sweeps"])
+
+
+@case("sim --set timing={duration_s=1} (a whole table)")
+def _(tmp, t):
+    return (["sim", "--out", str(tmp / "out"), "--set", "timing={duration_s=1}"],
+            ["'timing={duration_s=1}'", "is a section"])
+
+
 @case("eval --set fusion.variant=1")
 def _(tmp, t):
     return ["eval", str(t), "--set", "eval.vision_max_age_s=soon"], ["eval.vision_max_age_s", "'soon'", "number"]

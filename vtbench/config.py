@@ -155,6 +155,9 @@ def apply_overrides(cfg: dict[str, Any], overrides: list[str],
             if renamed and len(keys) == 2:
                 check_renamed(keys[0], keys[-1:], renamed.get(keys[0], ()), f"--set {text}")
             raise VtbenchError(f"override {text!r}: no key {keys[-1]!r}; known: {sorted(node)}")
+        if isinstance(node[keys[-1]], dict):  # a whole table: its keys would skip every check
+            raise VtbenchError(f"override {text!r}: {'.'.join(keys)!r} is a section, not a setting; give one key of it,"
+                               f" {'.'.join(keys)}.KEY=value (known: {sorted(node[keys[-1]])})")
         check_type(".".join(keys), value, node[keys[-1]], f"--set {text}")
         node[keys[-1]] = value
     return out

@@ -56,6 +56,10 @@ def register(app: typer.Typer) -> None:
 
         names = parse_estimators(estimators)  # validated here
         if sdf_backend is not None:
+            both = [o for o in overrides if o.split("=", 1)[0].strip() == "tactile.sdf_backend"]
+            if both:  # one would silently win over the other (and a bad value go unchecked)
+                raise VtbenchError(f"--sdf-backend {sdf_backend} and --set {both[0]} both choose the tactile"
+                                   " filter's signed distances; give one of them")
             overrides = [*overrides, f'tactile.sdf_backend="{sdf_backend}"']
         cfg = load_config(config, overrides)
         trials = find_trials(path)
