@@ -28,6 +28,24 @@ def test_parse_grid_rejects(bad):
         parse_grid(bad)
 
 
+@pytest.mark.parametrize(("bad", "needles"), [
+    # a setting twice was evaluated twice and tabulated twice (its frames counted double)
+    (["vision.ransac_reproj_px=2.0,2.0"], ["'vision.ransac_reproj_px=2.0,2.0'", "2.0 twice"]),
+    (["tactile.n_particles=10,10.0"], ["10.0 twice"]),
+    # the second axis replaced the first in every setting: two identical settings
+    (["tactile.n_particles=10,20", "tactile.n_particles=30"], ["'tactile.n_particles=30'", "same key"]),
+    # a grid too large to validate and hold up front (10^6 configs)
+    ([f"tactile.n_particles={','.join(map(str, range(1, 1001)))}",
+      f"tactile.sigma_c={','.join(str(0.001 * i) for i in range(1, 1001))}"], ["1,000,000 settings", "1000 x 1000"]),
+])
+def test_parse_grid_refuses_repeats_and_huge_grids(bad, needles):
+    with pytest.raises(VtbenchError) as e:
+        parse_grid(bad)
+    for n in needles:
+        assert n in str(e.value), (n, str(e.value))
+    assert parse_grid(["tactile.use_input=true,false"]) == [{"tactile.use_input": True}, {"tactile.use_input": False}]
+
+
 def test_setting_overrides_reach_the_config_with_their_types():
     s = {"tactile.n_particles": 300, "tactile.sdf_backend": "open3d", "tactile.use_input": False,
          "tactile.sigma_c": 0.004}

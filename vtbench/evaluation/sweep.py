@@ -28,6 +28,7 @@ from vtbench.evaluation.pipeline import compute_trial, ensure_groundtruth
 from vtbench.io import atomic
 from vtbench.io.trial import check_frames_readable, load_trial
 
+MAX_SETTINGS = 10_000  # settings of one sweep: each is validated (and held) up front, then evaluated on every trial
 SWEEP_COLUMNS = ["setting", "estimator", "pos_mean_cm", "pos_std_cm", "rot_mean_deg", "rot_std_deg", "n_frames",
                  "coverage"]
 
@@ -37,6 +38,7 @@ def parse_grid(params: list[str]) -> list[dict[str, Any]]:
     if not params:
         raise VtbenchError("give at least one --param section.key=v1,v2,...")
     axes: list[tuple[str, list[Any]]] = []
+    given: dict[str, str] = {}
     for p in params:
         if "=" not in p:
             raise VtbenchError(f"--param {p!r} must look like section.key=v1,v2,...")
@@ -44,7 +46,20 @@ def parse_grid(params: list[str]) -> list[dict[str, Any]]:
         vals = [parse_override(f"{key}={v.strip()}")[1] for v in values.split(",") if v.strip()]
         if not vals:
             raise VtbenchError(f"--param {p!r} lists no values")
+        if key.strip() in given:  # the later axis would replace the earlier one in every setting
+            raise VtbenchError(f"--param {given[key.strip()]!r} and --param {p!r} sweep the same key; give its values"
+                               " in one --param")
+        for i, v in enumerate(vals):  # a setting twice would be evaluated and tabulated twice
+            if any(v == w and isinstance(v, bool) == isinstance(w, bool) for w in vals[:i]):
+                raise VtbenchError(f"--param {p!r} lists the value {v!r} twice; give each value once")
+        given[key.strip()] = p
         axes.append((key.strip(), vals))
+    n = 1
+    for _, v in axes:
+        n *= len(v)
+    if n > MAX_SETTINGS:
+        raise VtbenchError(f"--param: the grid has {n:,} settings ({' x '.join(str(len(v)) for _, v in axes)}), over"
+                           f" {MAX_SETTINGS:,}; sweep fewer values (or split the grid into several sweeps)")
     return [dict(zip([k for k, _ in axes], combo)) for combo in itertools.product(*[v for _, v in axes])]
 
 
@@ -98,6 +113,10 @@ def sweep(
     """Returns (errors table, cost table): one row per setting and estimator."""
     grid = parse_grid(params)
     base = list(overrides or [])
+    for o in base:  # a fixed override of a swept key would be replaced in every setting
+        if o.split("=", 1)[0].strip() in grid[0]:
+            raise VtbenchError(f"--set {o} fixes a key that --param sweeps ({o.split('=', 1)[0].strip()}); drop one of"
+                               " them")
     cfgs: list[EvalConfig] = [load_config(config_path, base + _overrides(s)) for s in grid]  # validate all first
     for p in trial_dirs:
         ensure_groundtruth(check_frames_readable(load_trial(p), crc=True), cfgs[0])
