@@ -685,6 +685,29 @@ def _(tmp, t):
     return ["tune", str(t), "--out", str(tmp / "o.toml"), "--scale", "0"], ["--scale"]
 
 
+@case("tune --scale inf (it wrote R = inf, which eval then failed on internally)")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(tmp / "o.toml"), "--scale", "inf"], ["--scale", "finite", "inf"]
+
+
+@case("eval --config: fusion.r_vision_sigma with inf")
+def _(tmp, t):
+    c = _file(tmp / "c.toml", "[fusion]\nr_vision_sigma = [inf, 0.01, 0.01, 0.02, 0.02, 0.02]\n")
+    return ["eval", str(t), "--config", str(c)], ["c.toml", "r_vision_sigma", "finite", "inf"]
+
+
+@case("eval --set fusion.r_vision_sigma with nan (passed the > 0 check)")
+def _(tmp, t):
+    return (["eval", str(t), "--set", "fusion.r_vision_sigma=[nan,0.01,0.01,0.02,0.02,0.02]"],
+            ["--set fusion.r_vision_sigma", "finite", "nan"])
+
+
+@case("eval --set fusion.q_sigma_per_sqrt_s with 1e300 (its square overflows)")
+def _(tmp, t):
+    return (["eval", str(t), "--set", "fusion.q_sigma_per_sqrt_s=[1e300,0.01,0.01,0.03,0.03,0.03]"],
+            ["q_sigma_per_sqrt_s", "finite", "1e+300"])
+
+
 @case("sweep --workers 0")
 def _(tmp, t):
     return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(tmp / "sw"), "--workers", "0"], \

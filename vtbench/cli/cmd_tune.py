@@ -33,8 +33,8 @@ def register(app: typer.Typer) -> None:
         from vtbench.io.atomic import check_writable_file
         from vtbench.io.trial import check_out_not_raw, find_trials
 
-        if not scale > 0:
-            raise VtbenchError(f"--scale must be > 0, got {scale}")
+        if not 0 < scale < float("inf"):
+            raise VtbenchError(f"--scale must be a finite number > 0, got {scale}")
         check_writable_file(out, "--out")  # before computing anything
         cfg = load_config(config, overrides)
         trials = find_trials(dataset)

@@ -201,7 +201,10 @@ def load_config(path: str | Path | None, overrides: list[str] | None = None) -> 
             d[sec].update(vals)
         where = path
     if overrides:
+        if path is not None:
+            EvalConfig.from_dict(d, where)  # the file alone, so that its own errors name it
         d = apply_overrides(d, overrides, RENAMED)
+        where = "--set " + " ".join(overrides)  # a value only the overrides brought: name them, not "defaults"
     return EvalConfig.from_dict(d, where)
 
 

@@ -116,8 +116,10 @@ class FusionParams:
             raise ValueError(f"fusion variant must be one of {VARIANTS}, got {self.variant!r}")
         for name in ("r_vision_sigma", "r_tactile_sigma", "q_sigma_per_sqrt_s", "q_free_sigma_per_sqrt_s"):
             v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape != (6,) or np.any(v <= 0):
-                raise ValueError(f"{name} needs 6 positive values, got {v.tolist()}")
+            with np.errstate(over="ignore"):  # NaN passed v <= 0; inf (or a square that is) broke the filter
+                bad = v.shape != (6,) or not np.all(np.isfinite(v * v)) or np.any(~(v > 0))
+            if bad:
+                raise ValueError(f"{name} needs 6 positive finite values, got {v.tolist()}")
         if self.tactile_update not in ("kalman", "ci"):
             raise ValueError(f"tactile_update must be 'kalman' or 'ci', got {self.tactile_update!r}")
         if self.tactile_cov not in TACTILE_COVS:
