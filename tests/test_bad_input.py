@@ -760,6 +760,21 @@ def _(tmp, t):
     return ["bench", "--only", "pf,nosuch"], ["nosuch"]
 
 
+@case("bench --duration inf (the eval section failed after the others ran)")
+def _(tmp, t):
+    return ["bench", "--only", "eval", "--duration", "inf"], ["--duration", "finite", "inf"]
+
+
+@case("bench --duration 1e9 (a MemoryError in the eval section)")
+def _(tmp, t):
+    return ["bench", "--only", "eval", "--duration", "1e9"], ["--duration 1e+09", "3600", "shorter"]
+
+
+@case("sim --duration 1e9 (an internal MemoryError, 224 GiB)")
+def _(tmp, t):
+    return ["sim", "--duration", "1e9", "--out", str(tmp / "o")], ["--duration 1e+09", "3600", "shorter"]
+
+
 @case("bench --duration 0")
 def _(tmp, t):
     return ["bench", "--quick", "--only", "eval", "--duration", "0"], ["--duration"]

@@ -585,8 +585,8 @@ def run_bench(
     quote). ``pin``: measure on one CPU. ``trial``: evaluate a copy of this trial folder instead
     of generating the synthetic one.
     """
-    if not duration_s > 0:
-        raise VtbenchError(f"--duration must be > 0 seconds, got {duration_s}")
+    if not 0 < duration_s < float("inf"):
+        raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration_s}")
     report = progress or (lambda msg: None)
     res = BenchResult(settings={"quick": quick, "pin_one_core": pin, "seed": seed, "duration_s": duration_s,
                                 "trial": str(trial) if trial else None,

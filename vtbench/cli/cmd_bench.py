@@ -35,8 +35,13 @@ def register(app: typer.Typer) -> None:
         from vtbench.io.trial import load_trial
 
         sections = parse_sections(only)
-        if not duration > 0:
-            raise VtbenchError(f"--duration must be > 0 seconds, got {duration}")
+        if not 0 < duration < float("inf"):
+            raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration}")
+        from vtbench.sim.scenario import MAX_DURATION_S
+
+        if duration > MAX_DURATION_S:  # checked here, not in the eval section after the others ran
+            raise VtbenchError(f"--duration {duration:g} s is over {MAX_DURATION_S} s (an hour): a synthetic trial this"
+                               " long does not fit in memory; give a shorter one")
         if json_path is not None:
             atomic.check_writable_file(json_path, "--json")  # before measuring anything
         if trial is not None:

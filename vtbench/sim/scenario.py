@@ -379,9 +379,15 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
         raise VtbenchError(f"with --set {' '.join(overrides)}: {e.message}") from None
 
 
+MAX_DURATION_S = 3600  # longest synthetic trial: its streams are planned in memory up front
+
+
 def with_duration(sc: Scenario, duration_s: float) -> Scenario:
     """The scenario with its whole timeline scaled so the trial lasts ``duration_s`` seconds."""
     if not 0 < duration_s < float("inf"):
         raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration_s}")
+    if duration_s > MAX_DURATION_S:  # 1e9 s ended in an internal MemoryError (224 GiB of samples)
+        raise VtbenchError(f"--duration {duration_s:g} s is over {MAX_DURATION_S} s (an hour): a synthetic trial"
+                           " this long does not fit in memory; give a shorter one")
     t = dataclasses.replace(sc.timing, time_scale=float(duration_s) / sc.timing.duration_s)
     return dataclasses.replace(sc, timing=t)
