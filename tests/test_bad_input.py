@@ -375,6 +375,29 @@ def _(tmp, t):
     return ["eval", str(t), "--set", "tactile.sigma_c=[1,2]"], ["tactile.sigma_c", "number"]
 
 
+@case("eval --set tactile=1 (a section, not a setting)")
+def _(tmp, t):
+    return ["eval", str(t), "--set", "tactile=1"], ["'tactile=1'", "is a section", "tactile.KEY=value"]
+
+
+@case("eval --sdf-backend with --set tactile.sdf_backend too")
+def _(tmp, t):
+    return (["eval", str(t), "--sdf-backend", "grid", "--set", "tactile.sdf_backend=bogus"],
+            ["--sdf-backend grid", "tactile.sdf_backend=bogus", "give one"])
+
+
+@case("sweep --set fixing a key that --param sweeps")
+def _(tmp, t):
+    return (["sweep", str(t), "-p", "tactile.n_particles=10", "--set", "tactile.n_particles=20", "--out",
+             str(tmp / "out")], ["--set tactile.n_particles=20", "--param sweeps"])
+
+
+@case("sim --set timing={duration_s=1} (a whole table)")
+def _(tmp, t):
+    return (["sim", "--out", str(tmp / "out"), "--set", "timing={duration_s=1}"],
+            ["'timing={duration_s=1}'", "is a section"])
+
+
 @case("eval --set fusion.variant=1")
 def _(tmp, t):
     return ["eval", str(t), "--set", "eval.vision_max_age_s=soon"], ["eval.vision_max_age_s", "'soon'", "number"]
@@ -662,6 +685,29 @@ def _(tmp, t):
     return ["tune", str(t), "--out", str(tmp / "o.toml"), "--scale", "0"], ["--scale"]
 
 
+@case("tune --scale inf (it wrote R = inf, which eval then failed on internally)")
+def _(tmp, t):
+    return ["tune", str(t), "--out", str(tmp / "o.toml"), "--scale", "inf"], ["--scale", "finite", "inf"]
+
+
+@case("eval --config: fusion.r_vision_sigma with inf")
+def _(tmp, t):
+    c = _file(tmp / "c.toml", "[fusion]\nr_vision_sigma = [inf, 0.01, 0.01, 0.02, 0.02, 0.02]\n")
+    return ["eval", str(t), "--config", str(c)], ["c.toml", "r_vision_sigma", "finite", "inf"]
+
+
+@case("eval --set fusion.r_vision_sigma with nan (passed the > 0 check)")
+def _(tmp, t):
+    return (["eval", str(t), "--set", "fusion.r_vision_sigma=[nan,0.01,0.01,0.02,0.02,0.02]"],
+            ["--set fusion.r_vision_sigma", "finite", "nan"])
+
+
+@case("eval --set fusion.q_sigma_per_sqrt_s with 1e300 (its square overflows)")
+def _(tmp, t):
+    return (["eval", str(t), "--set", "fusion.q_sigma_per_sqrt_s=[1e300,0.01,0.01,0.03,0.03,0.03]"],
+            ["q_sigma_per_sqrt_s", "finite", "1e+300"])
+
+
 @case("sweep --workers 0")
 def _(tmp, t):
     return ["sweep", str(t), "--param", "tactile.n_particles=10,20", "--out", str(tmp / "sw"), "--workers", "0"], \
@@ -712,6 +758,21 @@ def _(tmp, t):
 @case("bench --only unknown")
 def _(tmp, t):
     return ["bench", "--only", "pf,nosuch"], ["nosuch"]
+
+
+@case("bench --duration inf (the eval section failed after the others ran)")
+def _(tmp, t):
+    return ["bench", "--only", "eval", "--duration", "inf"], ["--duration", "finite", "inf"]
+
+
+@case("bench --duration 1e9 (a MemoryError in the eval section)")
+def _(tmp, t):
+    return ["bench", "--only", "eval", "--duration", "1e9"], ["--duration 1e+09", "3600", "shorter"]
+
+
+@case("sim --duration 1e9 (an internal MemoryError, 224 GiB)")
+def _(tmp, t):
+    return ["sim", "--duration", "1e9", "--out", str(tmp / "o")], ["--duration 1e+09", "3600", "shorter"]
 
 
 @case("bench --duration 0")
