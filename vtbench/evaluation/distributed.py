@@ -10,16 +10,13 @@ functions must be importable top-level functions so they can be pickled.
 
 from __future__ import annotations
 
-import contextlib
 import graphlib
 import heapq
-import os
 from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from vtbench.errors import VtbenchError
-from vtbench.workers import init_worker, stop_pool
 
 T = TypeVar("T")
 
@@ -39,33 +36,15 @@ def map_tasks(
     if dask_address:
         yield from _on_dask(fn, items, dask_address, connect_timeout_s)
     elif workers > 1 and len(items) > 1:
-        from concurrent.futures import as_completed
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with _local_pool(workers) as ex:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
             futs = {ex.submit(fn, it): k for k, it in enumerate(items)}
             for f in as_completed(futs):
                 yield items[futs[f]], f.result()
     else:
         for it in items:
             yield it, fn(it)
-
-
-@contextlib.contextmanager
-def _local_pool(workers: int) -> Iterator[Any]:
-    """A ProcessPoolExecutor whose workers die with this process (:mod:`vtbench.workers`); left
-    by an exception (Ctrl-C included) it ends its workers at once instead of running the queued
-    tasks to the end."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    ex = ProcessPoolExecutor(max_workers=workers, initializer=init_worker, initargs=(os.getpid(),))
-    try:
-        yield ex
-    except BaseException:
-        procs = list((getattr(ex, "_processes", None) or {}).values())
-        ex.shutdown(wait=False, cancel_futures=True)
-        stop_pool(procs)
-        raise
-    ex.shutdown(wait=True)
 
 
 def _dask_client(address: str, timeout_s: float) -> Any:
@@ -170,9 +149,9 @@ def run_units(
     if dask_address:
         _run_on_dask(g, dask_address, connect_timeout_s)
     elif workers > 1:
-        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-        with _local_pool(workers) as ex:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
             g.drive(workers, lambda fn, args: ex.submit(call_unit, fn, args),
                     lambda fs: wait(fs, return_when=FIRST_COMPLETED)[0])
     else:

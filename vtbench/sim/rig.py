@@ -14,7 +14,6 @@ render seeds and the camera noise seed.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -66,7 +65,6 @@ from vtbench.sim.grasp import PAD_LINKS, GraspSolver, ObjectSDF, pad_samples
 from vtbench.sim.motion import HandPath, Segment, Tremor, camera_look_at, look_rotation, min_jerk
 from vtbench.sim.scenario import Scenario
 from vtbench.tactile.sdf import o3d_tensor, raycasting_scene
-from vtbench.workers import init_worker
 
 Array = NDArray[np.float64]
 Progress = Callable[[int, int], None]  # (done, total) frames
@@ -954,7 +952,7 @@ def generate_trial(
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")
-            pool = ctx.Pool(int(workers), initializer=init_worker, initargs=(os.getpid(), _worker_init, assets))
+            pool = ctx.Pool(int(workers), initializer=_worker_init, initargs=(assets,))
             frames = pool.imap(_worker_render, jobs, chunksize=2)
         else:
             fr = FrameRenderer(assets, nthreads=1)
@@ -975,12 +973,6 @@ def generate_trial(
                                plan.pressure[i], plan.contact[i])
                 else:
                     w.add_event(t_ns, plan.events[i][1])
-    except BaseException:
-        if pool is not None:  # interrupted or failed: the frames still queued are not rendered
-            pool.terminate()
-            pool.join()
-            pool = None
-        raise
     finally:
         if pool is not None:
             pool.close()
