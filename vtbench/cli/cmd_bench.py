@@ -30,18 +30,13 @@ def register(app: typer.Typer) -> None:
         from rich.console import Console
 
         from vtbench.bench.run import parse_sections, run_bench
-        from vtbench.errors import VtbenchError
         from vtbench.io import atomic
         from vtbench.io.trial import load_trial
 
         sections = parse_sections(only)
-        if not 0 < duration < float("inf"):
-            raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration}")
-        from vtbench.sim.scenario import MAX_DURATION_S
+        from vtbench.sim.scenario import check_duration
 
-        if duration > MAX_DURATION_S:  # checked here, not in the eval section after the others ran
-            raise VtbenchError(f"--duration {duration:g} s is over {MAX_DURATION_S} s (an hour): a synthetic trial this"
-                               " long does not fit in memory; give a shorter one")
+        check_duration(duration)  # here, not in the eval section after the others ran
         if json_path is not None:
             atomic.check_writable_file(json_path, "--json")  # before measuring anything
         if trial is not None:

@@ -382,12 +382,19 @@ def load_scenario(name_or_path: str | Path, overrides: list[str] | None = None) 
 MAX_DURATION_S = 3600  # longest synthetic trial: its streams are planned in memory up front
 
 
-def with_duration(sc: Scenario, duration_s: float) -> Scenario:
-    """The scenario with its whole timeline scaled so the trial lasts ``duration_s`` seconds."""
+def check_duration(duration_s: float) -> float:
+    """A synthetic trial's ``--duration``: finite, > 0 and at most :data:`MAX_DURATION_S`; else
+    VtbenchError (1e9 s ended in an internal MemoryError, 224 GiB of samples)."""
     if not 0 < duration_s < float("inf"):
         raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration_s}")
-    if duration_s > MAX_DURATION_S:  # 1e9 s ended in an internal MemoryError (224 GiB of samples)
+    if duration_s > MAX_DURATION_S:
         raise VtbenchError(f"--duration {duration_s:g} s is over {MAX_DURATION_S} s (an hour): a synthetic trial"
                            " this long does not fit in memory; give a shorter one")
+    return float(duration_s)
+
+
+def with_duration(sc: Scenario, duration_s: float) -> Scenario:
+    """The scenario with its whole timeline scaled so the trial lasts ``duration_s`` seconds."""
+    check_duration(duration_s)
     t = dataclasses.replace(sc.timing, time_scale=float(duration_s) / sc.timing.duration_s)
     return dataclasses.replace(sc, timing=t)
