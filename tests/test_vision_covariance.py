@@ -68,8 +68,10 @@ def test_pnp_covariance_matches_the_closed_form_jacobian():
     C_ref = _analytic_cov(T, X, 0.7)
     _assert_cov_close(C, C_ref, 1e-8)
     # the floors are added on the diagonal
-    C_floor = pnp_covariance(T, X, K, DIST, 0.7, VisionParams(), max_points=len(X))
+    floors = VisionParams(sigma_floor_m=0.002, sigma_floor_rad=0.003)
+    C_floor = pnp_covariance(T, X, K, DIST, 0.7, floors, max_points=len(X))
     np.testing.assert_allclose(np.diag(C_floor - C), [0.002**2] * 3 + [0.003**2] * 3, rtol=1e-9)
+    np.testing.assert_array_equal(pnp_covariance(T, X, K, DIST, 0.7, VisionParams(), max_points=len(X)), C)
 
 
 def test_projection_jacobian_with_distortion_matches_central_differences():

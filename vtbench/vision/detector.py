@@ -127,7 +127,7 @@ def pnp_covariance(
 ) -> NDArray[np.float64]:
     """Gauss-Newton covariance (6, 6) of a PnP pose in the camera-frame tangent space
     ``T [+] delta`` (``vtbench.pose.boxplus``): ``inflation * sigma^2 (J^T J)^-1`` plus the
-    standard-deviation floors, with J the numeric Jacobian (2N, 6) of the projections of the
+    standard-deviation floors, with J the Jacobian (2N, 6, closed form) of the projections of the
     model points ``X_obj`` (N, 3, object frame, m), each an independent measurement with image
     noise ``sigma_px`` (px); at most ``max_points`` of them, evenly subsampled."""
     X = np.asarray(X_obj, float)

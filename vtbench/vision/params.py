@@ -196,9 +196,13 @@ class VisionParams:
     residual as it is (measured on paper-sim against the exact truth, it is consistent off the
     camera ray without a factor, see docs/fusion.md; the error along the ray is the model's scale,
     which the adaptive fusion models itself). Was a hand-set 4."""
-    sigma_floor_m: float = 0.002
-    sigma_floor_rad: float = 0.003
-    """Standard-deviation floors added to the covariance diagonal (m, rad)."""
+    sigma_floor_m: float = 0.0
+    sigma_floor_rad: float = 0.0
+    """Standard deviations added to the covariance diagonal in the camera frame (m, rad). 0:
+    none. Were 2 mm and 0.003 rad, a noise model in a guard's clothes: on paper-sim (demo, 5
+    runs, exact truth) they kept the adaptive fusion's NEES at 1.9-4.2 with the same errors
+    (docs/results.md, fifteenth session). Image noise has its own floor (``pixel_sigma_px``);
+    a degenerate covariance is bounded by the fusion (``adaptive_min_sigma``, whitened)."""
 
     def __post_init__(self) -> None:
         if self.flow_preset not in ("ultrafast", "fast", "medium"):
