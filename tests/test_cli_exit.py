@@ -58,3 +58,21 @@ def test_typer_is_the_pinned_series() -> None:
     import typer
 
     assert typer.__version__.startswith("0.29.")
+
+
+@pytest.mark.parametrize("value", ["", " ", ",", " , "])
+def test_an_empty_estimator_list_is_refused(value: str, tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`-e ""` (an unset shell variable, say) ran the default estimators without a word; it is
+    refused in one line, before any trial is read, as `sweep -e ""` is."""
+    from trialfactory import make_trial
+
+    want = (f"vtbench: error: --estimators {value!r} names no estimator; give a comma list of vision, tactile,"
+            " fusion, fusion-adaptive, fusion-smoothed, vision-detect, 'default' or 'all'")
+    assert main(["eval", str(tmp_path / "no-such-trial"), "-e", value]) == 2
+    out = capsys.readouterr()
+    assert [ln for ln in (out.out + out.err).splitlines() if ln.strip()] == [want]
+    trial = make_trial(tmp_path / "t")
+    assert main(["sweep", str(trial), "-p", "tactile.n_particles=100", "-o", str(tmp_path / "sw"), "-e", value]) == 2
+    out = capsys.readouterr()
+    assert [ln for ln in (out.out + out.err).splitlines() if ln.strip()] == [want]
+    assert not (tmp_path / "sw").exists()

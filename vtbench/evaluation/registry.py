@@ -71,10 +71,14 @@ def ordered(present: Iterable[str]) -> list[str]:
 
 
 def parse(text: str) -> list[str]:
-    """``--estimators``: a comma list, ``default`` (or empty) for the default set, ``all`` for
-    every registered estimator."""
+    """``--estimators``: a comma list, ``default`` for the default set, ``all`` for every
+    registered estimator. An empty list (``-e ""``, ``-e ,``: an unset shell variable, say) is
+    refused: it would run the default set while asking for none."""
     items = [s.strip() for s in text.split(",") if s.strip()]
-    if items in ([], ["default"]):
+    if not items:
+        raise VtbenchError(f"--estimators {text!r} names no estimator; give a comma list of {', '.join(names())},"
+                           " 'default' or 'all'")
+    if items == ["default"]:
         return default_names()
     if items == ["all"]:
         return names()
