@@ -98,6 +98,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
                 "truth", "derived", "closed"):
         table.add_column(col)
     unclosed: list[str] = []
+    interrupted: list[str] = []
     invalid: list[str] = []
     timing: list[str] = []
     trials = find_trials(path)
@@ -116,6 +117,9 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         why = unclosed_reason(t)
         if why:
             unclosed.append(f"{t.path}: {why}")
+        cut = t.meta.interrupted_synthetic()  # closed, but a part of its scenario only
+        if cut:
+            interrupted.append(f"{t.path}: {cut}")
         dur = (max(t.frame_t_ns[-1], t.hand.t_ns[-1] if len(t.hand) else 0) - t.frame_t_ns[0]) / 1e9
         ge, _ = grasp_events(t.hand, t.events, *cfg.grasp_rules(t.meta.hand.contact_threshold))
         found = [n for n, v in (("close", ge.close_command_ns), ("contact", ge.first_contact_ns),
@@ -125,11 +129,11 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
             ", ".join(e.name for e in t.events), f"{ge.source}: {', '.join(found) or 'none'}",
             "yes" if t.has_truth else "no",
             ", ".join(sorted(d.name for d in t.derived_dir.iterdir())) if t.derived_dir.is_dir() else "",
-            "NO" if why else "yes",
+            "NO" if why else "interrupted" if cut else "yes",
         )
     if table.rows:
         Console().print(table)
-    for u in unclosed:
+    for u in unclosed + interrupted:
         typer.echo(u)
     for w in timing:
         typer.echo(w)
@@ -138,7 +142,8 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         for line in invalid:
             err.print(f"[red]invalid[/red] {line}", highlight=False, soft_wrap=True)
         raise VtbenchError(f"{len(invalid)} of {len(trials)} trials invalid; first: {invalid[0]}")
-    typer.echo("all trials valid" + (f"; {len(unclosed)} unclosed recording(s)" if unclosed else ""))
+    typer.echo("all trials valid" + (f"; {len(unclosed)} unclosed recording(s)" if unclosed else "")
+               + (f"; {len(interrupted)} interrupted synthetic trial(s), cut short" if interrupted else ""))
 
 
 def register(app: typer.Typer) -> None:

@@ -66,9 +66,13 @@ def register(app: typer.Typer) -> None:
             manifest = resolve_dataset(dataset)
             out_dir = out or DEFAULT_OUT / manifest.parent.name
             check_writable_dir(out_dir, "--out")
-            with progress_bar(*progress_cols, console=console, transient=True) as prog:
-                paths = generate_dataset(manifest, out_dir, workers=workers, extra_overrides=list(set_),
-                                         duration=duration, progress=prog, clean=clean)
+            try:
+                with progress_bar(*progress_cols, console=console, transient=True) as prog:
+                    paths = generate_dataset(manifest, out_dir, workers=workers, extra_overrides=list(set_),
+                                             duration=duration, progress=prog, clean=clean)
+            except KeyboardInterrupt as e:
+                raise _interrupted(e, f"; the trials before it are whole, the rest not generated, and {out_dir}"
+                                   "/manifest.toml was not written") from None
             for p in paths:
                 typer.echo(str(p))
             if contact_sheet is not None and paths:
@@ -98,17 +102,38 @@ def register(app: typer.Typer) -> None:
             from vtbench.objects import get_object
 
             get_object(name)  # an unknown object is bad input, before any progress line
-        with progress_bar(*progress_cols, console=console, transient=True) as prog:
-            task = prog.add_task(f"{out_dir.name}", total=None)
-            path = generate_trial(
-                sc, obj, seed, out_dir, workers=workers, model_dir=object_dir,
-                progress=lambda done, total: prog.update(task, completed=done, total=total),
-            )
+        try:
+            with progress_bar(*progress_cols, console=console, transient=True) as prog:
+                task = prog.add_task(f"{out_dir.name}", total=None)
+                path = generate_trial(
+                    sc, obj, seed, out_dir, workers=workers, model_dir=object_dir,
+                    progress=lambda done, total: prog.update(task, completed=done, total=total),
+                )
+        except KeyboardInterrupt as e:
+            raise _interrupted(e) from None
         if contact_sheet is not None:
             from vtbench.sim.contact_sheet import save_contact_sheet
 
             save_contact_sheet(path, contact_sheet)
         typer.echo(str(path))
+
+
+def _interrupted(e: KeyboardInterrupt, more: str = ""):
+    """Ctrl-C during generation -> :class:`vtbench.errors.Interrupted` (one line, exit status
+    130) saying what was kept: a trial cut short is closed with its frames so far and their
+    truth, marked ``extra.ended_by: interrupt`` (``vtbench info`` lists it as such)."""
+    from vtbench.errors import Interrupted
+    from vtbench.sim.rig import SimInterrupted
+
+    if not isinstance(e, SimInterrupted):  # before the trial folder was made (planning, rendering setup)
+        return Interrupted(f"interrupted before the first frame was written; nothing was kept{more}")
+    if e.whole:
+        return Interrupted(f"interrupted: {e.path} had been written whole ({e.frames} frames){more}")
+    if not e.frames:
+        return Interrupted(f"interrupted before the first frame of {e.path} was written; nothing was kept{more}")
+    return Interrupted(f"interrupted: {e.path} keeps its first {e.frames} of {e.frames_planned} frames and their"
+                       " truth (meta.json extra.ended_by: interrupt); run vtbench sim again into a new --out for"
+                       f" the whole trial{more}")
 
 
 def _progress_columns():

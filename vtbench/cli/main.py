@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         if debug:
             traceback.print_exc()
         _err(str(e).splitlines()[0] if str(e) else type(e).__name__)
-        return 2
+        return e.exit_code  # 2; 130 for an Interrupted command
     except typer.Exit as e:
         return e.exit_code
     except typer.Abort:

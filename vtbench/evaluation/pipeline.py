@@ -261,7 +261,11 @@ def evaluation_from_tracks(
 def recording_warnings(trial: Trial) -> list[str]:
     """A line for a trial still marked ``recording`` (its recorder was killed): it is read up to
     the last complete line of each stream, and ``vtbench record --repair`` closes it (``vtbench
-    info`` lists such trials itself)."""
+    info`` lists such trials itself); and one for a synthetic trial cut short by Ctrl-C
+    (:meth:`TrialMeta.interrupted_synthetic`), evaluated on the frames it has."""
+    cut = trial.meta.interrupted_synthetic()
+    if cut is not None:
+        return [f"meta.json: extra.ended_by 'interrupt': a {cut}; evaluated on the frames it has"]
     if trial.meta.status != "recording":
         return []
     return ["meta.json: status 'recording': an unclosed recording (the recorder was killed?), evaluated up to the"
@@ -442,6 +446,9 @@ def evaluate_many(
             if value is not None:
                 write_evaluation(value)
                 results[p] = value.metrics
+            cut = trials[p].meta.interrupted_synthetic()
+            if error is not None and cut is not None:  # e.g. no hand tag yet in its first frames
+                error = f"{error} (a {cut})"
             if on_done:
                 on_done(p, results.get(p), error)
 

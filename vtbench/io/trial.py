@@ -255,6 +255,22 @@ class TrialMeta:
     schema_version: int = SCHEMA_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def interrupted_synthetic(self) -> str | None:
+        """For a synthetic trial that Ctrl-C cut short (``vtbench sim`` closed it with the frames
+        written so far: ``extra.ended_by: "interrupt"``, counts in ``extra.interrupted``), what it
+        keeps of its scenario, in words; else None (a recording ended by Ctrl-C is whole: its
+        operator stopped it)."""
+        if self.source != "sim" or self.extra.get("ended_by") != "interrupt":
+            return None
+        k = self.extra.get("interrupted")
+        k = k if isinstance(k, dict) else {}
+
+        def of(a: str, b: str) -> str:
+            return f"{k.get(a, '?')} of {k.get(b, '?')}"
+        return (f"synthetic trial cut short by Ctrl-C: {of('frames', 'frames_planned')} frames and"
+                f" {of('hand_samples', 'hand_samples_planned')} hand samples of its scenario, with their truth;"
+                " run vtbench sim again for the whole trial")
+
     def tag(self, mount: str) -> TagSpec:
         """The (first) tag on ``mount`` ("hand" or "object")."""
         for t in self.tags:
@@ -1328,7 +1344,9 @@ class TrialWriter:
     event (what survives a power loss). While writing, ``meta.json`` says ``status:
     recording``; :meth:`close` marks it complete. A folder left by a killed writer loads (see
     :func:`load_trial`) and :func:`repair_trial` closes it. Frames and hand samples may be
-    added from two different threads.
+    added from two different threads. As a context manager it closes the trial when its block
+    ends normally; a block left by an exception leaves it ``recording`` (:meth:`abandon`), as a
+    killed writer would: a writer that failed half way never marks its trial complete.
     """
 
     def __init__(self, trial_dir: str | Path, meta: TrialMeta, *, flush_s: float = 0.5, png_level: int = 1):
@@ -1427,11 +1445,32 @@ class TrialWriter:
         atomic.write_json(self.root / META_FILE, self.meta.to_json())
         self._closed = True
 
+    @property
+    def closed(self) -> bool:
+        """True once :meth:`close` or :meth:`abandon` ran."""
+        return self._closed
+
+    def abandon(self) -> None:
+        """Close the files without marking the trial complete: ``meta.json`` keeps ``status:
+        recording``, and the folder is what a killed writer leaves (it loads up to its last
+        line; ``vtbench info`` lists it as unclosed)."""
+        if self._closed:
+            return
+        self._closed = True
+        for fd in (self._frames, self._hand, self._events):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
     def __enter__(self) -> TrialWriter:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, exc_type: object, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abandon()
 
 
 def repair_trial(trial_dir: str | Path) -> Trial:

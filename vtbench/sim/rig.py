@@ -3,7 +3,10 @@
 :func:`plan_trial` computes everything but the images (world layout, hand path, grasp physics,
 hand stream, truth); :func:`generate_trial` renders the frames and writes the folder with
 :class:`vtbench.io.trial.TrialWriter` in time order, exactly as a recording would, then the
-truth files ``truth/frames.csv``, ``truth/hand.csv`` and ``truth/camera.json``.
+truth files ``truth/frames.csv``, ``truth/hand.csv`` and ``truth/camera.json``, and marks it
+complete. Ctrl-C closes it with the frames written so far and their truth, marked
+``extra.ended_by: "interrupt"`` (:class:`SimInterrupted`, docs/sim.md); an error leaves it
+unclosed (``status: recording``).
 
 World frame: z up, table top z = 0. Every random choice comes from a named sub-stream of the
 trial seed (:data:`SEED_STREAMS`, child ``k`` of ``SeedSequence(seed)``): tremor, calibration
@@ -14,7 +17,11 @@ render seeds and the camera noise seed.
 from __future__ import annotations
 
 import math
+import shutil
+import signal
+import threading
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
@@ -890,22 +897,116 @@ def _fmt(v: float) -> str:
     return repr(float(v))
 
 
-def write_truth(plan: TrialPlan, root: Path) -> None:
-    """``truth/frames.csv``, ``truth/hand.csv``, ``truth/camera.json`` (atomic writes)."""
+def write_truth(plan: TrialPlan, root: Path, n_frames: int | None = None, n_hand: int | None = None) -> None:
+    """``truth/frames.csv``, ``truth/hand.csv``, ``truth/camera.json`` (atomic writes), for the
+    first ``n_frames`` frames and ``n_hand`` hand samples (default: all; fewer for a trial cut
+    short by Ctrl-C)."""
+    nf = len(plan.frame_t_ns) if n_frames is None else int(n_frames)
+    nh = len(plan.hand_t_ns) if n_hand is None else int(n_hand)
     Tcw, Tco, Two = plan.truth_frames()
     v1, v2, v3 = pose.to_vec7(Tcw), pose.to_vec7(Tco), pose.to_vec7(Two)
     lines = [",".join(TRUTH_FRAME_COLUMNS)]
-    for i in range(len(plan.frame_t_ns)):
+    for i in range(nf):
         vals = [_fmt(x) for x in np.concatenate([v1[i], v2[i], v3[i]])]
         lines.append(",".join([str(i), str(int(plan.frame_t_ns[i]))] + vals))
     atomic.write_text(root / TRUTH_FRAMES_FILE, "\n".join(lines) + "\n")
     vh = pose.to_vec7(plan.hand_T_wrist_object)
     lines = [",".join(TRUTH_HAND_COLUMNS)]
-    for i in range(len(plan.hand_t_ns)):
+    for i in range(nh):
         lines.append(",".join([str(int(plan.hand_t_ns[i]))] + [_fmt(x) for x in vh[i]]
                               + ["1" if c else "0" for c in plan.contact_true[i]]))
     atomic.write_text(root / TRUTH_HAND_FILE, "\n".join(lines) + "\n")
     atomic.write_json(root / TRUTH_CAMERA_FILE, plan.camera_true.to_json())
+
+
+class SimInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped :func:`generate_trial` writing the trial at ``path``: it was
+    closed with its first ``frames`` of ``frames_planned`` frames (``extra.ended_by:
+    "interrupt"``, the truth of those frames); ``frames`` 0: nothing had been written, and what
+    the writer made was removed; ``whole``: the signal came as the whole trial was being closed
+    (it is complete, not marked interrupted)."""
+
+    def __init__(self, path: Path, frames: int, frames_planned: int, whole: bool = False) -> None:
+        super().__init__(f"{path}: interrupted after {frames} of {frames_planned} frames")
+        self.path = path
+        self.frames = frames
+        self.frames_planned = frames_planned
+        self.whole = whole
+
+
+class _SigintDeferral:
+    """While installed (``with d:``, main thread only), a SIGINT that arrives inside ``with
+    d.held():`` is kept until that block ends and then delivered (the previous handler runs:
+    KeyboardInterrupt), so a write is never cut in half: no frame PNG on disk is left unlisted,
+    no CSV line torn. Outside a held block SIGINT acts at once (a render is interrupted). A
+    no-op where Python does not handle SIGINT (ignored, default action, another thread)."""
+
+    def __init__(self) -> None:
+        self._prev: Any = None
+        self._held = False
+        self._pending: tuple[int, Any] | None = None
+
+    def __enter__(self) -> _SigintDeferral:
+        if threading.current_thread() is threading.main_thread():
+            prev = signal.getsignal(signal.SIGINT)
+            if callable(prev):
+                self._prev = prev
+                signal.signal(signal.SIGINT, self._on_sigint)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._prev is not None:
+            signal.signal(signal.SIGINT, self._prev)
+            self._prev = None
+
+    def _on_sigint(self, signum: int, frame: Any) -> None:
+        if self._held:
+            self._pending = (signum, frame)
+        elif self._prev is not None:
+            self._prev(signum, frame)
+
+    @contextmanager
+    def held(self, deliver: bool = True) -> Iterator[None]:
+        """The block runs to its end; a SIGINT within it is delivered after (dropped with
+        ``deliver=False``: the caller is already handling one)."""
+        outer = self._held
+        self._held = True
+        try:
+            yield
+        finally:
+            self._held = outer
+            pending, self._pending = (self._pending, None) if not outer else (None, self._pending)
+            if pending is not None and deliver and self._prev is not None:
+                self._prev(*pending)
+
+
+def _close_interrupted(plan: TrialPlan, w: TrialWriter, last_event: tuple[int, str] | None) -> None:
+    """Close a trial Ctrl-C stopped after ``w.n_frames`` frames as a recorder closes one it was
+    asked to stop (docs/recording.md): everything written stays, a ``stop`` event at the last
+    data time, ``extra.ended_by: "interrupt"``, ``extra.interrupted`` (what was kept of the plan),
+    the truth of the frames and hand samples written, ``status: complete``."""
+    times = [plan.frame_t_ns[w.n_frames - 1]] + ([plan.hand_t_ns[w.n_hand - 1]] if w.n_hand else [])
+    if last_event is not None:
+        times.append(last_event[0])
+    if last_event is None or last_event[1] != "stop":
+        w.add_event(int(max(times)), "stop")
+    w.meta.extra = {**w.meta.extra, "ended_by": "interrupt",
+                    "interrupted": {"frames": w.n_frames, "frames_planned": len(plan.frame_t_ns),
+                                    "hand_samples": w.n_hand, "hand_samples_planned": len(plan.hand_t_ns)}}
+    write_truth(plan, w.root, w.n_frames, w.n_hand)
+    w.close()
+
+
+def _remove_written(out: Path, existed: bool) -> None:
+    """Remove what an interrupted generation wrote into ``out`` (all of it if it made ``out``)."""
+    if not existed:
+        shutil.rmtree(out, ignore_errors=True)
+        return
+    for p in out.iterdir():
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
 
 
 def generate_trial(
@@ -947,36 +1048,69 @@ def generate_trial(
     timeline.sort()
     pool = None
     frames: Iterator[tuple[int, bytes]]
-    try:
-        if workers > 1:
-            import multiprocessing as mp
+    existed = out.exists()
+    interrupted: SimInterrupted | None = None
+    finished = False
+    # Ctrl-C: a write in progress is finished first, then the trial is closed with what it has
+    # (_close_interrupted) and SimInterrupted raised; an error leaves it unclosed (TrialWriter)
+    with _SigintDeferral() as sigint:
+        try:
+            if workers > 1:
+                import multiprocessing as mp
 
-            ctx = mp.get_context("spawn")
-            pool = ctx.Pool(int(workers), initializer=_worker_init, initargs=(assets,))
-            frames = pool.imap(_worker_render, jobs, chunksize=2)
-        else:
-            fr = FrameRenderer(assets, nthreads=1)
-            frames = ((i, encode_png(fr.render(p, s, g))) for i, p, s, g in jobs)
-        done = 0
-        with TrialWriter(out, meta) as w:
-            for t_ns, kind, i in timeline:
-                if kind == 0:
-                    j, png = next(frames)
-                    if j != i:
-                        raise RuntimeError(f"frame {j} rendered where frame {i} was due")
-                    w.add_frame_png(t_ns, png)
-                    done += 1
-                    if progress is not None:
-                        progress(done, n)
-                elif kind == 1:
-                    w.add_hand(t_ns, float(plan.hand_preshape[i]), plan.hand_proximal[i], plan.hand_distal[i],
-                               plan.pressure[i], plan.contact[i])
+                ctx = mp.get_context("spawn")
+                pool = ctx.Pool(int(workers), initializer=_worker_init, initargs=(assets,))
+                frames = pool.imap(_worker_render, jobs, chunksize=2)
+            else:
+                fr = FrameRenderer(assets, nthreads=1)
+                frames = ((i, encode_png(fr.render(p, s, g))) for i, p, s, g in jobs)
+            w: TrialWriter | None = None
+            last_event: tuple[int, str] | None = None
+            try:
+                with sigint.held():
+                    w = TrialWriter(out, meta)
+                for t_ns, kind, i in timeline:
+                    if kind == 0:
+                        j, png = next(frames)  # rendering: interrupted at once
+                        if j != i:
+                            raise RuntimeError(f"frame {j} rendered where frame {i} was due")
+                        with sigint.held():
+                            w.add_frame_png(t_ns, png)
+                        if progress is not None:
+                            progress(w.n_frames, n)
+                    elif kind == 1:
+                        with sigint.held():
+                            w.add_hand(t_ns, float(plan.hand_preshape[i]), plan.hand_proximal[i],
+                                       plan.hand_distal[i], plan.pressure[i], plan.contact[i])
+                    else:
+                        with sigint.held():
+                            w.add_event(t_ns, plan.events[i][1])
+                            last_event = (int(t_ns), plan.events[i][1])
+                with sigint.held():
+                    write_truth(plan, out)  # before the trial is marked complete
+                    w.close()
+            except KeyboardInterrupt:
+                with sigint.held(deliver=False):  # a second Ctrl-C does not cut the closing short
+                    whole = w is not None and w.closed  # it came as the whole trial was being closed
+                    if w is not None and w.n_frames and not whole:
+                        _close_interrupted(plan, w, last_event)
+                    elif not whole and w is not None:
+                        w.abandon()
+                        _remove_written(out, existed)
+                    interrupted = SimInterrupted(out, w.n_frames if w is not None else 0, n, whole)
+            except BaseException:
+                if w is not None:
+                    w.abandon()  # a failure leaves the trial unclosed (status recording), never complete
+                raise
+            finished = interrupted is None
+        finally:
+            if pool is not None:
+                if finished:
+                    pool.close()
                 else:
-                    w.add_event(t_ns, plan.events[i][1])
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-    write_truth(plan, out)
+                    pool.terminate()  # interrupted or failed: the frames still queued are not wanted
+                pool.join()
+    if interrupted is not None:
+        raise interrupted
     return out
 
