@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from vtbench import pose
 from vtbench.estimates import EstimateTrack
+from vtbench.tactile.params import TactileParams
 from vtbench.vision.estimator import camera_poses
 
 VARIANTS = ("paper", "adaptive")
@@ -53,8 +54,9 @@ class FusionParams:
     r_vision_sigma: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01, 0.02, 0.02, 0.02])
     r_tactile_sigma: list[float] = field(default_factory=lambda: [0.008, 0.015, 0.008, 0.04, 0.04, 0.04])
     # process noise density while the object is held (grasp phase): sigma of the random walk
-    # per sqrt(second) on top of the finger-motion input U_t
-    q_sigma_per_sqrt_s: list[float] = field(default_factory=lambda: [0.01, 0.01, 0.01, 0.03, 0.03, 0.03])
+    # per sqrt(second) on top of the finger-motion input U_t. None: for "paper" 1 cm and 0.03 rad
+    # per sqrt(s); for "adaptive" the particle filter's own system model (held_process_sigma)
+    q_sigma_per_sqrt_s: list[float] | None = None
     # ... and while it is not (pre-grasp, release): the operator moves the hand freely relative
     # to the object, so the relative pose is nearly unpredictable and the fused estimate follows
     # vision, as the paper's Fig. 5 shows before the first contact
@@ -114,6 +116,9 @@ class FusionParams:
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"fusion variant must be one of {VARIANTS}, got {self.variant!r}")
+        if self.q_sigma_per_sqrt_s is None:
+            self.q_sigma_per_sqrt_s = ([0.01] * 3 + [0.03] * 3 if self.variant == "paper"
+                                       else held_process_sigma(TactileParams()))
         for name in ("r_vision_sigma", "r_tactile_sigma", "q_sigma_per_sqrt_s", "q_free_sigma_per_sqrt_s"):
             v = np.asarray(getattr(self, name), dtype=float)
             with np.errstate(over="ignore"):  # NaN passed v <= 0; inf (or a square that is) broke the filter
@@ -288,6 +293,17 @@ class FingerMotion:
     def __post_init__(self) -> None:
         if self.dt is None:
             object.__setattr__(self, "dt", np.asarray(self.dT)[:, :3, 3].copy())
+
+
+def held_process_sigma(tp: TactileParams) -> list[float]:
+    """The particle filter's system model as a process-noise density (6,): its random walk of
+    ``process_sigma_t`` m and ``process_sigma_r`` rad per ``process_interval_s``, per sqrt(s)
+    (defaults: 0.5 mm and 0.003 rad per 25 ms = 3.2 mm and 0.019 rad per sqrt(s)). The
+    adaptive fusion's default while the object is held: the tactile information it fuses has
+    the filter's prior divided out with this very process noise (``inputs.tactile_covariances``),
+    so one model of the object's motion in the hand serves both."""
+    k = 1.0 / float(np.sqrt(tp.process_interval_s))
+    return [float(tp.process_sigma_t) * k] * 3 + [float(tp.process_sigma_r) * k] * 3
 
 
 def bound_cov(P: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64]) -> NDArray[np.float64]:
