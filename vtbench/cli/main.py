@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
+import threading
 import traceback
+from typing import Any
 
 import typer
 
@@ -128,8 +131,18 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI; VtbenchError -> one line on stderr and exit status 2."""
     args = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in args or bool(os.environ.get("VTBENCH_DEBUG"))
+    interrupted: list[int] = []  # typer turns Ctrl-C into a silent Exit(130): note it to say so
+    prev = signal.getsignal(signal.SIGINT)
+    if prev is signal.default_int_handler and threading.current_thread() is threading.main_thread():
+        def on_sigint(signum: int, frame: Any) -> None:
+            interrupted.append(signum)
+            signal.default_int_handler(signum, frame)
+
+        signal.signal(signal.SIGINT, on_sigint)
     try:
         rv = app(args=args, prog_name="vtbench", standalone_mode=False)
+        if interrupted and rv == 130:
+            _err("interrupted")
         return int(rv) if isinstance(rv, int) else 0
     except VtbenchError as e:
         if debug:
@@ -151,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         _err(f"internal error: {type(e).__name__}: {e} (run with --debug for the traceback)")
         return 1
+    finally:
+        if signal.getsignal(signal.SIGINT) is not prev:
+            signal.signal(signal.SIGINT, prev)
 
 
 if __name__ == "__main__":  # pragma: no cover

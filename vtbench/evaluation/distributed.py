@@ -10,13 +10,17 @@ functions must be importable top-level functions so they can be pickled.
 
 from __future__ import annotations
 
+import contextlib
 import graphlib
 import heapq
+import os
+import sys
 from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from vtbench.errors import VtbenchError
+from vtbench.workers import init_worker, stop_pool
 
 T = TypeVar("T")
 
@@ -36,15 +40,39 @@ def map_tasks(
     if dask_address:
         yield from _on_dask(fn, items, dask_address, connect_timeout_s)
     elif workers > 1 and len(items) > 1:
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        with ProcessPoolExecutor(max_workers=workers) as ex:
+        with _local_pool(workers) as ex:
             futs = {ex.submit(fn, it): k for k, it in enumerate(items)}
             for f in as_completed(futs):
                 yield items[futs[f]], f.result()
     else:
         for it in items:
             yield it, fn(it)
+
+
+@contextlib.contextmanager
+def _local_pool(workers: int) -> Iterator[Any]:
+    """A ProcessPoolExecutor whose workers die with this process (:mod:`vtbench.workers`); left
+    by an exception (Ctrl-C included) it ends its workers at once instead of running the queued
+    tasks to the end."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # fork on Linux, as by default there up to Python 3.13: init_worker needs the workers to be
+    # children of this process (3.14's default, forkserver, would make them the server's). The
+    # pool forks its workers at the first submit, from the thread that submits: the one running
+    # the command (the parent-death signal is tied to that thread, vtbench.workers).
+    ctx = multiprocessing.get_context("fork") if sys.platform.startswith("linux") else None
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker, initargs=(os.getpid(),))
+    try:
+        yield ex
+    except BaseException:
+        procs = list((getattr(ex, "_processes", None) or {}).values())
+        ex.shutdown(wait=False, cancel_futures=True)
+        stop_pool(procs)
+        raise
+    ex.shutdown(wait=True)
 
 
 def _dask_client(address: str, timeout_s: float) -> Any:
@@ -149,9 +177,9 @@ def run_units(
     if dask_address:
         _run_on_dask(g, dask_address, connect_timeout_s)
     elif workers > 1:
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+        from concurrent.futures import FIRST_COMPLETED, wait
 
-        with ProcessPoolExecutor(max_workers=workers) as ex:
+        with _local_pool(workers) as ex:
             g.drive(workers, lambda fn, args: ex.submit(call_unit, fn, args),
                     lambda fs: wait(fs, return_when=FIRST_COMPLETED)[0])
     else:

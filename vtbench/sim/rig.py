@@ -14,6 +14,7 @@ render seeds and the camera noise seed.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -65,6 +66,7 @@ from vtbench.sim.grasp import PAD_LINKS, GraspSolver, ObjectSDF, pad_samples
 from vtbench.sim.motion import HandPath, Segment, Tremor, camera_look_at, look_rotation, min_jerk
 from vtbench.sim.scenario import Scenario
 from vtbench.tactile.sdf import o3d_tensor, raycasting_scene
+from vtbench.workers import init_worker
 
 Array = NDArray[np.float64]
 Progress = Callable[[int, int], None]  # (done, total) frames
@@ -951,8 +953,11 @@ def generate_trial(
         if workers > 1:
             import multiprocessing as mp
 
+            # from the command's thread: the workers' parent-death signal is tied to the thread
+            # that starts them (vtbench.workers); a worker the pool replaces is started by its
+            # handler thread, which lives as long as the pool
             ctx = mp.get_context("spawn")
-            pool = ctx.Pool(int(workers), initializer=_worker_init, initargs=(assets,))
+            pool = ctx.Pool(int(workers), initializer=init_worker, initargs=(os.getpid(), _worker_init, assets))
             frames = pool.imap(_worker_render, jobs, chunksize=2)
         else:
             fr = FrameRenderer(assets, nthreads=1)
@@ -973,6 +978,12 @@ def generate_trial(
                                plan.pressure[i], plan.contact[i])
                 else:
                     w.add_event(t_ns, plan.events[i][1])
+    except BaseException:
+        if pool is not None:  # interrupted or failed: the frames still queued are not rendered
+            pool.terminate()
+            pool.join()
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.close()
