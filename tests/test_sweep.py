@@ -70,7 +70,8 @@ def test_same_sweep_serial_workers_dask(tmp_path_factory, tmp_path, cluster):
     from vtbench.evaluation.sweep import SWEEP_COLUMNS, sweep
 
     trial = copy_trial(master_trial(tmp_path_factory), tmp_path / "ds" / "trial_a")
-    kw = dict(params=["tactile.n_particles=40,80"], overrides=EVAL_OVERRIDES,
+    fixed = [o for o in EVAL_OVERRIDES if not o.startswith("tactile.n_particles=")]  # the swept key is not --set
+    kw = dict(params=["tactile.n_particles=40,80"], overrides=fixed,
               estimators=["vision", "tactile", "fusion"], runs=1, seed=5)
     serial, cost_s = sweep([trial], **kw)
     workers, cost_w = sweep([trial], workers=2, **kw)
@@ -100,7 +101,7 @@ def test_sweep_cli_writes_tables_and_plot(tmp_path_factory, tmp_path, capsys):
 
     copy_trial(master_trial(tmp_path_factory), tmp_path / "ds" / "trial_a")
     out = tmp_path / "sweep"
-    sets = [x for o in EVAL_OVERRIDES for x in ("--set", o)]
+    sets = [x for o in EVAL_OVERRIDES if not o.startswith("tactile.n_particles=") for x in ("--set", o)]
     assert main(["sweep", str(tmp_path / "ds"), "--param", "tactile.n_particles=40,80", "-e", "vision,tactile",
                  "--out", str(out), "--workers", "2", *sets]) == 0
     t = pd.read_csv(out / "sweep.csv")

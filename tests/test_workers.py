@@ -263,8 +263,9 @@ def test_sim_workers_die_with_the_command_quietly(tmp_path: Path, sig: int) -> N
         err = cmd.stderr()
     assert "Traceback" not in err and "BrokenPipe" not in err, err
     if sig == signal.SIGINT:
-        assert rc == 130
-        assert "vtbench: error: interrupted" in err.splitlines(), err
+        assert rc == 130  # one line saying what sim kept (tests/test_sim_interrupt.py has its words)
+        lines = err.splitlines()
+        assert len(lines) == 1 and lines[0].startswith("vtbench: error: interrupted"), err
     else:
         assert rc == -sig
 
