@@ -241,11 +241,15 @@ def test_eval_units_on_workers_equal_serial(tmp_path_factory, tmp_path):
             t = copy_trial(src, tmp_path / mode / name)
             if name == "trial_b":
                 shutil.rmtree(t / "derived")  # annotated by the evaluation (a unit of its own)
+                meta = json.loads((t / "meta.json").read_text())  # trial ids are unique in a dataset
+                (t / "meta.json").write_text(json.dumps({**meta, "trial_id": name}))
         extra = ["--workers", "2"] if mode == "workers" else []
         assert main(["eval", str(tmp_path / mode), "--runs", "2", *extra, *sets]) == 0
     for name in ("trial_a", "trial_b"):
         a, b = tmp_path / "serial" / name, tmp_path / "workers" / name
         ma, mb = (json.loads((t / "derived/metrics.json").read_text()) for t in (a, b))
         assert ma["estimators"]["vision"]["vs_gt"]["n_frames"] > 0
+        if name == "trial_b":  # its ground truth made in each eval: summary.json's timing is in the inputs digest
+            ma["stamp"].pop("inputs"), mb["stamp"].pop("inputs")
         assert _comparable(ma) == _comparable(mb)
         _same_derived_files(a, b, runs=2)
