@@ -184,7 +184,10 @@ def test_a_failed_generation_leaves_the_trial_unclosed(tmp_path: Path, monkeypat
     assert not (out / "truth").exists()
     assert load_trial(out).n_frames == 2
     assert main(["info", str(out)]) == 0
-    assert f"{out}: unclosed recording (status 'recording'" in capsys.readouterr().out
+    assert f"{out}: unclosed synthetic trial (status 'recording', no truth/" in capsys.readouterr().out
+    monkeypatch.undo()
+    assert main(["record", "--repair", str(out)]) == 0  # closed with the truth of its frames (tests/test_sim_kill.py)
+    assert load_truth(load_trial(out)) is not None
 
 
 def test_trial_writer_left_by_an_exception_is_not_complete(tmp_path: Path) -> None:

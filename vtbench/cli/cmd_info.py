@@ -62,9 +62,19 @@ def _config(config: Path | None, overrides: list[str]) -> None:
     Console(width=max(console.width, 110)).print(table)  # keys and values unabridged off a terminal too
 
 
+# a closed trial of the synthetic rig without truth/ (closed by an older vtbench's Ctrl-C or
+# --repair, or truth/ removed): valid as a trial (truth is optional), but not what the rig writes
+NO_TRUTH = ("warning: synthetic trial without truth/ (every trial vtbench sim closes has one): eval and report"
+            " score it against its tag ground truth only; run vtbench sim again for a trial with its truth")
+
+
 def unclosed_reason(t) -> str | None:  # t: Trial
     """Why a recorded trial is not a closed recording (docs/recording.md), or None: the recorder
     still marked it ``recording`` (killed), or it has no ``stop`` event, or no ``ended_by``."""
+    if t.meta.status == "recording" and t.meta.rig_written():
+        return ("unclosed synthetic trial (status 'recording', no truth/: its vtbench sim was killed or failed);"
+                " run vtbench record --repair to close it with the truth of its frames (re-planned from its"
+                " scenario and seed), or vtbench sim again for the whole trial")
     if t.meta.status == "recording":
         return "unclosed recording (status 'recording': the recorder was killed); run vtbench record --repair"
     if t.meta.source != "record":
@@ -99,6 +109,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         table.add_column(col)
     unclosed: list[str] = []
     interrupted: list[str] = []
+    no_truth: list[str] = []
     invalid: list[str] = []
     timing: list[str] = []
     trials = find_trials(path)
@@ -120,6 +131,8 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         cut = t.meta.interrupted_synthetic()  # closed, but a part of its scenario only
         if cut:
             interrupted.append(f"{t.path}: {cut}")
+        if not why and t.meta.rig_written() and not t.has_truth:
+            no_truth.append(f"{t.path}: {NO_TRUTH}")
         dur = (max(t.frame_t_ns[-1], t.hand.t_ns[-1] if len(t.hand) else 0) - t.frame_t_ns[0]) / 1e9
         ge, _ = grasp_events(t.hand, t.events, *cfg.grasp_rules(t.meta.hand.contact_threshold))
         found = [n for n, v in (("close", ge.close_command_ns), ("contact", ge.first_contact_ns),
@@ -133,7 +146,7 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
         )
     if table.rows:
         Console().print(table)
-    for u in unclosed + interrupted:
+    for u in unclosed + interrupted + no_truth:
         typer.echo(u)
     for w in timing:
         typer.echo(w)
@@ -143,7 +156,8 @@ def _trials(path: Path, cfg: Any) -> None:  # cfg: EvalConfig, whose [contact] /
             err.print(f"[red]invalid[/red] {line}", highlight=False, soft_wrap=True)
         raise VtbenchError(f"{len(invalid)} of {len(trials)} trials invalid; first: {invalid[0]}")
     typer.echo("all trials valid" + (f"; {len(unclosed)} unclosed recording(s)" if unclosed else "")
-               + (f"; {len(interrupted)} interrupted synthetic trial(s), cut short" if interrupted else ""))
+               + (f"; {len(interrupted)} interrupted synthetic trial(s), cut short" if interrupted else "")
+               + (f"; {len(no_truth)} synthetic trial(s) without their truth" if no_truth else ""))
 
 
 def register(app: typer.Typer) -> None:

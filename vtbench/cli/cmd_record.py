@@ -54,8 +54,14 @@ def register(app: typer.Typer) -> None:
                          f" dropped, stop event added)")
             else:
                 state = "was already complete"
+            sim = ""
+            if rep.truth_frames >= 0:  # a synthetic trial: its truth re-planned from its scenario and seed
+                k = trial.meta.extra.get("interrupted")
+                sim = ("; the truth of its frames and hand samples re-planned from its scenario and seed"
+                       + (f" (cut short: {k['frames']} of {k['frames_planned']} frames; run vtbench sim again for"
+                          " the whole trial)" if isinstance(k, dict) else " (whole)"))
             console.print(f"{repair}: {state}: {trial.n_frames} frames, {len(trial.hand)} hand samples,"
-                          f" {len(trial.events)} events", highlight=False)
+                          f" {len(trial.events)} events{sim}", highlight=False, soft_wrap=True)
             return
         missing = [n for n, v in (("--camera", camera), ("--hand", hand), ("--calibration", calibration),
                                   ("--object", object_name or object_dir), ("--tags", tags), ("--out", out)) if v is None]

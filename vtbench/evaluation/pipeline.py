@@ -261,13 +261,19 @@ def evaluation_from_tracks(
 def recording_warnings(trial: Trial) -> list[str]:
     """A line for a trial still marked ``recording`` (its recorder was killed): it is read up to
     the last complete line of each stream, and ``vtbench record --repair`` closes it (``vtbench
-    info`` lists such trials itself); and one for a synthetic trial cut short by Ctrl-C
-    (:meth:`TrialMeta.interrupted_synthetic`), evaluated on the frames it has."""
+    info`` lists such trials itself); and one for a synthetic trial cut short (Ctrl-C, or a
+    killed generation repaired: :meth:`TrialMeta.interrupted_synthetic`), evaluated on the
+    frames it has."""
     cut = trial.meta.interrupted_synthetic()
     if cut is not None:
-        return [f"meta.json: extra.ended_by 'interrupt': a {cut}; evaluated on the frames it has"]
+        return [f"meta.json: extra.ended_by {trial.meta.extra.get('ended_by')!r}: a {cut}; evaluated on the frames"
+                " it has"]
     if trial.meta.status != "recording":
         return []
+    if trial.meta.rig_written():
+        return ["meta.json: status 'recording': an unclosed synthetic trial (its vtbench sim was killed or failed),"
+                " without truth/, evaluated up to the last complete line of each stream; close it with `vtbench"
+                " record --repair` (its truth re-planned from its scenario and seed) or run vtbench sim again"]
     return ["meta.json: status 'recording': an unclosed recording (the recorder was killed?), evaluated up to the"
             " last complete line of each stream; close it with `vtbench record --repair`"]
 

@@ -255,19 +255,36 @@ class TrialMeta:
     schema_version: int = SCHEMA_VERSION
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def rig_written(self) -> bool:
+        """True for a trial the synthetic rig wrote (``vtbench sim``): ``source`` sim with the
+        scenario and seed it was planned from (``extra.scenario``, ``extra.sim.seed``); such a
+        trial always has ``truth/`` once closed. Other ``sim`` trials (hand-made test scenes)
+        may have none."""
+        sim, sc = self.extra.get("sim"), self.extra.get("scenario")
+        return (self.source == "sim" and isinstance(sim, dict) and isinstance(sim.get("seed"), int)
+                and isinstance(sc, dict))
+
     def interrupted_synthetic(self) -> str | None:
-        """For a synthetic trial that Ctrl-C cut short (``vtbench sim`` closed it with the frames
-        written so far: ``extra.ended_by: "interrupt"``, counts in ``extra.interrupted``), what it
-        keeps of its scenario, in words; else None (a recording ended by Ctrl-C is whole: its
-        operator stopped it)."""
-        if self.source != "sim" or self.extra.get("ended_by") != "interrupt":
+        """For a synthetic trial cut short, what it keeps of its scenario, in words; else None (a
+        recording ended by Ctrl-C is whole: its operator stopped it). Cut short: Ctrl-C
+        (``vtbench sim`` closed it with the frames written so far: ``extra.ended_by:
+        "interrupt"``), or a generation killed or failed half way and closed by ``vtbench record
+        --repair`` (``extra.ended_by: "repair"``); counts in ``extra.interrupted``."""
+        if self.source != "sim":
             return None
+        ended = self.extra.get("ended_by")
         k = self.extra.get("interrupted")
+        if ended == "interrupt":
+            how = "by Ctrl-C"
+        elif ended == "repair" and isinstance(k, dict):
+            how = "(its vtbench sim was killed or failed; closed by vtbench record --repair)"
+        else:
+            return None
         k = k if isinstance(k, dict) else {}
 
         def of(a: str, b: str) -> str:
             return f"{k.get(a, '?')} of {k.get(b, '?')}"
-        return (f"synthetic trial cut short by Ctrl-C: {of('frames', 'frames_planned')} frames and"
+        return (f"synthetic trial cut short {how}: {of('frames', 'frames_planned')} frames and"
                 f" {of('hand_samples', 'hand_samples_planned')} hand samples of its scenario, with their truth;"
                 " run vtbench sim again for the whole trial")
 
@@ -465,13 +482,7 @@ class Trial:
         """The object's ``model_dir`` of the metadata as a path: a relative one is relative to
         the trial folder (a dataset carried with its models); when nothing is there, relative
         to the working directory, as trials written by older vtbench versions meant it."""
-        md = self.meta.object.model_dir
-        if md is None:
-            return None
-        p = Path(md).expanduser()
-        if p.is_absolute() or not (self.path / p).exists() and p.exists():
-            return p
-        return self.path / p
+        return resolve_model_dir(self.path, self.meta.object.model_dir)
 
     def event_t_ns(self, name: str) -> int | None:
         """Time of the first event called ``name``, or None."""
@@ -508,6 +519,16 @@ MAX_MOUNT_OFFSET_M = 1.0
 #: the field of view (deg) a camera's focal lengths may give across the image: outside it K is
 #: not in pixels of this resolution (and a focal length of 1e-300 or 1e300 px breaks the geometry)
 FOV_RANGE_DEG = (0.1, 179.0)
+
+
+def resolve_model_dir(trial_dir: Path, model_dir: str | None) -> Path | None:
+    """``object.model_dir`` of a trial's metadata as a path (:attr:`Trial.model_dir`)."""
+    if model_dir is None:
+        return None
+    p = Path(model_dir).expanduser()
+    if p.is_absolute() or not (trial_dir / p).exists() and p.exists():
+        return p
+    return trial_dir / p
 
 
 def _focal_range(size_px: float) -> tuple[float, float]:

@@ -17,6 +17,12 @@ What a killed (or power-cut) recorder can leave, and what repair does with it:
   numbered 0, 1, ...), a ``stop`` event is appended at the last data time (the latest frame,
   hand sample or event), and ``meta.json`` gets ``status: complete``, ``extra.ended_by:
   "repair"``, ``extra.repaired: true`` and ``extra.repair`` (the counts below).
+
+A synthetic trial its ``vtbench sim`` never closed (killed, or failed half way) also gets the
+truth of the frames and hand samples it keeps: the trial is planned again from the scenario and
+seed in its ``meta.json`` and must match it exactly (:mod:`vtbench.sim.recover`; before anything
+is changed), else repair refuses it; one cut short gets ``extra.interrupted`` (what it kept of
+its plan), as a synthetic trial stopped by Ctrl-C does.
 """
 
 from __future__ import annotations
@@ -25,6 +31,9 @@ import os
 import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from vtbench.errors import VtbenchError
 from vtbench.io import atomic
@@ -68,11 +77,17 @@ class RepairReport:
     hand_samples: int = 0
     torn_lines: int = 0  # partial last lines cut off the CSVs
     stop_t_ns: int = 0
+    # a synthetic trial: the truth written, of how many frames and hand samples (-1: not one)
+    truth_frames: int = -1
+    truth_hand_samples: int = -1
 
     def to_json(self) -> dict[str, int]:
         d = asdict(self)
         d.pop("trial")
         d.pop("was_open")
+        for k in ("truth_frames", "truth_hand_samples"):
+            if d[k] < 0:
+                d.pop(k)  # not a synthetic trial
         return d
 
 
@@ -107,6 +122,11 @@ def repair_recording(trial_dir: str | Path) -> RepairReport:
     meta = load_meta(root)
     if meta.status != "recording":
         return RepairReport(trial=load_trial(root), was_open=False)
+    sim = None
+    if meta.rig_written():  # re-planned and checked before anything is changed
+        from vtbench.sim.recover import replan  # cycle: the rig imports io.trial
+
+        sim = replan(root, meta)
     rep = RepairReport(trial=None, was_open=True)  # type: ignore[arg-type]
     fdir = root / FRAMES_DIR
     fdir.mkdir(parents=True, exist_ok=True)
@@ -180,6 +200,10 @@ def repair_recording(trial_dir: str | Path) -> RepairReport:
         ev_path.write_text(",".join(EVENT_COLUMNS) + "\n")
     rep.torn_lines += _cut_torn_tail(ev_path)
     events = load_events(ev_path)
+    extra_sim: dict[str, Any] = {}
+    if sim is not None:
+        extra_sim = sim.write_truth(np.asarray(order, dtype=np.int64), hand, events)
+        rep.truth_frames, rep.truth_hand_samples = len(order), len(hand)
     rep.stop_t_ns = max([order[-1]] + ([int(hand.t_ns[-1])] if len(hand) else []) + [e.t_ns for e in events])
     if not events or events[-1].name != "stop":
         with open(ev_path, "a", encoding="utf-8") as fh:
@@ -188,7 +212,7 @@ def repair_recording(trial_dir: str | Path) -> RepairReport:
             os.fsync(fh.fileno())
 
     meta.status = "complete"
-    meta.extra = {**meta.extra, "repaired": True, "ended_by": REPAIR_END, "repair": rep.to_json()}
+    meta.extra = {**meta.extra, "repaired": True, "ended_by": REPAIR_END, "repair": rep.to_json(), **extra_sim}
     atomic.write_json(root / META_FILE, meta.to_json())
     rep.trial = load_trial(root)
     return rep

@@ -5,8 +5,9 @@ hand stream, truth); :func:`generate_trial` renders the frames and writes the fo
 :class:`vtbench.io.trial.TrialWriter` in time order, exactly as a recording would, then the
 truth files ``truth/frames.csv``, ``truth/hand.csv`` and ``truth/camera.json``, and marks it
 complete. Ctrl-C closes it with the frames written so far and their truth, marked
-``extra.ended_by: "interrupt"`` (:class:`SimInterrupted`, docs/sim.md); an error leaves it
-unclosed (``status: recording``).
+``extra.ended_by: "interrupt"`` (:class:`SimInterrupted`, docs/sim.md); an error (or a kill)
+leaves it unclosed (``status: recording``), which ``vtbench record --repair`` closes with the
+truth of its frames, re-planned (:mod:`vtbench.sim.recover`).
 
 World frame: z up, table top z = 0. Every random choice comes from a named sub-stream of the
 trial seed (:data:`SEED_STREAMS`, child ``k`` of ``SeedSequence(seed)``): tremor, calibration
