@@ -10,8 +10,9 @@ No rig and no download are needed.
 
 from __future__ import annotations
 
+import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from vtbench.errors import VtbenchError
 from vtbench.evaluation.config import ESTIMATORS, load_config, write_config
 from vtbench.evaluation.pipeline import evaluate_many
 from vtbench.evaluation.tune import noise_study, tuned_config
-from vtbench.io.trial import find_trials
+from vtbench.io.trial import find_trials, load_meta
 from vtbench.report.build import build_report
 from vtbench.sim.dataset import generate_dataset, load_manifest, resolve_dataset
 from vtbench.sim.rig import generate_trial
@@ -57,18 +58,24 @@ def run_demo(
     clean: bool = False,
 ) -> DemoResult:
     """Generate, annotate, tune (full only), evaluate and report into ``out``; returns paths
-    and the time of each stage. An existing dataset under ``out/dataset`` is reused."""
+    and the time of each stage. An existing dataset under ``out/dataset`` is reused, but a
+    trial of it that is cut short or unclosed (an interrupted demo) is generated again."""
     out = Path(out)
     data = out / "dataset"
     res = DemoResult(report_dir=out, dataset_dir=data)
     runs = runs if runs is not None else (1 if quick else 5)
 
     t0 = time.perf_counter()
-    if not (data / "manifest.toml").is_file() and not _quick_done(data, quick):
-        say(f"1/4 generating synthetic trials into {data} ...")
-        _generate(data, quick, workers, sim_progress, clean)
-    else:
+    full_data = (data / "manifest.toml").is_file()  # a full demo's dataset: reused by --quick too
+    gen_quick = quick and not full_data
+    ids = [t[0] for t in QUICK_TRIALS] if gen_quick else [t.id for t in load_manifest(resolve_dataset("paper-sim")).trials]
+    whole = _whole_trials(data, ids, say)  # a cut-short or unclosed one is removed, to be generated again
+    if len(whole) == len(ids) and (full_data or gen_quick):
         say(f"1/4 reusing the synthetic trials in {data}")
+    else:
+        say(f"1/4 generating synthetic trials into {data}"
+            + (f" ({len(whole)} of {len(ids)} there already, whole)" if whole else "") + " ...")
+        _generate(data, gen_quick, workers, sim_progress, clean, keep=whole)
     res.seconds["sim"] = time.perf_counter() - t0
     trials = find_trials(data)
 
@@ -114,20 +121,63 @@ def run_demo(
     return res
 
 
-def _quick_done(data: Path, quick: bool) -> bool:
-    return quick and all((data / t[0] / "meta.json").is_file() for t in QUICK_TRIALS)
+def unfinished_reason(trial_dir: Path) -> str | None:
+    """Why the synthetic trial at ``trial_dir`` is not whole, or None: still ``recording`` (its
+    generation was killed or failed), cut short (:meth:`TrialMeta.interrupted_synthetic`), or
+    closed without its truth. VtbenchError if its meta.json cannot be read."""
+    meta = load_meta(trial_dir)
+    if meta.status == "recording":
+        return "unclosed (status 'recording': its generation was stopped or failed)"
+    if meta.interrupted_synthetic() is not None:
+        k = meta.extra.get("interrupted")
+        k = k if isinstance(k, dict) else {}
+        return (f"cut short (extra.ended_by: {meta.extra.get('ended_by')}: {k.get('frames', '?')} of"
+                f" {k.get('frames_planned', '?')} frames)")
+    if meta.rig_written() and not (trial_dir / "truth").is_dir():
+        return "closed without its truth/"
+    return None
 
 
-def _generate(data: Path, quick: bool, workers: int, progress, clean: bool = False) -> None:
+def _whole_trials(data: Path, ids: list[str], say: Say) -> list[str]:
+    """The trials of ``ids`` under ``data`` that are whole (reused). One the demo wrote (a
+    synthetic trial of that id) that is cut short or unclosed is removed, to be generated
+    again, never evaluated as if whole; anything else in the way is refused, naming it."""
+    whole = []
+    for tid in ids:
+        p = data / tid
+        if not p.exists() or p.is_dir() and not any(p.iterdir()):
+            continue
+        fix = "remove it or give vtbench demo a new --out"
+        if not (p / "meta.json").is_file():
+            raise VtbenchError(f"in the way of the demo's trial {tid!r} and not a trial (no meta.json): {fix}", p)
+        try:
+            why = unfinished_reason(p)
+            meta = load_meta(p)
+        except VtbenchError as e:
+            raise VtbenchError(f"the demo's trial {tid!r} cannot be reused (meta.json: {e.message}): {fix}", p) from None
+        if why is None:
+            whole.append(tid)
+            continue
+        if meta.source != "sim" or meta.trial_id != tid:
+            raise VtbenchError(f"{why}, and not a trial the demo wrote (source {meta.source!r}, trial_id"
+                               f" {meta.trial_id!r}): {fix}", p)
+        say(f"    {p}: {why}: generating it again")
+        shutil.rmtree(p)
+    return whole
+
+
+def _generate(data: Path, quick: bool, workers: int, progress, clean: bool = False, keep: Collection[str] = ()) -> None:
+    """Generate the demo's trials into ``data`` but those in ``keep`` (whole already)."""
     if not quick:
-        generate_dataset(resolve_dataset("paper-sim"), data, workers=workers, progress=progress, clean=clean)
+        generate_dataset(resolve_dataset("paper-sim"), data, workers=workers, progress=progress, clean=clean,
+                         keep=keep)
         return
     paper = load_manifest(resolve_dataset("paper-sim"))
     like = {t.id: t for t in paper.trials}
 
     data.mkdir(parents=True, exist_ok=True)
     for tid, obj, scenario, s, overrides in QUICK_TRIALS:
-        if (data / tid / "meta.json").is_file():
+        if tid in keep:
             continue
         real = paper.realism_of(like[QUICK_LIKE[tid]], clean)
         sc = with_duration(load_scenario(scenario, real + overrides), QUICK_DURATION_S)

@@ -25,6 +25,7 @@ finds the trials by path).
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -134,18 +135,22 @@ def _strings(d: dict[str, Any], key: str, path: Path) -> list[str]:
 
 def generate_dataset(manifest_path: str | Path, out_dir: str | Path, *, workers: int = 1,
                      extra_overrides: list[str] | None = None, duration: float | None = None,
-                     progress: Any = None, clean: bool = False) -> list[Path]:
+                     progress: Any = None, clean: bool = False, keep: Collection[str] = ()) -> list[Path]:
     """Generate every trial of the manifest under ``out_dir``; returns the trial folders.
     ``progress``: a ``rich.progress.Progress`` (one task per trial) or None. ``clean``: without
-    the manifest's realism block (the clean condition to compare against)."""
+    the manifest's realism block (the clean condition to compare against). ``keep``: ids of
+    trials already there, whole (the caller checked), that are not generated again."""
     m = load_manifest(manifest_path)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for t in m.trials:
-        if (out / t.id).exists() and any((out / t.id).iterdir()):
+        if t.id not in keep and (out / t.id).exists() and any((out / t.id).iterdir()):
             raise VtbenchError(f"trial folder {t.id} exists already; choose a new --out", out)
     paths = []
     for t in m.trials:
+        if t.id in keep:
+            paths.append(out / t.id)
+            continue
         sc = load_scenario(t.scenario, m.overrides(t, clean) + list(extra_overrides or []))
         if duration is not None:
             sc = with_duration(sc, duration)
