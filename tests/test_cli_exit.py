@@ -76,3 +76,22 @@ def test_an_empty_estimator_list_is_refused(value: str, tmp_path, capsys: pytest
     out = capsys.readouterr()
     assert [ln for ln in (out.out + out.err).splitlines() if ln.strip()] == [want]
     assert not (tmp_path / "sw").exists()
+
+
+@pytest.mark.parametrize(("value", "example"), [
+    ("default,vision-detect", "vision,tactile,fusion,fusion-adaptive,fusion-smoothed,vision-detect (that is -e all)"),
+    ("default,vision", "vision,tactile,fusion,fusion-adaptive,fusion-smoothed (that is -e default)"),
+    ("vision-detect, all", "vision,tactile,fusion,fusion-adaptive,fusion-smoothed,vision-detect (that is -e all)"),
+])
+def test_default_or_all_in_a_list_is_refused_with_the_list_to_give(value: str, example: str, tmp_path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """`-e default,vision-detect` was refused as "unknown estimator(s) ['default']", though 'default'
+    is a word -e takes: the line says they stand alone and gives the list meant."""
+    assert main(["eval", str(tmp_path / "no-such-trial"), "-e", value]) == 2
+    out = capsys.readouterr()
+    assert [ln for ln in (out.out + out.err).splitlines() if ln.strip()] == [
+        f"vtbench: error: --estimators {value!r}: 'default' and 'all' stand alone, never in a list ('default':"
+        " vision, tactile, fusion, fusion-adaptive, fusion-smoothed; 'all': every registered estimator); to add"
+        f" estimators list them all, e.g. -e {example}"]
+    assert main(["eval", str(tmp_path / "no-such-trial"), "-e", "default,nope"]) == 2  # an unknown name first
+    assert "unknown estimator(s) ['nope']" in capsys.readouterr().err

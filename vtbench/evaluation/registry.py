@@ -72,7 +72,7 @@ def ordered(present: Iterable[str]) -> list[str]:
 
 def parse(text: str) -> list[str]:
     """``--estimators``: a comma list, ``default`` for the default set, ``all`` for every
-    registered estimator. An empty list (``-e ""``, ``-e ,``: an unset shell variable, say) is
+    registered estimator (each alone: in a list they are refused, with the list to give). An empty list (``-e ""``, ``-e ,``: an unset shell variable, say) is
     refused: it would run the default set while asking for none."""
     items = [s.strip() for s in text.split(",") if s.strip()]
     if not items:
@@ -82,5 +82,13 @@ def parse(text: str) -> list[str]:
         return default_names()
     if items == ["all"]:
         return names()
-    resolve(items)  # unknown names -> one-line error now
+    sets = {"default": default_names(), "all": names()}
+    words = [w for w in sets if w in items]
+    resolve([e for e in items if e not in sets])  # unknown names -> one-line error now
+    if words:  # 'default,vision-detect': the default set plus one, written out
+        want = ordered({e for e in items if e not in sets}.union(*(sets[w] for w in words)))
+        same = next((f" (that is -e {w})" for w, v in sets.items() if want == v), "")
+        raise VtbenchError(f"--estimators {text!r}: 'default' and 'all' stand alone, never in a list ('default': "
+                           f"{', '.join(sets['default'])}; 'all': every registered estimator); to add estimators"
+                           f" list them all, e.g. -e {','.join(want)}{same}")
     return items
