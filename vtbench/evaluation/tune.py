@@ -51,7 +51,7 @@ def tuned_config(cfg: EvalConfig, study: dict[str, Any], scale: float = 0.01) ->
     floor = 1e-6
     rv = [max(scale * v, floor) for v in study["vision"]["mean_abs"]]
     rt = [max(scale * v, floor) for v in study["tactile"]["mean_abs"]]
-    q = [max(scale * v, floor) for v in cfg.fusion.q_sigma_per_sqrt_s]
+    q = [max(scale * v, floor) for v in cfg.fusion.q_sigma_per_sqrt_s or ()]  # resolved by FusionParams
     qf = [max(scale * v, floor) for v in cfg.fusion.q_free_sigma_per_sqrt_s]
     fusion = dataclasses.replace(cfg.fusion, r_vision_sigma=rv, r_tactile_sigma=rt, q_sigma_per_sqrt_s=q,
                                  q_free_sigma_per_sqrt_s=qf)
