@@ -249,7 +249,5 @@ def test_eval_units_on_workers_equal_serial(tmp_path_factory, tmp_path):
         a, b = tmp_path / "serial" / name, tmp_path / "workers" / name
         ma, mb = (json.loads((t / "derived/metrics.json").read_text()) for t in (a, b))
         assert ma["estimators"]["vision"]["vs_gt"]["n_frames"] > 0
-        if name == "trial_b":  # its ground truth made in each eval: summary.json's timing is in the inputs digest
-            ma["stamp"].pop("inputs"), mb["stamp"].pop("inputs")
         assert _comparable(ma) == _comparable(mb)
         _same_derived_files(a, b, runs=2)

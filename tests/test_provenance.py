@@ -165,3 +165,27 @@ def test_reuse_upstream_of_a_track_without_provenance_claims_none(ctx: TrialCont
     assert tr.provenance == {}
     store.save_track("vision", 0, tr)
     assert not store.sidecar_path("vision", 0).exists() and store.load_stored("vision", 0) is None
+
+
+def test_the_trial_digest_ignores_the_annotations_timing_but_not_its_result(tmp_path):
+    """Annotating the same trial again rewrites summary.json with another ``ms_per_frame``:
+    the inputs digest must not change (no re-evaluation for nothing); any other field must."""
+    import json
+
+    from vtbench.evaluation.provenance import trial_files_digest
+    from vtbench.groundtruth.io import gt_dir
+
+    g = gt_dir(tmp_path)
+    g.mkdir(parents=True)
+    (g / "groundtruth.csv").write_text("frame,t_ns\n0,1\n")
+    summary = {"trial_id": "t", "ok_frames": 10, "ms_per_frame": 20.5}
+    (g / "summary.json").write_text(json.dumps(summary))
+    d0 = trial_files_digest(tmp_path)
+    (g / "summary.json").write_text(json.dumps({**summary, "ms_per_frame": 47.25}, indent=2))
+    assert trial_files_digest(tmp_path) == d0
+    (g / "summary.json").write_text(json.dumps({**summary, "ok_frames": 9}))
+    assert trial_files_digest(tmp_path) != d0
+    (g / "groundtruth.csv").write_text("frame,t_ns\n0,2\n")
+    assert trial_files_digest(tmp_path) != d0
+    (g / "summary.json").write_text("{not json")  # a damaged file still counts, by its bytes
+    assert trial_files_digest(tmp_path) != d0

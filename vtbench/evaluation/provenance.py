@@ -101,8 +101,27 @@ def _hash_trial_files(h: Any, root: Path) -> Any:
     for p in sorted(g.iterdir()) if g.is_dir() else []:
         if p.is_file():
             h.update(b"groundtruth/" + p.name.encode() + b"\0")
-            h.update(p.read_bytes())
+            h.update(_gt_bytes(p))
     return h
+
+
+GT_VOLATILE = ("ms_per_frame",)  # summary.json fields that time the annotation, not its result
+
+
+def _gt_bytes(p: Path) -> bytes:
+    """A ground-truth file's bytes for the digests, without the annotation's timing
+    (:data:`GT_VOLATILE` of ``summary.json``): annotating the same trial again gives the same
+    digest, so its evaluation is not repeated for nothing."""
+    data = p.read_bytes()
+    if p.name != "summary.json":
+        return data
+    try:
+        d = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        return data
+    if not isinstance(d, dict):
+        return data
+    return json.dumps({k: v for k, v in d.items() if k not in GT_VOLATILE}, sort_keys=True).encode()
 
 
 def _jsonable(x: Any) -> Any:
