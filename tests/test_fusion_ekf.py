@@ -228,3 +228,17 @@ def test_a_held_offset_is_not_learnt_but_still_counted():
     k = 1 / 3  # Joseph form with K = [1/3, 0] on (x, b): P_xx = (1-k)^2 P + k^2 (P_bb + R)
     assert np.isclose(held.P[0, 0], (1 - k) ** 2 * 1e-4 + k**2 * 2e-4)
     assert np.isclose(held.P[0, 6], (1 - k) * 0 - k * 1e-4)
+
+
+def test_the_adaptive_fusions_held_random_walk_is_the_particle_filters_system_model():
+    """0.5 mm and 0.003 rad per 25 ms of hand time = 0.5 mm / sqrt(0.025 s) = 3.162 mm and
+    0.01897 rad per sqrt(s); the paper's variant keeps its 1 cm / 0.03 rad; a given value wins."""
+    from vtbench.fusion.ekf import held_process_sigma
+    from vtbench.tactile.params import TactileParams
+
+    q = FusionParams(variant="adaptive").q_sigma_per_sqrt_s
+    np.testing.assert_allclose(q, [0.0031623] * 3 + [0.0189737] * 3, rtol=1e-4)
+    assert FusionParams(variant="paper").q_sigma_per_sqrt_s == [0.01] * 3 + [0.03] * 3
+    tp = TactileParams(process_sigma_t=0.001, process_interval_s=0.01)
+    np.testing.assert_allclose(held_process_sigma(tp)[:3], [0.01] * 3)
+    assert FusionParams(variant="adaptive", q_sigma_per_sqrt_s=[0.02] * 6).q_sigma_per_sqrt_s == [0.02] * 6
