@@ -49,7 +49,7 @@ from vtbench.groundtruth.annotate import AnnotateOptions, annotate_trial
 from vtbench.io.trial import load_trial
 from vtbench.sim import load_scenario
 from vtbench.sim.rig import generate_trial
-from vtbench.sim.scenario import with_duration
+from vtbench.sim.scenario import check_duration, with_duration
 
 SECTIONS = ("pf", "vision", "render", "eval", "hand", "objects", "bop", "record", "sim", "annotate")
 EXTRA_SECTIONS = ("memory",)  # only when named in --only: they take tens of minutes
@@ -585,8 +585,7 @@ def run_bench(
     quote). ``pin``: measure on one CPU. ``trial``: evaluate a copy of this trial folder instead
     of generating the synthetic one.
     """
-    if not 0 < duration_s < float("inf"):
-        raise VtbenchError(f"--duration must be > 0 seconds and finite, got {duration_s}")
+    check_duration(duration_s)  # the synthetic trial's own bounds
     report = progress or (lambda msg: None)
     res = BenchResult(settings={"quick": quick, "pin_one_core": pin, "seed": seed, "duration_s": duration_s,
                                 "trial": str(trial) if trial else None,

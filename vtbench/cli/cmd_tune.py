@@ -29,13 +29,12 @@ def register(app: typer.Typer) -> None:
         from vtbench.errors import VtbenchError
         from vtbench.evaluation.config import load_config, write_config
         from vtbench.evaluation.pipeline import evaluate_many
-        from vtbench.evaluation.tune import AXES, noise_study, tuned_config
+        from vtbench.evaluation.tune import AXES, check_scale, noise_study, tuned_config
         from vtbench.io.atomic import check_writable_file
         from vtbench.io.trial import check_out_not_raw, find_trials
 
-        if not 0 < scale < float("inf"):
-            raise VtbenchError(f"--scale must be a finite number > 0, got {scale}")
-        check_writable_file(out, "--out")  # before computing anything
+        check_scale(scale)  # before computing anything
+        check_writable_file(out, "--out")
         cfg = load_config(config, overrides)
         trials = find_trials(dataset)
         check_out_not_raw(out, trials)  # e.g. a trial's meta.json

@@ -44,10 +44,16 @@ def noise_study(trial_dirs: list[Path]) -> dict[str, dict[str, list[float]]]:
     return out
 
 
-def tuned_config(cfg: EvalConfig, study: dict[str, Any], scale: float = 0.01) -> EvalConfig:
-    """``cfg`` with the fusion's R sigmas set from the noise study (both variants)."""
+def check_scale(scale: float) -> float:
+    """``--scale`` of the noise study: a finite number > 0; else VtbenchError."""
     if not 0 < scale < float("inf"):
         raise VtbenchError(f"--scale must be a finite number > 0, got {scale}")
+    return float(scale)
+
+
+def tuned_config(cfg: EvalConfig, study: dict[str, Any], scale: float = 0.01) -> EvalConfig:
+    """``cfg`` with the fusion's R sigmas set from the noise study (both variants)."""
+    check_scale(scale)
     floor = 1e-6
     rv = [max(scale * v, floor) for v in study["vision"]["mean_abs"]]
     rt = [max(scale * v, floor) for v in study["tactile"]["mean_abs"]]
