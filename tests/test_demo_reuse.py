@@ -8,13 +8,10 @@ import json
 from pathlib import Path
 
 import pytest
+from cli_output import printed_lines
 
 from vtbench.cli.main import main
 from vtbench.io.trial import load_trial
-
-
-def _lines(text: str) -> list[str]:
-    return [ln for ln in text.splitlines() if ln.strip()]
 
 
 class _Stage1Done(Exception):
@@ -99,7 +96,7 @@ def test_demo_refuses_a_cut_short_trial_it_did_not_write(tmp_path, monkeypatch, 
     _mark(make_trial(data / "box_quick", trial_id="mine"), extra=CUT)
     assert main(["demo", "--quick", "--out", str(tmp_path / "demo")]) == 2
     cap = capsys.readouterr()
-    assert _lines(cap.out + cap.err)[-1] == (
+    assert printed_lines(cap.out + cap.err)[-1] == (
         f"vtbench: error: {data / 'box_quick'}: cut short (extra.ended_by: interrupt: 3 of 180 frames), and not a"
         " trial the demo wrote (source 'sim', trial_id 'mine'): remove it or give vtbench demo a new --out")
     assert (data / "box_quick" / "meta.json").is_file()

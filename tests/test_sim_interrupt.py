@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_output import info_lines, printed_lines, set_args
 
 from vtbench.cli.main import main
 from vtbench.io.trial import FRAMES_DIR, load_trial, load_truth
@@ -34,14 +35,6 @@ LONG = ["camera.fps=6", "scene.clutter=0", "scene.table_texture_px=64"]
 # Python ignores SIGINT in a process started with SIGINT ignored (a background job): handle it
 RUN_CLI = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
            "from vtbench.cli.main import main; sys.exit(main(sys.argv[1:]))")
-
-
-def _sets(settings: list[str]) -> list[str]:
-    return [a for s in settings for a in ("--set", s)]
-
-
-def _lines(text: str) -> list[str]:
-    return [ln for ln in text.splitlines() if ln.strip()]
 
 
 @pytest.fixture
@@ -71,7 +64,7 @@ def test_sigint_closes_the_trial_with_its_frames_and_their_truth(tmp_path: Path,
     out = tmp_path / "cut"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-c", RUN_CLI, "sim", "--object", "cracker_box", "--scenario", "side-grasp",
-           "--seed", "5", "--out", str(out), *_sets(LONG)]
+           "--seed", "5", "--out", str(out), *set_args(LONG)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                          start_new_session=True)
     try:
@@ -89,7 +82,7 @@ def test_sigint_closes_the_trial_with_its_frames_and_their_truth(tmp_path: Path,
             os.killpg(p.pid, signal.SIGKILL)
             p.communicate()
     assert p.returncode == 130, err
-    (line,) = _lines(err)
+    (line,) = printed_lines(err)
     m = re.fullmatch(rf"vtbench: error: interrupted: {re.escape(str(out))} keeps its first (\d+) of (\d+) frames and"
                      r" their truth \(meta.json extra.ended_by: interrupt\); run vtbench sim again into a new --out"
                      r" for the whole trial", line)
@@ -99,9 +92,7 @@ def test_sigint_closes_the_trial_with_its_frames_and_their_truth(tmp_path: Path,
     _check_closed_interrupted(out, k, n)
 
     capsys.readouterr()
-    monkeypatch.setenv("COLUMNS", "300")  # the table unabridged
-    assert main(["info", str(out)]) == 0
-    lines = _lines(capsys.readouterr().out)
+    lines = info_lines(out, capsys, monkeypatch)
     assert any(x.startswith(f"{out}: synthetic trial cut short by Ctrl-C: {k} of {n} frames and ") for x in lines)
     assert any(re.search(r"│\s*interrupted\s*│$", x) for x in lines)  # the closed column
     assert lines[-1] == "all trials valid; 1 interrupted synthetic trial(s), cut short"
@@ -112,7 +103,7 @@ def test_sigint_closes_the_trial_with_its_frames_and_their_truth(tmp_path: Path,
     assert "Traceback" not in cap.err and "internal error" not in cap.err
     assert code in (0, 2), cap.err
     if code == 2:
-        (line,) = _lines(cap.err)
+        (line,) = printed_lines(cap.err)
         assert line.startswith("vtbench: error: ") and "cut short by Ctrl-C" in line
     else:
         assert "cut short by Ctrl-C" in cap.err.replace("\n", " ")
@@ -153,9 +144,9 @@ def test_sigint_before_the_first_frame_keeps_nothing(tmp_path: Path, monkeypatch
 
     monkeypatch.setattr(FrameRenderer, "render", interrupted)
     out = tmp_path / "t"
-    assert main(["sim", "--object", "cracker_box", "--seed", "5", "--out", str(out), *_sets(SMALL)]) == 130
+    assert main(["sim", "--object", "cracker_box", "--seed", "5", "--out", str(out), *set_args(SMALL)]) == 130
     cap = capsys.readouterr()
-    assert _lines(cap.out + cap.err) == [f"vtbench: error: interrupted before the first frame of {out} was written;"
+    assert printed_lines(cap.out + cap.err) == [f"vtbench: error: interrupted before the first frame of {out} was written;"
                                          " nothing was kept"]
     assert not out.exists()
 

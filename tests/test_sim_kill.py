@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_output import info_lines, printed_lines, set_args
 
 from vtbench.cli.main import main
 from vtbench.io.trial import FRAMES_DIR, TRUTH_FRAMES_FILE, TRUTH_HAND_FILE, load_trial, load_truth
@@ -30,14 +31,6 @@ SMALL = ["timing.time_scale=0.25", "camera.fps=12", "scene.clutter=0", "scene.ta
 SIM = ["sim", "--object", "cracker_box", "--scenario", "side-grasp", "--seed", "5"]
 
 
-def _sets(settings: list[str]) -> list[str]:
-    return [a for s in settings for a in ("--set", s)]
-
-
-def _lines(text: str) -> list[str]:
-    return [ln for ln in text.splitlines() if ln.strip()]
-
-
 @pytest.fixture(scope="module")
 def killed(tmp_path_factory) -> tuple[Path, Path]:
     """(a trial whose `vtbench sim` was SIGKILLed after its first frames, the same trial generated
@@ -46,7 +39,7 @@ def killed(tmp_path_factory) -> tuple[Path, Path]:
     out = root / "killed"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-c", "import sys; from vtbench.cli.main import main; sys.exit(main(sys.argv[1:]))",
-           *SIM, "--out", str(out), *_sets(SMALL)]
+           *SIM, "--out", str(out), *set_args(SMALL)]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                          start_new_session=True)
     try:
@@ -65,7 +58,7 @@ def killed(tmp_path_factory) -> tuple[Path, Path]:
             p.communicate()
     assert p.returncode == -signal.SIGKILL
     whole = root / "whole"
-    assert main([*SIM, "--out", str(whole), *_sets(SMALL)]) == 0
+    assert main([*SIM, "--out", str(whole), *set_args(SMALL)]) == 0
     return out, whole
 
 
@@ -78,9 +71,7 @@ def test_a_killed_sim_is_unclosed_and_info_says_what_to_do(killed, tmp_path, cap
     out = _copy(killed[0], tmp_path / "t")
     assert json.loads((out / "meta.json").read_text())["status"] == "recording"
     assert not (out / "truth").exists()
-    monkeypatch.setenv("COLUMNS", "300")
-    assert main(["info", str(out)]) == 0
-    lines = _lines(capsys.readouterr().out)
+    lines = info_lines(out, capsys, monkeypatch)
     assert f"{out}: unclosed synthetic trial (status 'recording', no truth/: its vtbench sim was killed or failed);" \
            " run vtbench record --repair to close it with the truth of its frames (re-planned from its scenario" \
            " and seed), or vtbench sim again for the whole trial" in lines
@@ -92,7 +83,7 @@ def test_repair_closes_a_killed_sim_with_the_exact_truth_of_its_frames(killed, t
     repair closed it `complete` without truth, and info called it valid)."""
     out, whole = _copy(killed[0], tmp_path / "t"), killed[1]
     assert main(["record", "--repair", str(out)]) == 0
-    (line,) = _lines(capsys.readouterr().err)
+    (line,) = printed_lines(capsys.readouterr().err)
     t = load_trial(out)
     k, n, nh = t.n_frames, load_trial(whole).n_frames, len(t.hand)
     assert 4 <= k < n == 48
@@ -111,9 +102,7 @@ def test_repair_closes_a_killed_sim_with_the_exact_truth_of_its_frames(killed, t
     truth = load_truth(t)
     assert truth is not None and len(truth.frame_t_ns) == k
 
-    monkeypatch.setenv("COLUMNS", "300")
-    assert main(["info", str(out)]) == 0
-    lines = _lines(capsys.readouterr().out)
+    lines = info_lines(out, capsys, monkeypatch)
     assert f"{out}: synthetic trial cut short (its vtbench sim was killed or failed; closed by vtbench record" \
            f" --repair): {k} of {n} frames and {nh} of {meta.extra['interrupted']['hand_samples_planned']} hand" \
            " samples of its scenario, with their truth; run vtbench sim again for the whole trial" in lines
@@ -133,7 +122,7 @@ def test_repair_refuses_a_sim_trial_whose_plan_is_not_what_it_holds(killed, tmp_
     p.write_text(json.dumps(d))
     assert main(["record", "--repair", str(out)]) == 2
     cap = capsys.readouterr()
-    assert _lines(cap.out + cap.err) == [
+    assert printed_lines(cap.out + cap.err) == [
         f"vtbench: error: {p}: synthetic trial whose truth cannot be re-planned exactly (its hand samples are not the"
         " first ones of the plan); it is left unclosed: run vtbench sim again (its scenario, --set and --seed 5)"
         " into a new --out"]
@@ -152,9 +141,7 @@ def test_info_warns_of_a_closed_sim_trial_without_truth(killed, tmp_path, capsys
     (truth is optional), but named in a warning and in the last line, never valid silently."""
     out = _copy(killed[1], tmp_path / "ds" / "t")
     shutil.rmtree(out / "truth")
-    monkeypatch.setenv("COLUMNS", "300")
-    assert main(["info", str(out)]) == 0
-    lines = _lines(capsys.readouterr().out)
+    lines = info_lines(out, capsys, monkeypatch)
     assert f"{out}: warning: synthetic trial without truth/ (every trial vtbench sim closes has one): eval and" \
            " report score it against its tag ground truth only; run vtbench sim again for a trial with its" \
            " truth" in lines
@@ -171,7 +158,7 @@ def test_repair_of_a_sim_killed_as_it_closed_gives_the_whole_truth(killed, tmp_p
     p.write_text(json.dumps(d))
     shutil.rmtree(out / "truth")
     assert main(["record", "--repair", str(out)]) == 0
-    assert _lines(capsys.readouterr().err)[0].endswith("re-planned from its scenario and seed (whole)")
+    assert printed_lines(capsys.readouterr().err)[0].endswith("re-planned from its scenario and seed (whole)")
     t = load_trial(out)
     assert "interrupted" not in t.meta.extra and t.meta.interrupted_synthetic() is None
     for f in (TRUTH_FRAMES_FILE, TRUTH_HAND_FILE, "truth/camera.json"):
